@@ -1,0 +1,142 @@
+"""The run configuration: one YAML file with a section per component.
+
+    path:        which reference path (paper, straight, helix, csv)
+    needle:      pbn_sim.NeedleParams
+    disturbance: pbn_sim.Disturbance (terms of f(omega))
+    hlc:         pbn_hlc.HLCConfig
+    llc:         pbn_llc.LLCConfig
+    allocator:   pbn_allocator.AllocatorConfig
+    sim:         SimConfig (time step, duration, tracker sampling, initial error)
+
+`load_config(path)` validates everything (unknown keys, types, ranges) into frozen dataclasses;
+cores never read files.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from pbn_allocator import AllocatorConfig
+from pbn_hlc import HLCConfig, ReferencePath, from_points, helix_path, paper_path, read_points_csv, straight_path
+from pbn_interfaces_py.errors import ConfigError, PathError
+from pbn_interfaces_py.schema import build, spec, to_dict
+from pbn_llc import LLCConfig
+from pbn_sim import Disturbance, NeedleParams
+
+
+@dataclass(frozen=True)
+class PathConfig:
+    """Reference path. kind: paper | straight | helix | csv."""
+
+    kind: str = field(default="paper", metadata=spec(choices=("paper", "straight", "helix", "csv")))
+    length: float = field(default=120.0, metadata=spec(0.0, 10000.0, lo_open=True, unit="mm"))
+    curvature: float = field(default=0.01, metadata=spec(0.0, 1.0, unit="1/mm", doc="helix"))
+    torsion: float = field(default=0.01, metadata=spec(-1.0, 1.0, unit="1/mm", doc="helix"))
+    file: str = field(default="", metadata=spec(doc="csv: x, y, z in mm, relative to the config file"))
+    smoothing: float = field(default=0.05, metadata=spec(0.0, None, unit="mm^2", doc="csv"))
+    ds: float = field(default=0.1, metadata=spec(0.001, 10.0, unit="mm", doc="table step"))
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """In-process simulation: time step, duration, tracker model, initial state."""
+
+    dt: float = field(default=0.001, metadata=spec(1e-5, 0.1, unit="s", doc="plant and control period"))
+    duration: float = field(default=120.0, metadata=spec(0.0, 1e5, lo_open=True, unit="s"))
+    tracker_rate: float = field(default=0.0, metadata=spec(0.0, 1e5, unit="Hz",
+                                doc="EM tracker sample rate; 0 = every control step"))
+    tracker_noise_mm: float = field(default=0.0, metadata=spec(0.0, 10.0, unit="mm", doc="1-sigma"))
+    tracker_noise_rad: float = field(default=0.0, metadata=spec(0.0, 1.0, unit="rad", doc="1-sigma"))
+    seed: int = field(default=0, metadata=spec(0, 2**32 - 1))
+    initial_error: tuple[float, ...] = field(default=(-2.2, 1.1, 1.3, 0.02, 0.01, -0.03), metadata=spec(
+        -1000.0, 1000.0, length=6, unit="mm, mm, mm, rad, rad, rad",
+        doc="[x_e, y_e, z_e, phi_e, theta_e, psi_e] of {N} w.r.t. {P}(0), in {P}"))
+    initial_offsets: tuple[float, ...] = field(default=(0.0, 0.0, 0.0, 0.0), metadata=spec(
+        -100.0, 100.0, length=4, unit="mm"))
+    metrics_after: float = field(default=20.0, metadata=spec(0.0, None, unit="s",
+                                 doc="RMS/max metrics use t >= this"))
+
+    def __post_init__(self) -> None:
+        e = self.initial_error
+        if not all(abs(a) < math.pi / 2 for a in e[3:]):
+            raise ValueError("sim.initial_error angles must be within (-pi/2, pi/2) rad")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything one run needs; `name` is the config file's stem."""
+
+    path: PathConfig = field(default_factory=PathConfig)
+    needle: NeedleParams = field(default_factory=NeedleParams)
+    disturbance: Disturbance = field(default_factory=Disturbance)
+    hlc: HLCConfig = field(default_factory=HLCConfig)
+    llc: LLCConfig = field(default_factory=LLCConfig)
+    allocator: AllocatorConfig = field(default_factory=AllocatorConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    name: str = field(default="run", metadata=spec())
+    description: str = field(default="", metadata=spec())
+    base_dir: str = field(default=".", metadata=spec(doc="set by the loader: directory of the file"))
+
+    def with_overrides(self, *, llc_mode: str | None = None, dt: float | None = None) -> "RunConfig":
+        """A copy with the CLI's overrides applied (re-validated)."""
+        cfg = self
+        if llc_mode is not None:
+            cfg = replace(cfg, llc=build(LLCConfig, {**to_dict(cfg.llc), "mode": llc_mode}, "llc"))
+        if dt is not None:
+            cfg = replace(cfg, sim=build(SimConfig, {**to_dict(cfg.sim), "dt": dt}, "sim"))
+        return cfg
+
+
+def parse_config(data: Any, *, name: str = "run", base_dir: str = ".") -> RunConfig:
+    """Validate a plain dict (e.g. from YAML) into a RunConfig."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError("<root>", data, "a mapping with sections path, needle, disturbance, hlc, llc, allocator, sim")
+    data = dict(data)
+    data.setdefault("name", name)
+    data.setdefault("base_dir", base_dir)
+    cfg = build(RunConfig, data)
+    if cfg.llc.mode != "ideal" and cfg.allocator.b_upper - cfg.allocator.b_lower <= 0:
+        raise ConfigError("allocator.b_upper", cfg.allocator.b_upper, "> allocator.b_lower")
+    return cfg
+
+
+def load_config(path: str | Path) -> RunConfig:
+    """Read and validate a run configuration YAML file."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError("--config", str(path), "an existing YAML file (see config/)")
+    try:
+        data = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError("--config", str(path), f"valid YAML ({exc})") from exc
+    return parse_config(data, name=p.stem, base_dir=str(p.parent.resolve()))
+
+
+def build_path(cfg: RunConfig) -> ReferencePath:
+    """The reference path of a run, checked against the needle's Kmax."""
+    pc = cfg.path
+    if pc.kind == "paper":
+        path = paper_path(pc.length, ds=pc.ds)
+    elif pc.kind == "straight":
+        path = straight_path(pc.length, ds=pc.ds)
+    elif pc.kind == "helix":
+        path = helix_path(pc.curvature, pc.torsion, pc.length, ds=pc.ds)
+    else:
+        if not pc.file:
+            raise ConfigError("path.file", pc.file, "a CSV file of x, y, z points (mm) when path.kind is csv")
+        f = Path(pc.file) if Path(pc.file).is_absolute() else Path(cfg.base_dir) / pc.file
+        if not f.is_file():
+            raise ConfigError("path.file", pc.file, f"an existing CSV file (looked for {f})")
+        path = from_points(read_points_csv(f), smoothing=pc.smoothing, ds=pc.ds, name=f.stem)
+    try:
+        path.check_curvature(cfg.needle.kmax)
+    except PathError:
+        raise
+    return path

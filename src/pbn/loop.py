@@ -1,0 +1,139 @@
+"""The closed loop in-process: plant -> tracker -> HLC -> LLC -> allocator -> plant (Fig. 1).
+
+The same cores run inside the ROS nodes; this loop is the fast reference they are checked
+against. Per control period dt (s), at time t:
+
+ 1. the tracker samples the true tip pose if a sample is due (sample-and-hold, optional noise);
+ 2. the estimator turns consecutive tracker orientations into realised commands v;
+ 3. the HLC turns the pose into references v_ref (and advances the virtual target);
+ 4. the LLC turns (v_ref, v, realised offsets) into a projected-offset command;
+ 5. the allocator turns it into segment offsets S within offset and rate bounds;
+ 6. the plant integrates eq. (1) over [t, t + dt] with the offsets S held.
+
+With llc.mode = ideal, steps 4-5 are skipped and the plant realises v = v_ref exactly.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from pbn_allocator import AllocationProblem, SegmentAllocator
+from pbn_hlc import PathFollowingHLC, ReferencePath, TipPose
+from pbn_interfaces_py.needle import project
+from pbn_llc import AdaptiveLLC, CommandEstimator, LLCObservation
+from pbn_sim import NeedlePlant, euler_zyx, kinematics, rotation
+
+from .config import RunConfig, build_path
+
+# columns of the per-step log
+COLUMNS = ("t", "x", "y", "z", "phi", "theta", "psi", "s", "vy_ref", "vz_ref", "vy", "vz",
+           "vy_est", "vz_est", "fy", "fz", "dy", "dz", "S1", "S2", "S3", "S4", "hlc_sat", "alloc_limited")
+
+
+@dataclass
+class RunResult:
+    """What a run produced: the log (one row per control step), the path and the config."""
+
+    config: RunConfig
+    path: ReferencePath
+    log: dict[str, np.ndarray]
+    wall_time_s: float
+    steps: int
+
+
+def initial_state(cfg: RunConfig, path: ReferencePath) -> tuple[float, ...]:
+    """Plant state (x, y, z, phi, theta, psi) for sim.initial_error relative to {P}(0)."""
+    xe, ye, ze, phe, the, pse = cfg.sim.initial_error
+    fr = path.frame(0.0)
+    p = fr.p + fr.R @ np.array([xe, ye, ze])
+    R = fr.R @ np.array(rotation(phe, the, pse)).reshape(3, 3)
+    return (float(p[0]), float(p[1]), float(p[2]), *euler_zyx(R.reshape(-1).tolist()))
+
+
+def run(cfg: RunConfig, *, path: ReferencePath | None = None,
+        progress: Callable[[float, float], None] | None = None) -> RunResult:
+    """Run the closed loop for sim.duration seconds. `progress(t, position_error_mm)` is called ~100 times."""
+    path = path or build_path(cfg)
+    sc, nd = cfg.sim, cfg.needle
+    dt = sc.dt
+    n = int(round(sc.duration / dt))
+    plant = NeedlePlant(nd, cfg.disturbance)
+    hlc = PathFollowingHLC(cfg.hlc, path, nd.v1, nd.kmax)
+    ideal = cfg.llc.mode == "ideal"
+    llc = AdaptiveLLC(cfg.llc, nd.efm.mean, nd.v1)
+    alloc = SegmentAllocator(cfg.allocator)
+    est = CommandEstimator()
+    rng = random.Random(sc.seed)
+    x = initial_state(cfg, path)
+    S = tuple(float(v) for v in sc.initial_offsets)
+    off_ref = nd.offset_ref
+    dy, dz = project(S, off_ref)
+    period = 1.0 / sc.tracker_rate if sc.tracker_rate > 0 else 0.0
+    next_sample = 0.0
+    noisy = sc.tracker_noise_mm > 0 or sc.tracker_noise_rad > 0
+    limited = False
+    pose = None
+    rows = []
+    append = rows.append
+    every = max(1, n // 100)
+    t0 = time.perf_counter()
+    for k in range(n):
+        t = k * dt
+        # 1-2. tracker sample (sample-and-hold) and command estimate
+        if pose is None or t >= next_sample - 1e-12:
+            next_sample += period
+            R = rotation(x[3], x[4], x[5])
+            p = (x[0], x[1], x[2])
+            if noisy:
+                p, R = _noisy(p, x, rng, sc.tracker_noise_mm, sc.tracker_noise_rad)
+            pose = TipPose(p, R)
+            est.update(t, R)
+        # 3. HLC
+        cmd = hlc.step(pose, dt)
+        fy, fz = plant.disturbance(t)
+        if ideal:
+            vy, vz = cmd.vy, cmd.vz
+            append((t, *x, hlc._log["s"], cmd.vy, cmd.vz, vy, vz, est.vy, est.vz, fy, fz,
+                    dy, dz, *S, cmd.saturated, False))
+            x = _step_ideal(x, nd.v1, vy, vz, dt)
+        else:
+            # 4. LLC
+            lc = llc.step(LLCObservation(cmd.vy, cmd.vz, est.vy, est.vz, dy, dz, limited), dt)
+            # 5. allocator
+            sol = alloc.solve(AllocationProblem((lc.dy * off_ref, lc.dz * off_ref), S, dt))
+            S, limited = sol.S, sol.limited
+            dy, dz = sol.d_achieved[0] / off_ref, sol.d_achieved[1] / off_ref
+            vy, vz = plant.commands(t, dy, dz)
+            append((t, *x, hlc._log["s"], cmd.vy, cmd.vz, vy, vz, est.vy, est.vz, fy, fz,
+                    dy, dz, *S, cmd.saturated, limited))
+            # 6. plant
+            x = plant.step(t, x, dy, dz, dt)
+        if progress is not None and k % every == 0:
+            lg = hlc._log
+            progress(t, math.sqrt(lg["xe"] ** 2 + lg["ye"] ** 2 + lg["ze"] ** 2))
+    wall = time.perf_counter() - t0
+    arr = np.array(rows, dtype=float)
+    log = {c: arr[:, i] for i, c in enumerate(COLUMNS)}
+    return RunResult(cfg, path, log, wall, n)
+
+
+def _step_ideal(x, v1: float, vy: float, vz: float, h: float) -> tuple[float, ...]:
+    """RK4 step of the kinematics with the commands realised exactly (v = v_ref)."""
+    k1 = kinematics(x, v1, vy, vz)
+    k2 = kinematics(tuple(a + 0.5 * h * b for a, b in zip(x, k1)), v1, vy, vz)
+    k3 = kinematics(tuple(a + 0.5 * h * b for a, b in zip(x, k2)), v1, vy, vz)
+    k4 = kinematics(tuple(a + h * b for a, b in zip(x, k3)), v1, vy, vz)
+    return tuple(a + h / 6.0 * (b + 2 * c + 2 * d + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4))
+
+
+def _noisy(p, x, rng: random.Random, sig_mm: float, sig_rad: float):
+    """Tracker sample with Gaussian position noise and a small random rotation."""
+    p = tuple(v + rng.gauss(0.0, sig_mm) for v in p)
+    ph, th, ps = (a + rng.gauss(0.0, sig_rad) for a in x[3:6])
+    return p, rotation(ph, th, ps)

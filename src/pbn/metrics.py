@@ -1,0 +1,114 @@
+"""Metrics of a run (the keys of metrics.json). Units: mm, rad, rad/s, s.
+
+Errors are those of the TRUE tip pose w.r.t. the virtual target {P}(s) the HLC was tracking,
+resolved in {P}. "rms" and "max" are over t >= sim.metrics_after (20 s by default: the
+transient from the initial error is excluded); "final" is the last sample; "initial" the first.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pbn_hlc import ReferencePath
+from pbn_sim.plant import rotation
+
+TOL = 1e-9
+
+
+def tracking_errors(path: ReferencePath, log: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(position error |r| in mm, angle between tip and path tangents in rad) for every row."""
+    pos = np.empty(len(log["t"]))
+    ang = np.empty(len(log["t"]))
+    for i, (x, y, z, ph, th, ps, s) in enumerate(zip(log["x"], log["y"], log["z"], log["phi"],
+                                                     log["theta"], log["psi"], log["s"])):
+        p, R, _, _ = path.lookup(s)
+        pos[i] = math.sqrt((x - p[0]) ** 2 + (y - p[1]) ** 2 + (z - p[2]) ** 2)
+        # tip tangent = column 0 of Rz Ry Rx (independent of phi)
+        tx, ty, tz = math.cos(th) * math.cos(ps), math.cos(th) * math.sin(ps), -math.sin(th)
+        c = tx * R[0] + ty * R[3] + tz * R[6]
+        ang[i] = math.acos(max(-1.0, min(1.0, c)))
+    return pos, ang
+
+
+def _rms(a: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(a ** 2))) if len(a) else float("nan")
+
+
+def compute_metrics(result) -> dict:
+    """metrics.json content for a RunResult."""
+    cfg, log = result.config, result.log
+    t = log["t"]
+    pos, ang = tracking_errors(result.path, log)
+    w = t >= cfg.sim.metrics_after
+    S = np.stack([log[f"S{i}"] for i in range(1, 5)], axis=1)
+    dt = cfg.sim.dt
+    rate = np.abs(np.diff(S, axis=0)) / dt if len(S) > 1 else np.zeros((0, 4))
+    ac = cfg.allocator
+    ideal = cfg.llc.mode == "ideal"
+    if ideal:
+        violations = 0
+    else:
+        out_box = np.any((S < ac.b_lower - TOL) | (S > ac.b_upper + TOL), axis=1)
+        fast = np.any(rate > ac.rate_max * (1 + 1e-6) + TOL, axis=1)
+        violations = int(out_box.sum() + fast.sum())
+    ey, ez = log["vy"] - log["vy_ref"], log["vz"] - log["vz_ref"]
+    return {
+        "config": cfg.name,
+        "llc": cfg.llc.mode,
+        "dt_s": dt,
+        "position_error_mm": {"initial": float(pos[0]), "final": float(pos[-1]), "rms": _rms(pos[w]),
+                              "max": float(pos[w].max()) if w.any() else float("nan")},
+        "angle_error_rad": {"initial": float(ang[0]), "final": float(ang[-1]), "rms": _rms(ang[w]),
+                            "max": float(ang[w].max()) if w.any() else float("nan")},
+        "command_error": {"rms_vy": _rms(ey[w]), "rms_vz": _rms(ez[w]),
+                          "max_vy": float(np.abs(ey[w]).max()) if w.any() else float("nan"),
+                          "max_vz": float(np.abs(ez[w]).max()) if w.any() else float("nan")},
+        "segments": {"min_offset_mm": float(S.min()), "max_offset_mm": float(S.max()),
+                     "max_rate_mm_s": float(rate.max()) if len(rate) else 0.0},
+        "bound_violations": violations,
+        "hlc_saturated_fraction": float(np.mean(log["hlc_sat"])),
+        "allocator_limited_fraction": float(np.mean(log["alloc_limited"])),
+        "final_arc_length_mm": float(log["s"][-1]),
+        "steps": int(result.steps),
+        "sim_time_s": float(result.steps * dt),
+        "wall_time_s": float(result.wall_time_s),
+        "real_time_factor": float(result.steps * dt / result.wall_time_s) if result.wall_time_s > 0 else None,
+    }
+
+
+def format_table(metrics: dict | list[dict]) -> str:
+    """Plain-text table of the headline metrics; several runs become columns."""
+    runs = metrics if isinstance(metrics, list) else [metrics]
+    rows = [
+        ("position error final [mm]", lambda m: m["position_error_mm"]["final"]),
+        ("position error RMS t>=20s [mm]", lambda m: m["position_error_mm"]["rms"]),
+        ("position error max t>=20s [mm]", lambda m: m["position_error_mm"]["max"]),
+        ("angle error final [rad]", lambda m: m["angle_error_rad"]["final"]),
+        ("angle error RMS [rad]", lambda m: m["angle_error_rad"]["rms"]),
+        ("command error RMS v_y [rad/s]", lambda m: m["command_error"]["rms_vy"]),
+        ("command error RMS v_z [rad/s]", lambda m: m["command_error"]["rms_vz"]),
+        ("segment offset min [mm]", lambda m: m["segments"]["min_offset_mm"]),
+        ("segment offset max [mm]", lambda m: m["segments"]["max_offset_mm"]),
+        ("segment rate max [mm/s]", lambda m: m["segments"]["max_rate_mm_s"]),
+        ("bound violations", lambda m: m["bound_violations"]),
+        ("HLC saturated [fraction]", lambda m: m["hlc_saturated_fraction"]),
+        ("steps", lambda m: m["steps"]),
+        ("sim time [s]", lambda m: m["sim_time_s"]),
+        ("wall time [s]", lambda m: m["wall_time_s"]),
+    ]
+    head = ["metric"] + [f"{m['config']}/{m['llc']}" for m in runs]
+    body = [[name] + [_fmt(f(m)) for m in runs] for name, f in rows]
+    widths = [max(len(r[i]) for r in [head] + body) for i in range(len(head))]
+    line = lambda r: "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths)))  # noqa: E731
+    sep = "  ".join("-" * w for w in widths)
+    return "\n".join([line(head), sep] + [line(r) for r in body])
+
+
+def _fmt(v) -> str:
+    if isinstance(v, bool) or isinstance(v, int):
+        return str(v)
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "n/a"
+    return f"{v:.4g}"

@@ -1,0 +1,126 @@
+"""Segment allocator, eqs. (8)-(9): projected offset -> four segment offsets.
+
+    min_S 1/2 S^T Q S   s.t.  B S = d,   b_lower <= S_i <= b_upper,   |S_i - S_i,prev| <= rate_max dt
+
+d (mm) is the requested projected offset (delta_pr * offset_ref). With the segments on the
+diagonals (eq. 9), B S = d splits into two independent pairs: in the coordinates
+a = (d_y + d_z)/sqrt2, b = (d_z - d_y)/sqrt2 it reads S1 - S3 = a, S2 - S4 = b.
+
+When the box makes B S = d infeasible the allocator returns the closest feasible S
+(min |B S - d|, then min S^T Q S) and flags it; S never leaves the box.
+Backends: `qpsolvers` (any of its solvers, DAQP by default) or `closed_form` (exact, for the
+diagonal Q used here); tests check that the two agree.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from pbn_interfaces_py.errors import ConfigError, SolverError
+from pbn_interfaces_py.needle import B
+
+from .config import AllocatorConfig
+
+_R2 = 1.0 / math.sqrt(2.0)
+
+
+@dataclass(frozen=True)
+class AllocationProblem:
+    """One allocation: requested projected offset d (mm), previous offsets (mm), period dt (s)."""
+
+    d: tuple[float, float]
+    s_prev: tuple[float, float, float, float]
+    dt: float
+
+
+@dataclass(frozen=True)
+class AllocationSolution:
+    """Segment offsets S (mm) and what was achieved."""
+
+    S: tuple[float, float, float, float]
+    d_achieved: tuple[float, float]
+    feasible: bool  # True if B S = d exactly (within 1e-9 mm)
+
+    @property
+    def limited(self) -> bool:
+        return not self.feasible
+
+
+class SegmentAllocator:
+    """Plain object: solve(problem) -> AllocationSolution. Stateless; the caller keeps S_prev."""
+
+    def __init__(self, config: AllocatorConfig):
+        self.config = config
+        self.Q = np.diag(config.weights)
+        if config.backend == "qpsolvers":
+            import qpsolvers
+
+            if config.solver not in qpsolvers.available_solvers:
+                raise ConfigError("allocator.solver", config.solver,
+                                  "an installed qpsolvers backend: " + ", ".join(qpsolvers.available_solvers))
+            self._solve_qp = qpsolvers.solve_qp
+        self._w = tuple(config.weights)
+
+    def box(self, s_prev, dt: float) -> tuple[list[float], list[float]]:
+        """Per-segment bounds (lo, hi) in mm combining offset and rate limits."""
+        c = self.config
+        r = c.rate_max * dt
+        lo, hi = [], []
+        for sp in s_prev:
+            a, b = max(c.b_lower, sp - r), min(c.b_upper, sp + r)
+            if a > b:  # previous offset beyond the bounds (e.g. a new config): move back at full rate
+                a = b = sp - r if sp > c.b_upper else sp + r
+            lo.append(a)
+            hi.append(b)
+        return lo, hi
+
+    def solve(self, problem: AllocationProblem) -> AllocationSolution:
+        if self.config.backend == "closed_form":
+            return self._closed_form(problem)
+        return self._qp(problem)
+
+    # ------------------------------------------------------------ backends
+    def _closed_form(self, pb: AllocationProblem) -> AllocationSolution:
+        lo, hi = self.box(pb.s_prev, pb.dt)
+        dy, dz = pb.d
+        ta, tb = (dy + dz) * _R2, (dz - dy) * _R2
+        w = self._w
+        S = [0.0] * 4
+        feasible = True
+        for (i, j), t in (((0, 2), ta), ((1, 3), tb)):
+            # S_i - S_j = t with S_i in [lo_i, hi_i], S_j in [lo_j, hi_j]
+            t_lo, t_hi = lo[i] - hi[j], hi[i] - lo[j]
+            tc = min(max(t, t_lo), t_hi)
+            if abs(tc - t) > 1e-12:
+                feasible = False
+            sj = -w[i] * tc / (w[i] + w[j])      # unconstrained minimiser of w_i S_i^2 + w_j S_j^2
+            sj = min(max(sj, max(lo[j], lo[i] - tc)), min(hi[j], hi[i] - tc))
+            S[i], S[j] = sj + tc, sj
+        return self._finish(S, lo, hi, pb.d, feasible)
+
+    def _qp(self, pb: AllocationProblem) -> AllocationSolution:
+        lo, hi = self.box(pb.s_prev, pb.dt)
+        lo, hi = np.array(lo), np.array(hi)
+        d = np.asarray(pb.d, float)
+        x = self._solve_qp(self.Q, np.zeros(4), A=B, b=d, lb=lo, ub=hi, solver=self.config.solver)
+        feasible = x is not None
+        if x is None:
+            # closest feasible: min |B S - d|^2 (+ a tiny Q term to pick the smallest offsets)
+            P = B.T @ B + 1e-9 * self.Q
+            x = self._solve_qp(P, -B.T @ d, lb=lo, ub=hi, solver=self.config.solver)
+            if x is None:
+                raise SolverError(f"qpsolvers/{self.config.solver} failed on a box-constrained least-squares "
+                                  f"problem with lb={lo}, ub={hi}; try allocator.backend: closed_form")
+        return self._finish(x.tolist(), lo.tolist(), hi.tolist(), pb.d, feasible)
+
+    @staticmethod
+    def _finish(S, lo, hi, d, feasible: bool) -> AllocationSolution:
+        # solver tolerances can leave 1e-12 mm outside the box: the box is a hard guarantee
+        S = tuple(min(max(s, a), b) for s, a, b in zip(S, lo, hi))
+        da = (_R2 * (S[0] - S[1] - S[2] + S[3]), _R2 * (S[0] + S[1] - S[2] - S[3]))  # B S, eq. (9)
+        if feasible and math.hypot(da[0] - d[0], da[1] - d[1]) > 1e-9:
+            feasible = False
+        return AllocationSolution(S, da, feasible)

@@ -1,0 +1,27 @@
+"""Frozen configuration of the segment allocator (eqs. 8-9, bounds of Sec. III-B)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from pbn_interfaces_py.schema import spec
+
+BACKENDS = ("qpsolvers", "closed_form")
+
+
+@dataclass(frozen=True)
+class AllocatorConfig:
+    """Offsets in mm, rates in mm/s."""
+
+    b_lower: float = field(default=0.0, metadata=spec(-100.0, 100.0, unit="mm"))
+    b_upper: float = field(default=35.0, metadata=spec(-100.0, 100.0, unit="mm"))
+    rate_max: float = field(default=2.0, metadata=spec(0.0, 100.0, lo_open=True, unit="mm/s",
+                            doc="v_upper = -v_lower"))
+    weights: tuple[float, ...] = field(default=(1.0, 1.0, 1.0, 1.0), metadata=spec(
+        0.0, None, lo_open=True, length=4, doc="diagonal of Q in eq. (8)"))
+    backend: str = field(default="qpsolvers", metadata=spec(choices=BACKENDS))
+    solver: str = field(default="daqp", metadata=spec(doc="qpsolvers solver name"))
+
+    def __post_init__(self) -> None:
+        if self.b_upper <= self.b_lower:
+            raise ValueError(f"allocator.b_upper ({self.b_upper}) must be > allocator.b_lower ({self.b_lower})")

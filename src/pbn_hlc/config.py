@@ -1,0 +1,26 @@
+"""Frozen configuration of the high-level controller (Sec. II-B, values of Sec. III-B)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from pbn_interfaces_py.schema import spec
+
+
+@dataclass(frozen=True)
+class HLCConfig:
+    """Gains of eqs. (3)-(5). Lengths in mm, rates in 1/s."""
+
+    c1: float = field(default=1.1, metadata=spec(0.0, None, lo_open=True, unit="mm^2 (Lyapunov weight)"))
+    c2: float = field(default=1.24, metadata=spec(0.0, None, lo_open=True, unit="rad^2 (Lyapunov weight)"))
+    ka: float = field(default=0.8, metadata=spec(0.0, None, lo_open=True, unit="1/s", doc="eq. (4)"))
+    kb: float = field(default=15.0, metadata=spec(0.0, None, lo_open=True, unit="1/s", doc="pitch gain, eq. (5)"))
+    kc: float = field(default=15.0, metadata=spec(0.0, None, lo_open=True, unit="1/s", doc="yaw gain, eq. (5)"))
+    d1: float = field(default=150.0, metadata=spec(0.0, None, lo_open=True, unit="mm", doc="eq. (3), z"))
+    d2: float = field(default=150.0, metadata=spec(0.0, None, lo_open=True, unit="mm", doc="eq. (3), y"))
+    epsilon: float = field(default=0.1, metadata=spec(0.0, math.pi / 2, lo_open=True, hi_open=True,
+                                                      unit="rad", doc="margin of eq. (6)"))
+    saturate: bool = field(default=True, metadata=spec(doc="limit |v_ref| to Kmax v1"))
+    printed_signs: bool = field(default=False, metadata=spec(
+        doc="use the signs of eqs. (3), (5) as printed (diverges; for demonstration only)"))

@@ -1,0 +1,140 @@
+"""Needle plant: kinematic model eq. (1) with the realised commands of eq. (10).
+
+State x = (x, y, z, phi, theta, psi): tip position (mm) and ZYX Euler angles (rad) of the tip
+frame {N}. Inputs: the dimensionless projected offsets delta = (delta_y, delta_z) realised by
+the segments. The realised commands (rad/s) are, eq. (10) with the EFM eq. (16) as gradient,
+
+    v_y = (K(theta_d) + f_y(t)) delta_y v1,   v_z = (K(theta_d) + f_z(t)) delta_z v1,
+
+theta_d = atan2(delta_z, delta_y). They are the body angular rates of the tip: omega_z = v_y
+(steers the tangent towards +y_N), omega_y = v_z (pitch), omega_x = 0 (the paper's
+nonholonomic constraint w_x = 0). The ZYX kinematics are
+
+    x' = v1 cos(th) cos(psi),  y' = v1 cos(th) sin(psi),  z' = -v1 sin(th)       (eq. 1)
+    th'  = v_z cos(phi) - v_y sin(phi)
+    psi' = (v_z sin(phi) + v_y cos(phi)) / cos(th)
+    phi' = (v_z sin(phi) + v_y cos(phi)) tan(th)
+
+With phi = 0 these are exactly eq. (1) with the secant on psi' (as printed, the secant sits on
+theta'; the paper's own error model, T = diag(1, sec theta_e), and the ZYX rate equations put
+it on psi'). phi' is the roll that w_x = 0 implies; eq. (1) drops it. See docs/derivation.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from pbn_interfaces_py.errors import StateError
+from pbn_interfaces_py.schema import spec
+
+from .disturbance import Disturbance
+from .efm import ExperimentalFittingModel
+
+PITCH_LIMIT = math.radians(80.0)  # rad; ZYX Euler angles are singular at +-90 deg
+
+
+@dataclass(frozen=True)
+class NeedleParams:
+    """Physical parameters of the needle in tissue."""
+
+    v1: float = field(default=1.0, metadata=spec(0.0, 20.0, lo_open=True, unit="mm/s",
+                                                  doc="insertion speed"))
+    kmin: float = field(default=0.0125, metadata=spec(0.0, 0.1, lo_open=True, unit="1/mm",
+                                                       doc="EFM curvature, two forward segments"))
+    kmax: float = field(default=0.015, metadata=spec(0.0, 0.1, lo_open=True, unit="1/mm",
+                                                      doc="EFM curvature, one forward segment"))
+    offset_ref: float = field(default=35.0, metadata=spec(0.0, 1000.0, lo_open=True, unit="mm",
+                                                           doc="projected offset giving delta_pr = 1"))
+
+    def __post_init__(self) -> None:
+        if self.kmin > self.kmax:
+            raise ValueError(f"needle.kmin ({self.kmin}) must be <= needle.kmax ({self.kmax})")
+
+    @property
+    def efm(self) -> ExperimentalFittingModel:
+        return ExperimentalFittingModel(self.kmin, self.kmax)
+
+
+def realised_commands(t: float, delta: tuple[float, float], params: NeedleParams,
+                      disturbance: Disturbance) -> tuple[float, float]:
+    """(v_y, v_z) in rad/s realised by projected offsets delta at time t, eq. (10) + EFM eq. (16)."""
+    dy, dz = delta
+    K = params.efm.gain_of_offset(dy, dz)
+    fy, fz = disturbance(t)
+    return (K + fy) * dy * params.v1, (K + fz) * dz * params.v1
+
+
+def kinematics(x: tuple[float, ...], v1: float, vy: float, vz: float) -> tuple[float, ...]:
+    """x' of the state (x, y, z, phi, theta, psi) for insertion speed v1 and commands vy, vz."""
+    _, _, _, ph, th, ps = x
+    cth, sth = math.cos(th), math.sin(th)
+    cph, sph = math.cos(ph), math.sin(ph)
+    a = vz * sph + vy * cph
+    return (v1 * cth * math.cos(ps), v1 * cth * math.sin(ps), -v1 * sth,
+            a * sth / cth, vz * cph - vy * sph, a / cth)
+
+
+def dynamics(t: float, x: tuple[float, ...], u: tuple[float, float], params: tuple) -> tuple[float, ...]:
+    """python-control style f(t, x, u, params): u = delta (dimensionless), params = (NeedleParams, Disturbance)."""
+    needle, dist = params
+    vy, vz = realised_commands(t, u, needle, dist)
+    return kinematics(x, needle.v1, vy, vz)
+
+
+class NeedlePlant:
+    """Fixed-step RK4 integration of `dynamics` (the paper used Simulink's ODE4).
+
+    The projected offsets are held over a step; the disturbance is evaluated at t, t+h/2, t+h.
+    """
+
+    def __init__(self, params: NeedleParams, disturbance: Disturbance | None = None):
+        self.params = params
+        self.disturbance = disturbance or Disturbance()
+        self._efm = params.efm
+
+    def commands(self, t: float, dy: float, dz: float) -> tuple[float, float]:
+        """Realised (v_y, v_z) in rad/s at time t for projected offsets (dy, dz)."""
+        K = self._efm.gain_of_offset(dy, dz)
+        fy, fz = self.disturbance(t)
+        v1 = self.params.v1
+        return (K + fy) * dy * v1, (K + fz) * dz * v1
+
+    def step(self, t: float, x: tuple[float, ...], dy: float, dz: float, h: float) -> tuple[float, ...]:
+        """State after one RK4 step of h seconds from x at time t with offsets (dy, dz) held."""
+        v1 = self.params.v1
+        K = self._efm.gain_of_offset(dy, dz)
+        dist = self.disturbance
+        fy, fz = dist(t)
+        k1 = kinematics(x, v1, (K + fy) * dy * v1, (K + fz) * dz * v1)
+        fy, fz = dist(t + 0.5 * h)
+        vy, vz = (K + fy) * dy * v1, (K + fz) * dz * v1
+        x2 = tuple(a + 0.5 * h * b for a, b in zip(x, k1))
+        k2 = kinematics(x2, v1, vy, vz)
+        x3 = tuple(a + 0.5 * h * b for a, b in zip(x, k2))
+        k3 = kinematics(x3, v1, vy, vz)
+        fy, fz = dist(t + h)
+        x4 = tuple(a + h * b for a, b in zip(x, k3))
+        k4 = kinematics(x4, v1, (K + fy) * dy * v1, (K + fz) * dz * v1)
+        xn = tuple(a + h / 6.0 * (b + 2.0 * c + 2.0 * d + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4))
+        if not abs(xn[4]) < PITCH_LIMIT:
+            raise StateError(f"tip pitch {math.degrees(xn[4]):.1f} deg left the model's domain "
+                             f"(|theta| < {math.degrees(PITCH_LIMIT):.0f} deg); the needle is steering "
+                             "off the path: check the initial error and the HLC gains")
+        return xn
+
+
+def rotation(phi: float, theta: float, psi: float) -> tuple[float, ...]:
+    """Row-major 3x3 R = Rz(psi) Ry(theta) Rx(phi): columns are the tip axes in the world."""
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    return (cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf,
+            sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf,
+            -st, ct * sf, ct * cf)
+
+
+def euler_zyx(R) -> tuple[float, float, float]:
+    """(phi, theta, psi) of a row-major 3x3 rotation R = Rz(psi) Ry(theta) Rx(phi)."""
+    theta = -math.asin(max(-1.0, min(1.0, R[6])))
+    return math.atan2(R[7], R[8]), theta, math.atan2(R[3], R[0])
