@@ -1,0 +1,57 @@
+# Case 1 of the paper (Sec. III-B), every parameter verbatim. Units: mm, s, rad, 1/mm.
+# With these gains the loop does NOT converge through the rate-limited segments (see
+# docs/tuning.md); config/case1.yaml is the tuned set that does.
+description: "Paper Case 1 verbatim: low-frequency disturbances (Sec. III-B)"
+path:
+  kind: paper            # K1 = 0.012 sin(0.01 pi s), K2 = 0.011 sin(0.02 pi s)  [1/mm]
+  length: 120.0          # insertion length s [mm]
+needle:
+  v1: 1.0                # insertion velocity [mm/s]
+  kmax: 0.015            # maximum curvature, one forward segment [1/mm]
+  kmin: 0.0125           # NOT in the paper: two forward segments [1/mm]; docs/derivation.md, "EFM"
+  offset_ref: 35.0       # NOT in the paper: projected offset of delta_pr = 1 [mm] (= b_upper)
+hlc:
+  c1: 1.1
+  c2: 1.24
+  ka: 0.8                # [1/s]
+  kb: 15.0               # [1/s]
+  kc: 15.0               # [1/s]
+  d1: 150.0              # [mm]
+  d2: 150.0              # [mm]
+llc:
+  mode: adaptive         # adaptive | pd | ideal
+  kp: 40.0               # kp = 40 I
+  kd: 10.0               # kd = 10 I
+  n_rbf: 25              # m RBFs per channel, equally spaced on [rbf_min, rbf_max]
+  rbf_min: -0.03         # [rad/s] (the paper's "[-0.03 0.03] mm^-1" times v1 = 1 mm/s)
+  rbf_max: 0.03
+  sigma: 0.01            # [rad/s]
+  gamma: 15.0            # Gamma = 15 I
+  lam: 3.5               # Lambda = 3.5 I [1/s]
+allocator:
+  b_lower: 0.0           # [mm]
+  b_upper: 35.0          # [mm]
+  rate_max: 2.0          # v_upper = -v_lower = 2 [mm/s]
+  weights: [1.0, 1.0, 1.0, 1.0]   # Q = I (not given in the paper)
+sim:
+  dt: 0.001              # [s] (ODE4 fixed step; the paper does not give it)
+  duration: 120.0        # [s] = 120 mm at 1 mm/s
+  initial_error: [-2.2, 1.1, 1.3, 0.02, 0.01, -0.03]   # [x_e, y_e, z_e (mm), phi_e, theta_e, psi_e (rad)]
+  initial_offsets: [0.0, 0.0, 0.0, 0.0]                # [mm]
+disturbance:
+  # f(omega), added to the curvature gradient K of each channel (eq. 10) [1/mm]; t in s.
+  terms:
+    # v_y1 = 0.01 sin(0.01 pi t) + 0.001 cos(0.06 pi t) - 0.001, whole insertion
+    - {label: vy1, channel: y, kind: sin, amp: 0.01, omega: 0.031415926535897934}
+    - {label: vy1, channel: y, kind: cos, amp: 0.001, omega: 0.18849555921538758}
+    - {label: vy1, channel: y, kind: const, amp: -0.001}
+    # v_z1 = 0.001 cos(0.01 pi t) + 0.001 cos(.006 pi t) - 0.003, whole insertion
+    # (".006 pi" read verbatim as 0.006 pi rad/s; it may be a typo of 0.06 pi)
+    - {label: vz1, channel: z, kind: cos, amp: 0.001, omega: 0.031415926535897934}
+    - {label: vz1, channel: z, kind: cos, amp: 0.001, omega: 0.018849555921538757}
+    - {label: vz1, channel: z, kind: const, amp: -0.003}
+    # v_y2 = .003 sin(0.01 pi t - pi/4), after 20 s (the printed unbalanced ")" ignored)
+    - {label: vy2, channel: y, kind: sin, amp: 0.003, omega: 0.031415926535897934, phase: -0.7853981633974483, t_start: 20.0}
+    # v_z2 = -0.001 sin(0.03 pi t) + 2.6e-5 t, after 20 s (t is absolute time)
+    - {label: vz2, channel: z, kind: sin, amp: -0.001, omega: 0.09424777960769379, t_start: 20.0}
+    - {label: vz2, channel: z, kind: ramp, amp: 2.6e-5, t_start: 20.0}
