@@ -49,6 +49,20 @@ class AllocationSolution:
         return not self.feasible
 
 
+def closest_reachable(d, lo, hi) -> tuple[tuple[float, float], bool]:
+    """The reachable projected offset closest to d (mm) for segment boxes [lo, hi], and whether d itself is.
+
+    In the rotated coordinates a = S1 - S3, b = S2 - S4 the reachable set is the rectangle
+    [lo1 - hi3, hi1 - lo3] x [lo2 - hi4, hi2 - lo4]; the rotation is orthonormal, so clipping a and
+    b is the Euclidean projection of d.
+    """
+    a, b = (d[0] + d[1]) * _R2, (d[1] - d[0]) * _R2
+    ac = min(max(a, lo[0] - hi[2]), hi[0] - lo[2])
+    bc = min(max(b, lo[1] - hi[3]), hi[1] - lo[3])
+    exact = abs(ac - a) <= 1e-12 and abs(bc - b) <= 1e-12
+    return ((ac - bc) * _R2, (ac + bc) * _R2), exact
+
+
 class SegmentAllocator:
     """Plain object: solve(problem) -> AllocationSolution. Stateless; the caller keeps S_prev."""
 
@@ -92,8 +106,7 @@ class SegmentAllocator:
         feasible = True
         for (i, j), t in (((0, 2), ta), ((1, 3), tb)):
             # S_i - S_j = t with S_i in [lo_i, hi_i], S_j in [lo_j, hi_j]
-            t_lo, t_hi = lo[i] - hi[j], hi[i] - lo[j]
-            tc = min(max(t, t_lo), t_hi)
+            tc = min(max(t, lo[i] - hi[j]), hi[i] - lo[j])
             if abs(tc - t) > 1e-12:
                 feasible = False
             sj = -w[i] * tc / (w[i] + w[j])      # unconstrained minimiser of w_i S_i^2 + w_j S_j^2
@@ -103,18 +116,19 @@ class SegmentAllocator:
 
     def _qp(self, pb: AllocationProblem) -> AllocationSolution:
         lo, hi = self.box(pb.s_prev, pb.dt)
-        lo, hi = np.array(lo), np.array(hi)
-        d = np.asarray(pb.d, float)
-        x = self._solve_qp(self.Q, np.zeros(4), A=B, b=d, lb=lo, ub=hi, solver=self.config.solver)
-        feasible = x is not None
-        if x is None:
-            # closest feasible: min |B S - d|^2 (+ a tiny Q term to pick the smallest offsets)
-            P = B.T @ B + 1e-9 * self.Q
-            x = self._solve_qp(P, -B.T @ d, lb=lo, ub=hi, solver=self.config.solver)
+        # the closest reachable request is known in closed form (see module docstring): solve one
+        # equality-constrained QP for it instead of failing first and solving a second QP
+        d_c, feasible = closest_reachable(pb.d, lo, hi)
+        lo_a, hi_a = np.array(lo), np.array(hi)
+        x = self._solve_qp(self.Q, np.zeros(4), A=B, b=np.asarray(d_c), lb=lo_a, ub=hi_a,
+                           solver=self.config.solver)
+        if x is None:  # d_c on the boundary of the reachable set: fall back to least squares
+            d = np.asarray(d_c)
+            x = self._solve_qp(B.T @ B + 1e-9 * self.Q, -B.T @ d, lb=lo_a, ub=hi_a, solver=self.config.solver)
             if x is None:
                 raise SolverError(f"qpsolvers/{self.config.solver} failed on a box-constrained least-squares "
                                   f"problem with lb={lo}, ub={hi}; try allocator.backend: closed_form")
-        return self._finish(x.tolist(), lo.tolist(), hi.tolist(), pb.d, feasible)
+        return self._finish(x.tolist(), lo, hi, pb.d, feasible)
 
     @staticmethod
     def _finish(S, lo, hi, d, feasible: bool) -> AllocationSolution:
