@@ -119,15 +119,30 @@ class SegmentAllocator:
         # the closest reachable request is known in closed form (see module docstring): solve one
         # equality-constrained QP for it instead of failing first and solving a second QP
         d_c, feasible = closest_reachable(pb.d, lo, hi)
-        lo_a, hi_a = np.array(lo), np.array(hi)
-        x = self._solve_qp(self.Q, np.zeros(4), A=B, b=np.asarray(d_c), lb=lo_a, ub=hi_a,
-                           solver=self.config.solver)
+        # solve in the increment x = (S - S_prev) / r, r = rate_max dt, so that the QP is O(1)
+        # whatever dt (DAQP's tolerances are absolute, ~1e-8 of the variables)
+        sp = np.asarray(pb.s_prev, float)
+        r = max(self.config.rate_max * pb.dt, 1e-12)
+        lo_x, hi_x = (np.array(lo) - sp) / r, (np.array(hi) - sp) / r
+        b_x = (np.asarray(d_c) - B @ sp) / r
+        q_x = self.Q @ sp / r
+        x = self._solve_qp(self.Q, q_x, A=B, b=b_x, lb=lo_x, ub=hi_x, solver=self.config.solver)
         if x is None:  # d_c on the boundary of the reachable set: fall back to least squares
-            d = np.asarray(d_c)
-            x = self._solve_qp(B.T @ B + 1e-9 * self.Q, -B.T @ d, lb=lo_a, ub=hi_a, solver=self.config.solver)
+            x = self._solve_qp(B.T @ B + 1e-9 * self.Q, -B.T @ b_x, lb=lo_x, ub=hi_x, solver=self.config.solver)
             if x is None:
                 raise SolverError(f"qpsolvers/{self.config.solver} failed on a box-constrained least-squares "
                                   f"problem with lb={lo}, ub={hi}; try allocator.backend: closed_form")
+        S = (sp + r * x).tolist()
+        # polish the equality below DAQP's absolute tolerance (~1e-7 of x): put the residual of
+        # each pair S_i - S_j = t on a member that stays inside its box
+        dc = d_c
+        for (i, j), tc in (((0, 2), (dc[0] + dc[1]) * _R2), ((1, 3), (dc[1] - dc[0]) * _R2)):
+            res = tc - (S[i] - S[j])
+            if lo[i] <= S[i] + res <= hi[i]:
+                S[i] += res
+            elif lo[j] <= S[j] - res <= hi[j]:
+                S[j] -= res
+        x = np.array(S)
         return self._finish(x.tolist(), lo, hi, pb.d, feasible)
 
     @staticmethod

@@ -77,8 +77,11 @@ class AdaptiveLLC:
         """RBF vector g(v), eq. (11), by the recurrence g_{j+1} = g_j r_j, r_{j+1} = r_j q (2 exp)."""
         k, h = self._k, self._h
         d = v - self._mu0
-        g = math.exp(k * d * d)
-        r = math.exp(k * (h * h - 2.0 * d * h))
+        e0, er = k * d * d, k * (h * h - 2.0 * d * h)
+        if e0 < -300.0 or er > 300.0:  # far outside the centres: the recurrence would under/overflow
+            return [math.exp(k * (v - mu) * (v - mu)) for mu in self.rbf._mu]
+        g = math.exp(e0)
+        r = math.exp(er)
         out = [g]
         q = self._q
         for _ in range(len(self._a[0]) - 1):
