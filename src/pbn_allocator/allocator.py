@@ -132,7 +132,8 @@ class SegmentAllocator:
             if x is None:
                 raise SolverError(f"qpsolvers/{self.config.solver} failed on a box-constrained least-squares "
                                   f"problem with lb={lo}, ub={hi}; try allocator.backend: closed_form")
-        S = (sp + r * x).tolist()
+        # DAQP may return points ~1e-6 (of x) outside its bounds: clip first, then polish the equality
+        S = [min(max(v, a), b) for v, a, b in zip((sp + r * x).tolist(), lo, hi)]
         # polish the equality below DAQP's absolute tolerance (~1e-7 of x): put the residual of
         # each pair S_i - S_j = t on a member that stays inside its box
         dc = d_c

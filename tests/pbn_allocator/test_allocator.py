@@ -67,9 +67,6 @@ def test_solution_respects_box_and_rate(backend, d, s_prev, dt):
     check_limits(sol, s_prev, dt)
 
 
-@pytest.mark.xfail(strict=False, reason="known bug: the qpsolvers/DAQP backend leaves a residual of up to "
-                   "~4e-9 mm on sub-10-nm requests near b_lower (DAQP's absolute tolerance; the polish "
-                   "in _qp does not catch it yet); closed_form is exact")
 @HYP
 @given(backend=st.sampled_from(sorted(BACKENDS)), s_prev=s_prev_st, dt=dt_st, u=unit4)
 # found by hypothesis: segments on (or within 1e-6 mm of) the lower bound b_lower = 0
@@ -135,6 +132,22 @@ def test_small_request_from_rest_is_realised(backend, d):
     assert sol.feasible
     assert sol.d_achieved == pytest.approx(d, abs=1e-12)
     assert sol.S == pytest.approx((max(a, 0), max(b, 0), max(-a, 0), max(-b, 0)), abs=1e-12)
+
+
+@pytest.mark.parametrize("backend", sorted(BACKENDS))
+@pytest.mark.parametrize("s_prev, dt, u", [
+    # found by hypothesis: a 0.25 mm move with segments 3 at ~1e-7 mm above b_lower = 0
+    ((0.0, 1.0, 1.192092896e-07, 10.0), 0.08207632287550909, (0.0, -0.8814884398305094, 1.192092896e-07, 0.627301389208197)),
+    ((0.9999999999999999, 0.0, 0.0, 1.192092896e-07), 0.09525193824937259, (0.0, 0.0, 1.0, 1.192092896e-07)),
+])
+def test_reachable_move_near_lower_bound_is_feasible(backend, s_prev, dt, u):
+    # S_target is inside the box by construction, so B S = d is feasible and the allocator
+    # must not report `limited` (which freezes the LLC's adaptation, anti_windup).
+    d = tuple(float(v) for v in B @ reachable_target(s_prev, dt, u))
+    sol = BACKENDS[backend].solve(AllocationProblem(d, s_prev, dt))
+    check_limits(sol, s_prev, dt)
+    assert sol.d_achieved == pytest.approx(d, abs=1e-9)
+    assert sol.feasible
 
 
 def test_far_request_is_infeasible_and_moves_at_full_rate():
