@@ -1,5 +1,5 @@
 # Case 2, TUNED set. Same plant, path, disturbances and bounds as config/paper_case2.yaml;
-# only controller gains differ, each marked "TUNED" with the reason (evidence: docs/tuning.md).
+# only controller gains and the allocator's neutral offset differ, each marked "TUNED" with the reason (evidence: docs/tuning.md).
 # Units: mm, s, rad, 1/mm.
 description: "Tuned gains, Case 2: Case 1 plus high-frequency disturbances (Sec. III-B)"
 path:
@@ -21,8 +21,8 @@ hlc:
   d2: 70.0               # TUNED (paper 150) [mm]   curvature peaks (s = 30 mm, 95 % of Kmax)
 llc:
   mode: adaptive         # adaptive | pd | ideal
-  kp: 3.0                # TUNED (paper 40): with u driving the offset rate, kp = 40 leaves a
-  kd: 1.0                # TUNED (paper 10)  linear range of 4e-5 rad/s before the rate bound
+  kp: 40.0               # kp = 40 I
+  kd: 10.0               # kd = 10 I
   n_rbf: 25              # m RBFs per channel, equally spaced on [rbf_min, rbf_max]
   rbf_min: -0.03         # [rad/s] (the paper's "[-0.03 0.03] mm^-1" times v1 = 1 mm/s)
   rbf_max: 0.03
@@ -34,11 +34,15 @@ allocator:
   b_upper: 35.0          # [mm]
   rate_max: 2.0          # v_upper = -v_lower = 2 [mm/s]
   weights: [1.0, 1.0, 1.0, 1.0]   # Q = I (not given in the paper)
+  neutral: 17.5          # TUNED (eq. 8 as printed: 0) [mm]: minimise |S - 17.5|^2 instead of |S|^2.
+                         # Same projected offsets, but both segments of a pair can move, so the
+                         # curvature can change twice as fast (docs/tuning.md)
 sim:
   dt: 0.001              # [s] (ODE4 fixed step; the paper does not give it)
   duration: 120.0        # [s] = 120 mm at 1 mm/s
   initial_error: [-2.2, 1.1, 1.3, 0.02, 0.01, -0.03]   # [x_e, y_e, z_e (mm), phi_e, theta_e, psi_e (rad)]
-  initial_offsets: [0.0, 0.0, 0.0, 0.0]                # [mm]
+  initial_offsets: [17.5, 17.5, 17.5, 17.5]            # [mm] "initial relative offset zero": all
+                                                       # segments level (B S = 0), at the neutral
 disturbance:
   # f(omega), added to the curvature gradient K of each channel (eq. 10) [1/mm]; t in s.
   terms:

@@ -1,6 +1,11 @@
 """Segment allocator, eqs. (8)-(9): projected offset -> four segment offsets.
 
-    min_S 1/2 S^T Q S   s.t.  B S = d,   b_lower <= S_i <= b_upper,   |S_i - S_i,prev| <= rate_max dt
+    min_S 1/2 (S - n)^T Q (S - n)   s.t.  B S = d,   b_lower <= S_i <= b_upper,   |S_i - S_i,prev| <= rate_max dt
+
+n = `neutral` (mm) is 0 in eq. (8) as printed. B S depends only on the differences S1 - S3 and
+S2 - S4, so n only chooses the common mode; a neutral inside the range lets both segments of
+a pair move (doubling the rate at which the projected offset can change) instead of pinning
+one of them at b_lower.
 
 d (mm) is the requested projected offset (delta_pr * offset_ref). With the segments on the
 diagonals (eq. 9), B S = d splits into two independent pairs: in the coordinates
@@ -19,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pbn_interfaces_py.errors import ConfigError, SolverError
+from pbn_interfaces_py.errors import SolverError
 from pbn_interfaces_py.needle import B
 
 from .config import AllocatorConfig
@@ -70,11 +75,8 @@ class SegmentAllocator:
         self.config = config
         self.Q = np.diag(config.weights)
         if config.backend == "qpsolvers":
-            import qpsolvers
+            import qpsolvers  # the solver name was checked by AllocatorConfig
 
-            if config.solver not in qpsolvers.available_solvers:
-                raise ConfigError("allocator.solver", config.solver,
-                                  "an installed qpsolvers backend: " + ", ".join(qpsolvers.available_solvers))
             self._solve_qp = qpsolvers.solve_qp
         self._w = tuple(config.weights)
 
@@ -102,6 +104,7 @@ class SegmentAllocator:
         dy, dz = pb.d
         ta, tb = (dy + dz) * _R2, (dz - dy) * _R2
         w = self._w
+        n0 = self.config.neutral
         S = [0.0] * 4
         feasible = True
         for (i, j), t in (((0, 2), ta), ((1, 3), tb)):
@@ -109,7 +112,7 @@ class SegmentAllocator:
             tc = min(max(t, lo[i] - hi[j]), hi[i] - lo[j])
             if abs(tc - t) > 1e-12:
                 feasible = False
-            sj = -w[i] * tc / (w[i] + w[j])      # unconstrained minimiser of w_i S_i^2 + w_j S_j^2
+            sj = n0 - w[i] * tc / (w[i] + w[j])  # minimiser of w_i (S_i - n)^2 + w_j (S_j - n)^2
             sj = min(max(sj, max(lo[j], lo[i] - tc)), min(hi[j], hi[i] - tc))
             S[i], S[j] = sj + tc, sj
         return self._finish(S, lo, hi, pb.d, feasible)
@@ -125,7 +128,7 @@ class SegmentAllocator:
         r = max(self.config.rate_max * pb.dt, 1e-12)
         lo_x, hi_x = (np.array(lo) - sp) / r, (np.array(hi) - sp) / r
         b_x = (np.asarray(d_c) - B @ sp) / r
-        q_x = self.Q @ sp / r
+        q_x = self.Q @ (sp - self.config.neutral) / r
         x = self._solve_qp(self.Q, q_x, A=B, b=b_x, lb=lo_x, ub=hi_x, solver=self.config.solver)
         if x is None:  # d_c on the boundary of the reachable set: fall back to least squares
             x = self._solve_qp(B.T @ B + 1e-9 * self.Q, -B.T @ b_x, lb=lo_x, ub=hi_x, solver=self.config.solver)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.schema import spec
 
 BACKENDS = ("qpsolvers", "closed_form")
@@ -19,9 +20,20 @@ class AllocatorConfig:
                             doc="v_upper = -v_lower"))
     weights: tuple[float, ...] = field(default=(1.0, 1.0, 1.0, 1.0), metadata=spec(
         0.0, None, lo_open=True, length=4, doc="diagonal of Q in eq. (8)"))
+    neutral: float = field(default=0.0, metadata=spec(-100.0, 100.0, unit="mm",
+                           doc="offset the objective pulls each segment to; 0 = eq. (8) as printed"))
     backend: str = field(default="qpsolvers", metadata=spec(choices=BACKENDS))
     solver: str = field(default="daqp", metadata=spec(doc="qpsolvers solver name"))
 
     def __post_init__(self) -> None:
         if self.b_upper <= self.b_lower:
             raise ValueError(f"allocator.b_upper ({self.b_upper}) must be > allocator.b_lower ({self.b_lower})")
+        if self.backend == "qpsolvers":
+            import qpsolvers
+
+            if self.solver not in qpsolvers.available_solvers:
+                raise ConfigError("allocator.solver", self.solver,
+                                  "an installed qpsolvers backend: " + ", ".join(qpsolvers.available_solvers))
+        if not self.b_lower <= self.neutral <= self.b_upper:
+            raise ValueError(f"allocator.neutral ({self.neutral}) must lie in [b_lower, b_upper] = "
+                             f"[{self.b_lower}, {self.b_upper}]")

@@ -2,8 +2,7 @@
 
 The targets are the issue's: final position error < 0.05 mm at 120 s, RMS over t >= 20 s
 < 0.25 mm, no bound or rate violation, dt = 0.01 s and 0.001 s agree. Where the current tuned
-set does not meet a target, the test is a strict xfail that names the gap (docs/tuning.md):
-it keeps the real bound and will flag the day it passes.
+set does not meet a target, the test would be a strict xfail naming the gap (docs/tuning.md).
 """
 
 from __future__ import annotations
@@ -68,8 +67,6 @@ def test_tuned_sets_respect_bounds_and_reduce_the_error(case, llc):
     assert m["position_error_mm"]["final"] < 0.2 * m["position_error_mm"]["initial"]
 
 
-@pytest.mark.xfail(strict=True, reason="tuned gains reach ~0.05-0.1 mm final / ~0.24-0.36 mm RMS, "
-                   "not yet the issue's 0.05 / 0.25 mm (docs/tuning.md)")
 @pytest.mark.parametrize("case", ["case1", "case2"])
 def test_tuned_adaptive_meets_the_issue_targets(case):
     for dt in (0.01, 0.001):

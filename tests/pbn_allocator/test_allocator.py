@@ -216,3 +216,50 @@ def test_unknown_solver_raises_config_error_listing_available():
 def test_config_rejects_inverted_bounds():
     with pytest.raises(ValueError, match="b_upper"):
         AllocatorConfig(b_lower=10.0, b_upper=5.0)
+
+
+# --------------------------------------------------------------- neutral offset (allocator.neutral)
+NEUTRAL = AllocatorConfig(neutral=17.5)
+QP_N = SegmentAllocator(NEUTRAL)
+CF_N = SegmentAllocator(AllocatorConfig(neutral=17.5, backend="closed_form"))
+
+
+@HYP
+@given(d=d_st, s_prev=s_prev_st, dt=dt_st)
+def test_neutral_backends_agree_and_respect_limits(d, s_prev, dt):
+    a = QP_N.solve(AllocationProblem(d, s_prev, dt))
+    b = CF_N.solve(AllocationProblem(d, s_prev, dt))
+    check_limits(a, s_prev, dt, NEUTRAL)
+    check_limits(b, s_prev, dt, NEUTRAL)
+    assert a.feasible == b.feasible
+    assert np.allclose(a.S, b.S, atol=1e-6)
+
+
+def test_neutral_minimises_distance_to_the_neutral():
+    # with an unconstrained rate the minimiser of |S - n|^2 subject to S1 - S3 = a, S2 - S4 = b
+    # is S1 = n + a/2, S3 = n - a/2, S2 = n + b/2, S4 = n - b/2 (closed form)
+    d = (3.0, -1.0)
+    a, b = (d[0] + d[1]) / math.sqrt(2), (d[1] - d[0]) / math.sqrt(2)
+    for alloc in (QP_N, CF_N):
+        sol = alloc.solve(AllocationProblem(d, (17.5,) * 4, 100.0))
+        assert sol.feasible
+        assert sol.S == pytest.approx((17.5 + a / 2, 17.5 + b / 2, 17.5 - a / 2, 17.5 - b / 2), abs=1e-9)
+
+
+def test_neutral_doubles_the_projected_offset_rate():
+    # from level segments, both members of each pair can move: |d_dot| reaches 2 sqrt(2) rate_max
+    # per rotated axis instead of sqrt(2) rate_max when the pair sits at b_lower
+    dt, far = 1e-3, (0.0, 50.0)
+    at_zero = CF.solve(AllocationProblem(far, (0.0,) * 4, dt))
+    at_mid = CF_N.solve(AllocationProblem(far, (17.5,) * 4, dt))
+    r0 = np.linalg.norm(at_zero.d_achieved) / dt
+    r1 = np.linalg.norm(np.array(at_mid.d_achieved) - 0.0) / dt
+    assert r1 == pytest.approx(2 * r0, rel=1e-9)
+
+
+def test_neutral_outside_bounds_is_a_config_error():
+    from pbn_interfaces_py.errors import ConfigError
+    from pbn_interfaces_py.schema import build
+
+    with pytest.raises(ConfigError, match="neutral"):
+        build(AllocatorConfig, {"neutral": 40.0}, "allocator")
