@@ -96,7 +96,8 @@ def run(cfg: RunConfig, *, path: ReferencePath | None = None,
             est.update(t, R)
         # 3. HLC
         cmd = hlc.step(pose, dt)
-        fy, fz = plant.disturbance(t)
+        f = plant.disturbance(t)
+        fy, fz = f
         if ideal:
             vy, vz = cmd.vy, cmd.vz
             append((t, *x, hlc._log["s"], cmd.vy, cmd.vz, vy, vz, est.vy, est.vz, fy, fz,
@@ -109,11 +110,11 @@ def run(cfg: RunConfig, *, path: ReferencePath | None = None,
             sol = alloc.solve(AllocationProblem((lc.dy * off_ref, lc.dz * off_ref), S, dt))
             S, limited = sol.S, sol.limited
             dy, dz = sol.d_achieved[0] / off_ref, sol.d_achieved[1] / off_ref
-            vy, vz = plant.commands(t, dy, dz)
+            vy, vz = plant.commands(t, dy, dz, f)
             append((t, *x, hlc._log["s"], cmd.vy, cmd.vz, vy, vz, est.vy, est.vz, fy, fz,
                     dy, dz, *S, cmd.saturated, limited))
             # 6. plant
-            x = plant.step(t, x, dy, dz, dt)
+            x = plant.step(t, x, dy, dz, dt, f)
         if progress is not None and k % every == 0:
             lg = hlc._log
             progress(t, math.sqrt(lg["xe"] ** 2 + lg["ye"] ** 2 + lg["ze"] ** 2))

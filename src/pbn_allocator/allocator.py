@@ -124,11 +124,14 @@ class SegmentAllocator:
         d_c, feasible = closest_reachable(pb.d, lo, hi)
         # solve in the increment x = (S - S_prev) / r, r = rate_max dt, so that the QP is O(1)
         # whatever dt (DAQP's tolerances are absolute, ~1e-8 of the variables)
-        sp = np.asarray(pb.s_prev, float)
+        sp = pb.s_prev
         r = max(self.config.rate_max * pb.dt, 1e-12)
-        lo_x, hi_x = (np.array(lo) - sp) / r, (np.array(hi) - sp) / r
-        b_x = (np.asarray(d_c) - B @ sp) / r
-        q_x = self.Q @ (sp - self.config.neutral) / r
+        n0, w = self.config.neutral, self._w
+        lo_x = np.array([(a - s) / r for a, s in zip(lo, sp)])
+        hi_x = np.array([(b - s) / r for b, s in zip(hi, sp)])
+        b_x = np.array([(d_c[0] - _R2 * (sp[0] - sp[1] - sp[2] + sp[3])) / r,     # (d_c - B S_prev) / r
+                        (d_c[1] - _R2 * (sp[0] + sp[1] - sp[2] - sp[3])) / r])
+        q_x = np.array([wi * (s - n0) / r for wi, s in zip(w, sp)])
         x = self._solve_qp(self.Q, q_x, A=B, b=b_x, lb=lo_x, ub=hi_x, solver=self.config.solver)
         if x is None:  # d_c on the boundary of the reachable set: fall back to least squares
             x = self._solve_qp(B.T @ B + 1e-9 * self.Q, -B.T @ b_x, lb=lo_x, ub=hi_x, solver=self.config.solver)
@@ -136,7 +139,7 @@ class SegmentAllocator:
                 raise SolverError(f"qpsolvers/{self.config.solver} failed on a box-constrained least-squares "
                                   f"problem with lb={lo}, ub={hi}; try allocator.backend: closed_form")
         # DAQP may return points ~1e-6 (of x) outside its bounds: clip first, then polish the equality
-        S = [min(max(v, a), b) for v, a, b in zip((sp + r * x).tolist(), lo, hi)]
+        S = [min(max(s + r * v, a), b) for s, v, a, b in zip(sp, x.tolist(), lo, hi)]
         # polish the equality below DAQP's absolute tolerance (~1e-7 of x): put the residual of
         # each pair S_i - S_j = t on a member that stays inside its box
         dc = d_c
@@ -146,8 +149,7 @@ class SegmentAllocator:
                 S[i] += res
             elif lo[j] <= S[j] - res <= hi[j]:
                 S[j] -= res
-        x = np.array(S)
-        return self._finish(x.tolist(), lo, hi, pb.d, feasible)
+        return self._finish(S, lo, hi, pb.d, feasible)
 
     @staticmethod
     def _finish(S, lo, hi, d, feasible: bool) -> AllocationSolution:

@@ -16,7 +16,6 @@ disturbance, which the RBF term learns as a function of v.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,17 +52,13 @@ class AdaptiveLLC:
         self.config = config
         self.k_nominal, self.v1 = float(k_nominal), float(v1)
         self.rbf = GaussianRBF(config.n_rbf, config.rbf_min, config.rbf_max, config.sigma)
-        m = len(self.rbf)
-        h = (config.rbf_max - config.rbf_min) / (m - 1) if m > 1 else 0.0
-        self._mu0, self._h = float(self.rbf.centres[0]), h
+        self._mu = self.rbf.centres[None, :]
         self._k = -0.5 / (config.sigma ** 2)
-        self._q = math.exp(2.0 * self._k * h * h)
         self.adaptive = config.mode == "adaptive"
         self.reset()
 
     def reset(self) -> None:
-        m = len(self.rbf)
-        self._a = [[0.0] * m, [0.0] * m]
+        self._a = np.zeros((2, len(self.rbf)))
         self._e_prev: list[float] | None = None
         self._edot = [0.0, 0.0]
         self._log: dict = {}
@@ -71,53 +66,39 @@ class AdaptiveLLC:
     @property
     def weights(self) -> np.ndarray:
         """a_hat as a (2, m) array (row 0: y channel, row 1: z channel)."""
-        return np.array(self._a)
+        return self._a.copy()
 
-    def _g(self, v: float) -> list[float]:
-        """RBF vector g(v), eq. (11), by the recurrence g_{j+1} = g_j r_j, r_{j+1} = r_j q (2 exp)."""
-        k, h = self._k, self._h
-        d = v - self._mu0
-        e0, er = k * d * d, k * (h * h - 2.0 * d * h)
-        if e0 < -300.0 or er > 300.0:  # far outside the centres: the recurrence would under/overflow
-            return [math.exp(k * (v - mu) * (v - mu)) for mu in self.rbf._mu]
-        g = math.exp(e0)
-        r = math.exp(er)
-        out = [g]
-        q = self._q
-        for _ in range(len(self._a[0]) - 1):
-            g *= r
-            r *= q
-            out.append(g)
-        return out
+    def _g(self, v: float) -> np.ndarray:
+        """RBF vector g(v), eq. (11)."""
+        d = v - self._mu
+        return np.exp(self._k * d * d)
 
     def step(self, obs: LLCObservation, dt: float) -> LLCCommand:
         """One control period of dt seconds."""
         c = self.config
-        e = [obs.vy - obs.vy_ref, obs.vz - obs.vz_ref]
+        ey, ez = obs.vy - obs.vy_ref, obs.vz - obs.vz_ref
+        ed = self._edot
         if self._e_prev is not None and dt > 0:
             alpha = dt / (c.deriv_tau + dt)
-            for i in range(2):
-                self._edot[i] += alpha * ((e[i] - self._e_prev[i]) / dt - self._edot[i])
-        self._e_prev = e
-        v = (obs.vy, obs.vz)
-        u = [0.0, 0.0]
-        s = [0.0, 0.0]
+            ed[0] += alpha * ((ey - self._e_prev[0]) / dt - ed[0])
+            ed[1] += alpha * ((ez - self._e_prev[1]) / dt - ed[1])
+        self._e_prev = [ey, ez]
+        sy, sz = ed[0] + c.lam * ey, ed[1] + c.lam * ez            # sliding surface
+        uy = -c.kp * ey - c.kd * ed[0]
+        uz = -c.kp * ez - c.kd * ed[1]
         adapt = self.adaptive and not (c.anti_windup and obs.limited)
-        for i in range(2):
-            s[i] = self._edot[i] + c.lam * e[i]
-            u[i] = -c.kp * e[i] - c.kd * self._edot[i]
-            if self.adaptive:
-                g = self._g(v[i])
-                a = self._a[i]
-                u[i] += sum(gj * aj for gj, aj in zip(g, a))
-                if adapt:
-                    step = -dt / c.gamma * s[i]
-                    for j, gj in enumerate(g):
-                        a[j] += step * gj
+        if self.adaptive:
+            d = np.array(((obs.vy,), (obs.vz,))) - self._mu        # (2, m)
+            G = np.exp(self._k * d * d)                              # Y, eq. (11)
+            ya = (G * self._a).sum(axis=1)                           # Y a_hat
+            uy += float(ya[0])
+            uz += float(ya[1])
+            if adapt:                                                # eq. (12)
+                self._a -= (dt / c.gamma) * np.array(((sy,), (sz,))) * G
         scale = dt / (self.k_nominal * self.v1)
-        cmd = LLCCommand(obs.dy + u[0] * scale, obs.dz + u[1] * scale)
-        self._log = {"e_y": e[0], "e_z": e[1], "edot_y": self._edot[0], "edot_z": self._edot[1],
-                     "s_y": s[0], "s_z": s[1], "u_y": u[0], "u_z": u[1], "adapting": adapt}
+        cmd = LLCCommand(obs.dy + uy * scale, obs.dz + uz * scale)
+        self._log = {"e_y": ey, "e_z": ez, "edot_y": ed[0], "edot_z": ed[1],
+                     "s_y": sy, "s_z": sz, "u_y": uy, "u_z": uz, "adapting": adapt}
         return cmd
 
     def log(self) -> dict:

@@ -93,19 +93,22 @@ class NeedlePlant:
         self.disturbance = disturbance or Disturbance()
         self._efm = params.efm
 
-    def commands(self, t: float, dy: float, dz: float) -> tuple[float, float]:
-        """Realised (v_y, v_z) in rad/s at time t for projected offsets (dy, dz)."""
+    def commands(self, t: float, dy: float, dz: float, f: tuple[float, float] | None = None) -> tuple[float, float]:
+        """Realised (v_y, v_z) in rad/s at time t for projected offsets (dy, dz); f = disturbance(t) if known."""
         K = self._efm.gain_of_offset(dy, dz)
-        fy, fz = self.disturbance(t)
+        fy, fz = self.disturbance(t) if f is None else f
         v1 = self.params.v1
         return (K + fy) * dy * v1, (K + fz) * dz * v1
 
-    def step(self, t: float, x: tuple[float, ...], dy: float, dz: float, h: float) -> tuple[float, ...]:
-        """State after one RK4 step of h seconds from x at time t with offsets (dy, dz) held."""
+    def step(self, t: float, x: tuple[float, ...], dy: float, dz: float, h: float,
+             f0: tuple[float, float] | None = None) -> tuple[float, ...]:
+        """State after one RK4 step of h seconds from x at time t with offsets (dy, dz) held.
+
+        f0: the disturbance at t if the caller has it (saves one evaluation)."""
         v1 = self.params.v1
         K = self._efm.gain_of_offset(dy, dz)
         dist = self.disturbance
-        fy, fz = dist(t)
+        fy, fz = dist(t) if f0 is None else f0
         k1 = kinematics(x, v1, (K + fy) * dy * v1, (K + fz) * dz * v1)
         fy, fz = dist(t + 0.5 * h)
         vy, vz = (K + fy) * dy * v1, (K + fz) * dz * v1
