@@ -13,8 +13,8 @@ repeats; the garbage collector is off inside the component timings, as in ``time
    seconds: microseconds per 1 kHz control step and the real-time factor
    (RTF = simulated seconds / wall seconds), for llc.mode adaptive, pd and ideal and for
    allocator.backend qpsolvers and closed_form. Note: in the first ~20 s of Case 1 the segments
-   are rate-limited on every step (column "QP limited"), so there the qpsolvers backend solves
-   two QPs per step and the anti-windup freezes the adaptation; pass e.g. --duration 40 to
+   are rate-limited on every step (column "QP limited"), so there the anti-windup freezes the
+   adaptation; pass e.g. --duration 40 to
    include unlimited steps.
 3. A baseline in the same run: the same control step (tracker, command estimator, HLC, LLC,
    allocator, RK4 plant) written the plain way with numpy arrays + ``qpsolvers.solve_qp``. It
@@ -356,6 +356,7 @@ def make_config(data: dict, *, duration: float, mode: str = "adaptive", backend:
     """Case 1 with overrides, re-validated through pbn.config.parse_config."""
     d = copy.deepcopy(data)
     d.setdefault("sim", {})["duration"] = duration
+    d["sim"]["tracker_rate"] = 0.0  # controllers at the plant rate: the 1 kHz control step of the goal
     d.setdefault("llc", {})["mode"] = mode
     d.setdefault("allocator", {})["backend"] = backend
     return parse_config(d, name=name, base_dir=base_dir)

@@ -3,12 +3,13 @@
 The same cores run inside the ROS nodes; this loop is the fast reference they are checked
 against. Per control period dt (s), at time t:
 
- 1. the tracker samples the true tip pose if a sample is due (sample-and-hold, optional noise);
+ 1. every control period (one tracker sample: sim.tracker_rate, or every step if 0) the
+    tracker samples the true tip pose (optional noise) and steps 2-5 run once;
  2. the estimator turns consecutive tracker orientations into realised commands v;
  3. the HLC turns the pose into references v_ref (and advances the virtual target);
  4. the LLC turns (v_ref, v, realised offsets) into a projected-offset command;
  5. the allocator turns it into segment offsets S within offset and rate bounds;
- 6. the plant integrates eq. (1) over [t, t + dt] with the offsets S held.
+ 6. the plant integrates eq. (1) over [t, t + dt] with the offsets S held (every dt).
 
 With llc.mode = ideal, steps 4-5 are skipped and the plant realises v = v_ref exactly.
 """
@@ -23,7 +24,7 @@ from typing import Callable
 
 import numpy as np
 
-from pbn_allocator import AllocationProblem, SegmentAllocator
+from pbn_allocator import AllocationProblem, SegmentAllocator, is_limited
 from pbn_hlc import PathFollowingHLC, ReferencePath, TipPose
 from pbn_interfaces_py.needle import project
 from pbn_llc import AdaptiveLLC, CommandEstimator, LLCObservation
@@ -45,6 +46,14 @@ class RunResult:
     log: dict[str, np.ndarray]
     wall_time_s: float
     steps: int
+
+
+def control_every(cfg: RunConfig) -> int:
+    """Plant steps per control period: the controllers run once per tracker sample."""
+    sc = cfg.sim
+    if sc.tracker_rate <= 0:
+        return 1
+    return max(1, int(round(1.0 / (sc.tracker_rate * sc.dt))))
 
 
 def initial_state(cfg: RunConfig, path: ReferencePath) -> tuple[float, ...]:
@@ -74,46 +83,48 @@ def run(cfg: RunConfig, *, path: ReferencePath | None = None,
     S = tuple(float(v) for v in sc.initial_offsets)
     off_ref = nd.offset_ref
     dy, dz = project(S, off_ref)
-    period = 1.0 / sc.tracker_rate if sc.tracker_rate > 0 else 0.0
-    next_sample = 0.0
+    every_ctrl = control_every(cfg)
+    dt_c = every_ctrl * dt
     noisy = sc.tracker_noise_mm > 0 or sc.tracker_noise_rad > 0
     limited = False
-    pose = None
     rows = []
     append = rows.append
     every = max(1, n // 100)
+    cmd = None
     t0 = time.perf_counter()
     for k in range(n):
         t = k * dt
-        # 1-2. tracker sample (sample-and-hold) and command estimate
-        if pose is None or t >= next_sample - 1e-12:
-            next_sample += period
+        f = plant.disturbance(t)
+        fy, fz = f
+        if k % every_ctrl == 0:
+            # 1-2. tracker sample and command estimate (the controllers run at the tracker rate)
             R = rotation(x[3], x[4], x[5])
             p = (x[0], x[1], x[2])
             if noisy:
                 p, R = _noisy(p, x, rng, sc.tracker_noise_mm, sc.tracker_noise_rad)
             pose = TipPose(p, R)
             est.update(t, R)
-        # 3. HLC
-        cmd = hlc.step(pose, dt)
-        f = plant.disturbance(t)
-        fy, fz = f
+            # 3. HLC
+            cmd = hlc.step(pose, dt_c)
+            s_log = hlc._log["s"]
+            if not ideal:
+                # 4. LLC, 5. allocator
+                lc = llc.step(LLCObservation(cmd.vy, cmd.vz, est.vy, est.vz, dy, dz, limited), dt_c)
+                d_req = (lc.dy * off_ref, lc.dz * off_ref)
+                sol = alloc.solve(AllocationProblem(d_req, S, dt_c))
+                S = sol.S
+                limited = is_limited(d_req, sol.d_achieved)
+                dy, dz = sol.d_achieved[0] / off_ref, sol.d_achieved[1] / off_ref
+        # 6. plant over [t, t + dt] with the commands held
         if ideal:
             vy, vz = cmd.vy, cmd.vz
-            append((t, *x, hlc._log["s"], cmd.vy, cmd.vz, vy, vz, est.vy, est.vz, fy, fz,
+            append((t, *x, s_log, cmd.vy, cmd.vz, vy, vz, est.vy, est.vz, fy, fz,
                     dy, dz, *S, cmd.saturated, False))
             x = _step_ideal(x, nd.v1, vy, vz, dt)
         else:
-            # 4. LLC
-            lc = llc.step(LLCObservation(cmd.vy, cmd.vz, est.vy, est.vz, dy, dz, limited), dt)
-            # 5. allocator
-            sol = alloc.solve(AllocationProblem((lc.dy * off_ref, lc.dz * off_ref), S, dt))
-            S, limited = sol.S, sol.limited
-            dy, dz = sol.d_achieved[0] / off_ref, sol.d_achieved[1] / off_ref
             vy, vz = plant.commands(t, dy, dz, f)
-            append((t, *x, hlc._log["s"], cmd.vy, cmd.vz, vy, vz, est.vy, est.vz, fy, fz,
+            append((t, *x, s_log, cmd.vy, cmd.vz, vy, vz, est.vy, est.vz, fy, fz,
                     dy, dz, *S, cmd.saturated, limited))
-            # 6. plant
             x = plant.step(t, x, dy, dz, dt, f)
         if progress is not None and k % every == 0:
             lg = hlc._log

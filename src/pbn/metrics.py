@@ -12,7 +12,6 @@ import math
 import numpy as np
 
 from pbn_hlc import ReferencePath
-from pbn_sim.plant import rotation
 
 TOL = 1e-9
 
@@ -37,14 +36,20 @@ def _rms(a: np.ndarray) -> float:
 
 
 def compute_metrics(result) -> dict:
+    from .loop import control_every
+
     """metrics.json content for a RunResult."""
     cfg, log = result.config, result.log
     t = log["t"]
-    pos, ang = tracking_errors(result.path, log)
+    if "pos_err" in log:  # measured by the graph's monitor from /pbn/tracking_error
+        pos, ang = log["pos_err"], log["ang_err"]
+    else:
+        pos, ang = tracking_errors(result.path, log)
     w = t >= cfg.sim.metrics_after
     S = np.stack([log[f"S{i}"] for i in range(1, 5)], axis=1)
     dt = cfg.sim.dt
-    rate = np.abs(np.diff(S, axis=0)) / dt if len(S) > 1 else np.zeros((0, 4))
+    dt_c = dt * control_every(cfg)  # S changes once per control period
+    rate = np.abs(np.diff(S, axis=0)) / dt_c if len(S) > 1 else np.zeros((0, 4))
     ac = cfg.allocator
     ideal = cfg.llc.mode == "ideal"
     if ideal:

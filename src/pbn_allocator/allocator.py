@@ -54,6 +54,14 @@ class AllocationSolution:
         return not self.feasible
 
 
+LIMIT_TOL_MM = 1e-9
+
+
+def is_limited(d_requested, d_achieved) -> bool:
+    """True if the allocation did not realise the request (by more than 1e-9 mm)."""
+    return math.hypot(d_achieved[0] - d_requested[0], d_achieved[1] - d_requested[1]) > LIMIT_TOL_MM
+
+
 def closest_reachable(d, lo, hi) -> tuple[tuple[float, float], bool]:
     """The reachable projected offset closest to d (mm) for segment boxes [lo, hi], and whether d itself is.
 

@@ -1,0 +1,28 @@
+"""Pair the inputs of one control step by their stamp (no rclpy; unit-testable).
+
+In lockstep every input of a node for step k carries the stamp t_k, but DDS does not order
+messages across topics. `StampSync(["ref", "pose", "joints"])` buffers what arrived and returns
+the complete set for the oldest stamp that has all inputs.
+"""
+
+from __future__ import annotations
+
+
+class StampSync:
+    def __init__(self, keys: list[str], max_pending: int = 1000):
+        self.keys = tuple(keys)
+        self.max_pending = max_pending
+        self._buf: dict[int, dict] = {}
+
+    def add(self, key: str, stamp_ns: int, value) -> list[tuple[int, dict]]:
+        """Add one input; returns the (stamp, {key: value}) sets now complete, oldest first."""
+        self._buf.setdefault(stamp_ns, {})[key] = value
+        ready = sorted(s for s, d in self._buf.items() if len(d) == len(self.keys))
+        out = [(s, self._buf.pop(s)) for s in ready]
+        if out:  # anything older than a completed step can never complete
+            for s in [s for s in self._buf if s < out[-1][0]]:
+                del self._buf[s]
+        if len(self._buf) > self.max_pending:
+            raise RuntimeError(f"StampSync: {len(self._buf)} incomplete steps pending for inputs {self.keys}; "
+                               "an input topic is not being published")
+        return out
