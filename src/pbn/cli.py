@@ -51,6 +51,18 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run(args: argparse.Namespace) -> int:
+    from .config import load_config
+    from .run import run_graph
+
+    if args.clock == "wall":
+        raise ConfigError("--clock", "wall", "sim (the real-time mode is not implemented yet)")
+    cfg = load_config(args.config).with_overrides(llc_mode=args.llc)
+    out = Path(args.out or f"runs/{cfg.name}-graph")
+    run_graph(cfg, out=out, duration=args.duration, quiet=args.quiet, figures=not args.no_figures)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="pbn", description="Adaptive path-following for a programmable bevel-tip needle")
     ap.add_argument("--version", action="version", version=f"pbn {__version__}")
@@ -62,10 +74,20 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--out", help="output directory (default runs/<config>-<llc>)")
     sp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
+    rp = sub.add_parser("run", help="run the ROS 2 node graph (one process per node) and write metrics + figures")
+    rp.add_argument("--config", required=True, help="run configuration YAML (e.g. config/case1.yaml)")
+    rp.add_argument("--clock", choices=("sim", "wall"), default="sim", help="sim: deterministic lockstep")
+    rp.add_argument("--duration", type=float, help="override sim.duration [s]")
+    rp.add_argument("--llc", choices=("adaptive", "pd"), help="override llc.mode")
+    rp.add_argument("--out", help="output directory (default runs/<config>-graph)")
+    rp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    rp.add_argument("--quiet", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
     try:
         if args.cmd == "simulate":
             return _simulate(args)
+        if args.cmd == "run":
+            return _run(args)
     except (ConfigError, PathError) as exc:
         print(f"pbn: error: {exc}", file=sys.stderr)
         return 2
@@ -74,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     except KeyboardInterrupt:
         print("pbn: interrupted", file=sys.stderr)
-        return 130
+        return 0 if args.cmd == "run" else 130
     return 1
 
 

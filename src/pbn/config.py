@@ -23,7 +23,7 @@ import yaml
 
 from pbn_allocator import AllocatorConfig
 from pbn_hlc import HLCConfig, ReferencePath, from_points, helix_path, paper_path, read_points_csv, straight_path
-from pbn_interfaces_py.errors import ConfigError, PathError
+from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.schema import build, spec, to_dict
 from pbn_llc import LLCConfig
 from pbn_sim import Disturbance, NeedleParams
@@ -67,6 +67,35 @@ class SimConfig:
             raise ValueError("sim.initial_error angles must be within (-pi/2, pi/2) rad")
 
 
+ROLES = ("sim", "tracker", "hlc", "llc", "allocator")
+
+
+@dataclass(frozen=True)
+class GraphConfig:
+    """The node graph of `pbn run`: which process plays each role.
+
+    A value with no space or slash is a Python module run as `python -m MODULE`; anything else
+    is a command line (e.g. a console script of a lab's driver package). Roles listed in
+    `external` are already running elsewhere and are not started (their topics are still waited for).
+    """
+
+    sim: str = field(default="pbn_sim.node", metadata=spec(doc="needle sim or actuator driver"))
+    tracker: str = field(default="pbn_sim.tracker_node", metadata=spec(doc="EM tracker source"))
+    hlc: str = field(default="pbn_hlc.node", metadata=spec())
+    llc: str = field(default="pbn_llc.node", metadata=spec())
+    allocator: str = field(default="pbn_allocator.node", metadata=spec())
+    external: tuple[str, ...] = field(default=(), metadata=spec(doc="roles not started by pbn run"))
+    domain_id: int = field(default=-1, metadata=spec(-1, 101, doc="ROS_DOMAIN_ID (0-101 on Linux); -1 = pick one per run"))
+    connect_timeout: float = field(default=30.0, metadata=spec(0.0, 600.0, lo_open=True, unit="s"))
+    stall_timeout: float = field(default=10.0, metadata=spec(0.0, 600.0, lo_open=True, unit="s",
+                                 doc="lockstep: no progress for this long is a failure"))
+
+    def __post_init__(self) -> None:
+        bad = [r for r in self.external if r not in ROLES]
+        if bad:
+            raise ConfigError("graph.external", list(self.external), f"a list of roles among {', '.join(ROLES)}")
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """Everything one run needs; `name` is the config file's stem."""
@@ -78,6 +107,7 @@ class RunConfig:
     llc: LLCConfig = field(default_factory=LLCConfig)
     allocator: AllocatorConfig = field(default_factory=AllocatorConfig)
     sim: SimConfig = field(default_factory=SimConfig)
+    graph: GraphConfig = field(default_factory=GraphConfig)
     name: str = field(default="run", metadata=spec())
     description: str = field(default="", metadata=spec())
     base_dir: str = field(default=".", metadata=spec(doc="set by the loader: directory of the file"))
@@ -121,7 +151,11 @@ def load_config(path: str | Path) -> RunConfig:
 
 def build_path(cfg: RunConfig) -> ReferencePath:
     """The reference path of a run, checked against the needle's Kmax."""
-    pc = cfg.path
+    return make_path(cfg.path, cfg.needle.kmax, cfg.base_dir)
+
+
+def make_path(pc: PathConfig, kmax: float, base_dir: str = ".") -> ReferencePath:
+    """A reference path from its config section (csv files relative to base_dir), checked against Kmax."""
     if pc.kind == "paper":
         path = paper_path(pc.length, ds=pc.ds)
     elif pc.kind == "straight":
@@ -131,12 +165,9 @@ def build_path(cfg: RunConfig) -> ReferencePath:
     else:
         if not pc.file:
             raise ConfigError("path.file", pc.file, "a CSV file of x, y, z points (mm) when path.kind is csv")
-        f = Path(pc.file) if Path(pc.file).is_absolute() else Path(cfg.base_dir) / pc.file
+        f = Path(pc.file) if Path(pc.file).is_absolute() else Path(base_dir) / pc.file
         if not f.is_file():
             raise ConfigError("path.file", pc.file, f"an existing CSV file (looked for {f})")
         path = from_points(read_points_csv(f), smoothing=pc.smoothing, ds=pc.ds, name=f.stem)
-    try:
-        path.check_curvature(cfg.needle.kmax)
-    except PathError:
-        raise
+    path.check_curvature(kmax)
     return path

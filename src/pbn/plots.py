@@ -43,7 +43,7 @@ def write_figures(result, out: Path) -> list[Path]:
     ax.set_title(title), ax.legend(loc="upper left")
     files.append(_save(fig, out / "path_3d.png"))
 
-    pos, ang = tracking_errors(path, log)
+    pos, ang = (log["pos_err"], log["ang_err"]) if "pos_err" in log else tracking_errors(path, log)
     fig, axs = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     axs[0].semilogy(t, np.maximum(pos, 1e-6), "C0")
     axs[0].axvline(cfg.sim.metrics_after, color="0.6", ls=":", lw=1)

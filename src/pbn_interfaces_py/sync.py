@@ -13,13 +13,19 @@ class StampSync:
         self.keys = tuple(keys)
         self.max_pending = max_pending
         self._buf: dict[int, dict] = {}
+        self._done: int | None = None  # newest completed stamp: older or equal stamps are duplicates
 
     def add(self, key: str, stamp_ns: int, value) -> list[tuple[int, dict]]:
-        """Add one input; returns the (stamp, {key: value}) sets now complete, oldest first."""
+        """Add one input; returns the (stamp, {key: value}) sets now complete, oldest first.
+
+        Inputs for a stamp that already completed (a re-sent step) are ignored."""
+        if self._done is not None and stamp_ns <= self._done:
+            return []
         self._buf.setdefault(stamp_ns, {})[key] = value
         ready = sorted(s for s, d in self._buf.items() if len(d) == len(self.keys))
         out = [(s, self._buf.pop(s)) for s in ready]
         if out:  # anything older than a completed step can never complete
+            self._done = out[-1][0]
             for s in [s for s in self._buf if s < out[-1][0]]:
                 del self._buf[s]
         if len(self._buf) > self.max_pending:

@@ -16,6 +16,7 @@ paper's millimetres; convert only with the functions below.
 | /pbn/reference_path | nav_msgs/Path | HLC | the whole path, transient-local |
 | /pbn/projected_offset_cmd | geometry_msgs/Vector3Stamped | LLC | delta_pr command: y, z dimensionless (x unused) |
 | /segment_controller/commands | std_msgs/Float64MultiArray | allocator | segment_1..4 position targets (m), ros2_control forward command controller layout |
+| /pbn/segment_targets | sensor_msgs/JointState | allocator | the same targets, stamped with their step (lockstep pairing; names segment_1..4, m) |
 | /pbn/start | std_msgs/Empty | pbn run | the insertion starts (the graph is connected) |
 
 Every stamped message of one control step carries the stamp of the tip pose it was computed
@@ -52,10 +53,11 @@ TRACKING_ERROR = Topic("/pbn/tracking_error", "geometry_msgs/msg/PoseStamped")
 REFERENCE_PATH = Topic("/pbn/reference_path", "nav_msgs/msg/Path", latched=True)
 OFFSET_CMD = Topic("/pbn/projected_offset_cmd", "geometry_msgs/msg/Vector3Stamped")
 SEGMENT_COMMANDS = Topic("/segment_controller/commands", "std_msgs/msg/Float64MultiArray")
+SEGMENT_TARGETS = Topic("/pbn/segment_targets", "sensor_msgs/msg/JointState")
 START = Topic("/pbn/start", "std_msgs/msg/Empty", latched=True)
 
 ALL = (CLOCK, JOINT_STATES, TIP_POSE_TRUE, REALISED_COMMAND, TIP_POSE, COMMAND_REF, VIRTUAL_TARGET,
-       TRACKING_ERROR, REFERENCE_PATH, OFFSET_CMD, SEGMENT_COMMANDS, START)
+       TRACKING_ERROR, REFERENCE_PATH, OFFSET_CMD, SEGMENT_COMMANDS, SEGMENT_TARGETS, START)
 
 
 def qos(topic: Topic):
@@ -151,6 +153,14 @@ def read_segment_command(msg) -> tuple[float, ...]:
     if len(msg.data) != len(JOINT_NAMES) or not all(math.isfinite(v) for v in msg.data):
         raise ValueError(f"segment command must be {len(JOINT_NAMES)} finite values, got {list(msg.data)}")
     return tuple(v * MM_PER_M for v in msg.data)
+
+
+def fill_joint_targets(msg, S_mm, stamp_ns: int):
+    """JointState of segment targets (m), stamped with the step they answer."""
+    ns_to_stamp(stamp_ns, msg.header.stamp)
+    msg.name = list(JOINT_NAMES)
+    msg.position = [s / MM_PER_M for s in S_mm]
+    return msg
 
 
 def joint_positions_mm(msg) -> tuple[float, ...]:

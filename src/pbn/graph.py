@@ -1,0 +1,79 @@
+"""Launch specs of the node graph: one process per role, its command line and its parameters.
+
+No rclpy here: this is what `pbn run` starts, computed from the RunConfig.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import shlex
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from pbn_interfaces_py.errors import ConfigError
+from pbn_interfaces_py.ros_params import params_for
+
+from .config import ROLES, RunConfig, build_path
+from .loop import control_every, initial_state
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    role: str
+    argv: tuple[str, ...]
+    params: dict
+
+
+def command_for(role: str, value: str) -> list[str]:
+    """argv for a role's configured process: `python -m MODULE` or a command line."""
+    if " " not in value and "/" not in value:
+        if importlib.util.find_spec(value) is None:
+            raise ConfigError(f"graph.{role}", value, "an importable Python module (e.g. pbn_sim.node) or a command line")
+        return [sys.executable, "-u", "-m", value]
+    return shlex.split(value)
+
+
+def node_params(cfg: RunConfig, role: str) -> dict:
+    """The ROS parameters of a role (flat `section.key` names)."""
+    dt_c = cfg.sim.dt * control_every(cfg)
+    p: dict = {}
+    if role == "sim":
+        for sec in ("needle", "sim", "disturbance"):
+            p.update(params_for(sec, getattr(cfg, sec)))
+        p["initial_state"] = [float(v) for v in initial_state(cfg, build_path(cfg))]
+        p["control_every"] = control_every(cfg)
+    elif role == "tracker":
+        p.update(params_for("sim", cfg.sim))
+    elif role == "hlc":
+        for sec in ("needle", "path", "hlc"):
+            p.update(params_for(sec, getattr(cfg, sec)))
+        p["base_dir"] = cfg.base_dir
+        p["control_period"] = dt_c
+    elif role == "llc":
+        for sec in ("needle", "llc"):
+            p.update(params_for(sec, getattr(cfg, sec)))
+        p["control_period"] = dt_c
+    elif role == "allocator":
+        for sec in ("needle", "allocator"):
+            p.update(params_for(sec, getattr(cfg, sec)))
+        p["control_period"] = dt_c
+    return p
+
+
+def node_specs(cfg: RunConfig, param_dir: Path) -> list[NodeSpec]:
+    """Specs of the roles pbn run starts, writing each role's params YAML into param_dir."""
+    if cfg.llc.mode == "ideal":
+        raise ConfigError("llc.mode", "ideal", "adaptive or pd for `pbn run` (ideal bypasses the segments)")
+    specs = []
+    for role in ROLES:
+        if role in cfg.graph.external:
+            continue
+        params = node_params(cfg, role)
+        f = param_dir / f"{role}.yaml"
+        f.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}, sort_keys=False))
+        argv = command_for(role, getattr(cfg.graph, role)) + ["--ros-args", "--params-file", str(f)]
+        specs.append(NodeSpec(role, tuple(argv), params))
+    return specs

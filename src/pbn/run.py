@@ -1,0 +1,180 @@
+"""`pbn run`: start the node graph, wait until it is connected, run the insertion, stop in order.
+
+Every role is its own OS process (pbn.graph.node_specs); their output is prefixed with the role.
+Isolation: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID of its own unless
+graph.domain_id says otherwise. Shutdown (end, Ctrl-C or a failure): the sim/driver first, then
+the others in reverse start order, each SIGINT -> SIGTERM -> SIGKILL after timeouts.
+Exit: 0 on success or Ctrl-C, 1 if a node died or the lockstep stalled (the message names the
+node), 2 on invalid configuration.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from pbn_interfaces_py.errors import PbnError
+from pbn_interfaces_py.schema import build, to_dict
+
+from .config import RunConfig, SimConfig, build_path
+from .graph import NodeSpec, node_specs
+from .loop import RunResult
+from .metrics import compute_metrics, format_table
+
+
+class GraphError(PbnError):
+    """A node of the graph died, or the graph did not connect or stalled."""
+
+
+class Proc:
+    def __init__(self, spec: NodeSpec, env: dict):
+        self.spec = spec
+        self.p = subprocess.Popen(spec.argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                  text=True, bufsize=1)
+        self.thread = threading.Thread(target=self._pump, daemon=True)
+        self.thread.start()
+
+    def _pump(self) -> None:
+        for line in self.p.stdout:  # type: ignore[union-attr]
+            sys.stderr.write(f"[{self.spec.role}] {line}")
+
+    def stop(self, grace: float = 3.0) -> None:
+        for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+            if self.p.poll() is not None:
+                break
+            self.p.send_signal(sig)
+            try:
+                self.p.wait(wait)
+            except subprocess.TimeoutExpired:
+                continue
+        self.thread.join(1.0)
+
+
+def environment(cfg: RunConfig) -> dict:
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = env.get("PBN_DISCOVERY_RANGE", "LOCALHOST")
+    # Linux: domains above 101 collide with the ephemeral port range (ROS 2 docs, "The ROS_DOMAIN_ID")
+    dom = cfg.graph.domain_id if cfg.graph.domain_id >= 0 else 1 + os.getpid() % 100
+    env["ROS_DOMAIN_ID"] = str(dom)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet: bool = False,
+              figures: bool = True) -> dict:
+    """Run the graph and return the metrics (also written to out/metrics.json)."""
+    if duration is not None:
+        cfg = replace(cfg, sim=build(SimConfig, {**to_dict(cfg.sim), "duration": duration}, "sim"))
+    path = build_path(cfg)
+    env = environment(cfg)
+    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from tqdm import tqdm
+
+    from .monitor import make_monitor
+
+    tmp = tempfile.TemporaryDirectory(prefix="pbn-run-")
+    specs = node_specs(cfg, Path(tmp.name))
+    print(f"[pbn] {cfg.name}: {len(specs)} nodes, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, "
+          f"discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}, clock sim (lockstep)", flush=True)
+    rclpy.init()
+    mon = make_monitor(cfg)
+    ex = SingleThreadedExecutor()
+    ex.add_node(mon)
+    procs: list[Proc] = []
+    interrupted = False
+    failure: str | None = None
+    t_wall = time.perf_counter()
+    try:
+        procs = [Proc(s, env) for s in specs]
+        sim_proc = next((p for p in procs if p.spec.role == "sim"), None)
+        # 1. wait until every expected publisher and subscriber is there
+        deadline = time.monotonic() + cfg.graph.connect_timeout
+        while mon.missing():
+            ex.spin_once(timeout_sec=0.05)
+            dead = [p for p in procs if p.p.poll() is not None]
+            if dead:
+                raise GraphError(f"node '{dead[0].spec.role}' exited with code {dead[0].p.returncode} before "
+                                 "the graph was connected (see its log lines above)")
+            if time.monotonic() > deadline:
+                raise GraphError(f"graph not connected after {cfg.graph.connect_timeout:g} s; missing: "
+                                 + "; ".join(mon.missing()))
+        settle = time.monotonic() + 0.5  # let DDS match the endpoints it has discovered
+        while time.monotonic() < settle:
+            ex.spin_once(timeout_sec=0.05)
+        print("[pbn] graph connected; insertion starts", flush=True)
+        mon.start()
+        # 2. run until the sim finishes
+        total = cfg.sim.duration
+        bar = tqdm(total=round(total), unit="s", desc="insertion", disable=quiet, mininterval=0.5,
+                   bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s sim [{elapsed}<{remaining}] {postfix}")
+        last_progress, last_t = time.monotonic(), -1.0
+        while True:
+            ex.spin_once(timeout_sec=0.05)
+            if mon.last_t > last_t:
+                last_t, last_progress = mon.last_t, time.monotonic()
+                bar.n = min(round(last_t, 2), bar.total)
+                bar.set_postfix_str(f"depth {last_t * cfg.needle.v1:.1f} mm, |r| = {mon.last_err:.3f} mm",
+                                    refresh=False)
+                bar.refresh()
+            dead = [p for p in procs if p.p.poll() is not None]
+            if sim_proc is not None and sim_proc in dead and sim_proc.p.returncode == 0:
+                break
+            if dead:
+                raise GraphError(f"node '{dead[0].spec.role}' died with exit code {dead[0].p.returncode} "
+                                 f"at t = {max(last_t, 0):.2f} s (see its log lines above)")
+            if sim_proc is None and last_t >= total - cfg.sim.dt * 1.5:
+                break
+            if time.monotonic() - last_progress > cfg.graph.stall_timeout:
+                from collections import Counter
+                got = Counter(k for d in mon.rows.values() for k in d)
+                raise GraphError(f"lockstep stalled at t = {max(last_t, 0):.2f} s (received {dict(got)}): no new tip pose for "
+                                 f"{cfg.graph.stall_timeout:g} s")
+        # drain what is still in flight
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        bar.n = bar.total
+        bar.close()
+    except KeyboardInterrupt:
+        interrupted = True
+        print("\n[pbn] interrupted: stopping the graph", file=sys.stderr, flush=True)
+    except GraphError as exc:
+        failure = str(exc)
+    finally:
+        order = sorted(procs, key=lambda p: (p.spec.role != "sim",))  # sim/driver first, then the rest
+        for p in order[:1] + list(reversed(order[1:])):
+            p.stop()
+        wall = time.perf_counter() - t_wall
+        log = mon.log()
+        mon.destroy_node()
+        rclpy.try_shutdown()
+        tmp.cleanup()
+    out.mkdir(parents=True, exist_ok=True)
+    metrics = None
+    if len(log["t"]) > 1:
+        steps = int(round((log["t"][-1] + cfg.sim.dt * (1 if failure or interrupted else 0)) / cfg.sim.dt))
+        steps = max(steps, int(round(cfg.sim.duration / cfg.sim.dt))) if not (failure or interrupted) else steps
+        result = RunResult(cfg, path, log, wall, steps)
+        metrics = compute_metrics(result)
+        metrics["graph"] = {"clock": "sim", "control_steps": int(len(log["t"])), "interrupted": interrupted,
+                            "failure": failure}
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        if figures:
+            from .plots import write_figures
+
+            write_figures(result, out)
+        print(format_table(metrics))
+        print(f"[pbn] wrote {out / 'metrics.json'}", flush=True)
+    if failure:
+        raise GraphError(failure)
+    return metrics or {}

@@ -1,0 +1,65 @@
+"""allocator node: projected-offset command + joint states in, segment commands out (eqs. 8-9).
+
+Sub /pbn/projected_offset_cmd and /joint_states (the previous offsets S_prev), paired by stamp.
+Pub /segment_controller/commands (Float64MultiArray, segment_1..4 in m, the ros2_control
+forward-command layout). The offset and rate bounds hold for every output.
+"""
+
+from __future__ import annotations
+
+import rclpy.node
+
+from pbn_interfaces_py import topics as tp
+from pbn_interfaces_py.node import publisher, run_node, subscription
+from pbn_interfaces_py.ros_params import declare_config
+from pbn_interfaces_py.sync import StampSync
+from pbn_sim.plant import NeedleParams
+
+from .allocator import AllocationProblem, SegmentAllocator
+from .config import AllocatorConfig
+
+
+class AllocatorNode(rclpy.node.Node):
+    def __init__(self):
+        super().__init__("allocator")
+        self.needle = declare_config(self, "needle", NeedleParams)
+        self.alloc = SegmentAllocator(declare_config(self, "allocator", AllocatorConfig))
+        self.dt = float(self.declare_parameter("control_period", 0.01).value)
+        self.limited_steps = 0
+        self.last_ns: int | None = None
+        self.last_msg = None
+        self.sync = StampSync(["cmd", "joints"])
+        self.pub = publisher(self, tp.SEGMENT_COMMANDS)
+        self.pub_targets = publisher(self, tp.SEGMENT_TARGETS)
+        self.JointState = tp.msg_class(tp.SEGMENT_TARGETS)
+        self.Msg = tp.msg_class(tp.SEGMENT_COMMANDS)
+        self.subs = [subscription(self, tp.OFFSET_CMD, lambda m: self.add("cmd", m)),
+                     subscription(self, tp.JOINT_STATES, lambda m: self.add("joints", m))]
+
+    def add(self, key: str, msg) -> None:
+        ns = tp.stamp_to_ns(msg.header.stamp)
+        if ns == self.last_ns and self.last_msg is not None:  # the sim re-sent the step: repeat our output
+            self.publish(*self.last_msg)
+            return
+        for ns, d in self.sync.add(key, ns, msg):
+            off = self.needle.offset_ref
+            v = d["cmd"].vector
+            sol = self.alloc.solve(AllocationProblem((v.y * off, v.z * off), tp.joint_positions_mm(d["joints"]),
+                                                     self.dt))
+            self.limited_steps += sol.limited
+            msg = self.Msg()
+            tp.segment_command(msg, sol.S)
+            self.last_ns, self.last_msg = ns, (msg, tp.fill_joint_targets(self.JointState(), sol.S, ns))
+            self.publish(*self.last_msg)
+
+    def publish(self, command, targets) -> None:
+        self.pub_targets.publish(targets)  # stamped twin first: the sim steps on it
+        self.pub.publish(command)
+
+
+def main(args=None) -> None:
+    run_node(AllocatorNode, args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,88 @@
+"""hlc node: tip pose in, reference commands out (eqs. 3-5), plus the virtual target and errors.
+
+Sub /pbn/tip_pose; pub /pbn/command_ref, /pbn/virtual_target, /pbn/tracking_error (all with the
+pose's stamp) and, once, /pbn/reference_path (transient-local). A pose with NaN/Inf or a
+non-unit quaternion is dropped and counted, never passed to the controller.
+"""
+
+from __future__ import annotations
+
+import math
+
+import rclpy.node
+
+from pbn.config import PathConfig, make_path
+from pbn_interfaces_py import topics as tp
+from pbn_interfaces_py.node import publisher, run_node, subscription
+from pbn_interfaces_py.ros_params import declare_config
+from pbn_sim.plant import NeedleParams, rotation
+
+from .config import HLCConfig
+from .hlc import PathFollowingHLC, TipPose
+
+
+class HLCNode(rclpy.node.Node):
+    def __init__(self):
+        super().__init__("hlc")
+        needle = declare_config(self, "needle", NeedleParams)
+        path_cfg = declare_config(self, "path", PathConfig)
+        base_dir = self.declare_parameter("base_dir", ".").value
+        self.dt = float(self.declare_parameter("control_period", 0.01).value)
+        self.path = make_path(path_cfg, needle.kmax, base_dir)
+        self.hlc = PathFollowingHLC(declare_config(self, "hlc", HLCConfig), self.path, needle.v1, needle.kmax)
+        self.v1 = needle.v1
+        self.rejected = 0
+        self.last_ns: int | None = None
+        self.last_out: list = []
+        self.pub_cmd = publisher(self, tp.COMMAND_REF)
+        self.pub_target = publisher(self, tp.VIRTUAL_TARGET)
+        self.pub_err = publisher(self, tp.TRACKING_ERROR)
+        self.pub_path = publisher(self, tp.REFERENCE_PATH)
+        self.types = {t.name: tp.msg_class(t) for t in (tp.COMMAND_REF, tp.VIRTUAL_TARGET, tp.REFERENCE_PATH)}
+        self.publish_path()
+        self.sub = subscription(self, tp.TIP_POSE, self.on_pose)
+
+    def publish_path(self) -> None:
+        msg = self.types[tp.REFERENCE_PATH.name]()
+        msg.header.frame_id = tp.WORLD_FRAME
+        Pose = tp.msg_class(tp.VIRTUAL_TARGET)
+        for s in self.path.s[(self.path.s >= 0) & (self.path.s <= self.path.length)][::10]:
+            fr = self.path.frame(float(s))
+            msg.poses.append(tp.fill_pose(Pose(), fr.p.tolist(), fr.R.reshape(-1).tolist(), 0))
+        self.pub_path.publish(msg)
+
+    def on_pose(self, msg) -> None:
+        q = msg.pose.orientation
+        vals = (msg.pose.position.x, msg.pose.position.y, msg.pose.position.z, q.x, q.y, q.z, q.w)
+        if not all(math.isfinite(v) for v in vals) or abs(q.x ** 2 + q.y ** 2 + q.z ** 2 + q.w ** 2 - 1) > 1e-3:
+            self.rejected += 1
+            self.get_logger().warning(f"rejected tip pose #{self.rejected}: NaN/Inf or non-unit quaternion")
+            return
+        ns = tp.stamp_to_ns(msg.header.stamp)
+        if self.last_ns is not None and ns <= self.last_ns:
+            if ns == self.last_ns:  # the sim re-sent the step: repeat our outputs, do not step again
+                for pub, m in self.last_out:
+                    pub.publish(m)
+            return
+        self.last_ns = ns
+        p, R = tp.read_pose(msg)
+        s_before = self.hlc.s
+        cmd = self.hlc.step(TipPose(p, R), self.dt)
+        p_p, R_p, _, _ = self.path.lookup(s_before)
+        Pose = self.types[tp.VIRTUAL_TARGET.name]
+        lg = self.hlc.log()
+        Re = rotation(lg["phi_e"], lg["theta_e"], lg["psi_e"])
+        self.last_out = [
+            (self.pub_cmd, tp.fill_command(self.types[tp.COMMAND_REF.name](), cmd.vy, cmd.vz, self.v1, ns)),
+            (self.pub_target, tp.fill_pose(Pose(), p_p, R_p, ns)),
+            (self.pub_err, tp.fill_pose(Pose(), (lg["xe"], lg["ye"], lg["ze"]), Re, ns, tp.TARGET_FRAME))]
+        for pub, m in self.last_out:
+            pub.publish(m)
+
+
+def main(args=None) -> None:
+    run_node(HLCNode, args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,51 @@
+"""What every pbn node shares: publisher/subscriber creation from the topic contract, and main().
+
+Nodes are thin adapters: parameters in (`ros_params.declare_config`), topics in/out, the math in
+a core. `run_node(cls)` spins one node until it sets `done` or the process gets SIGINT/SIGTERM,
+and exits 2 on a configuration error (the message names the key) or 1 on any other failure.
+"""
+
+from __future__ import annotations
+
+import sys
+import traceback
+
+from .errors import ConfigError
+from .topics import Topic, msg_class, qos
+
+
+def publisher(node, topic: Topic):
+    return node.create_publisher(msg_class(topic), topic.name, qos(topic))
+
+
+def subscription(node, topic: Topic, callback):
+    return node.create_subscription(msg_class(topic), topic.name, callback, qos(topic))
+
+
+def run_node(node_cls, args=None) -> None:
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = node_cls()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not getattr(node, "done", False):
+            executor.spin_once(timeout_sec=0.1)
+        code = getattr(node, "exit_code", 0)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 0
+    except ConfigError as exc:
+        print(f"config error: {exc}", file=sys.stderr, flush=True)
+        code = 2
+    except Exception:  # noqa: BLE001 - the orchestrator shows it, named by the node
+        traceback.print_exc()
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    sys.exit(code)
