@@ -30,7 +30,11 @@ class NodeSpec:
 def command_for(role: str, value: str) -> list[str]:
     """argv for a role's configured process: `python -m MODULE` or a command line."""
     if " " not in value and "/" not in value:
-        if importlib.util.find_spec(value) is None:
+        try:
+            found = importlib.util.find_spec(value) is not None
+        except (ImportError, ValueError):
+            found = False
+        if not found:
             raise ConfigError(f"graph.{role}", value, "an importable Python module (e.g. pbn_sim.node) or a command line")
         return [sys.executable, "-u", "-m", value]
     return shlex.split(value)

@@ -71,7 +71,9 @@ def rows_to_log(cfg, rows: dict[int, dict]) -> dict[str, np.ndarray]:
     out: dict[str, list] = {k: [] for k in ("t", "x", "y", "z", "phi", "theta", "psi", "s", "vy_ref", "vz_ref",
                                             "vy", "vz", "vy_est", "vz_est", "fy", "fz", "dy", "dz", "S1", "S2",
                                             "S3", "S4", "hlc_sat", "alloc_limited", "pos_err", "ang_err")}
-    for i, ns in enumerate(stamps):
+    joint_stamps = sorted(s for s, d in rows.items() if "joints" in d)
+    next_joints = {a: rows[b]["joints"] for a, b in zip(joint_stamps, joint_stamps[1:])}
+    for ns in stamps:
         d = rows[ns]
         t = ns * 1e-9
         p, R = tp.read_pose(d["true"])
@@ -80,8 +82,7 @@ def rows_to_log(cfg, rows: dict[int, dict]) -> dict[str, np.ndarray]:
         vy_ref, vz_ref = tp.read_command(d["ref"])
         vy, vz = tp.read_command(d["real"])
         # S realised for this step = the joint states of the next step (what the allocator sent)
-        nxt = rows[stamps[i + 1]]["joints"] if i + 1 < len(stamps) else d["joints"]
-        S = tp.joint_positions_mm(nxt)
+        S = tp.joint_positions_mm(next_joints.get(ns, d["joints"]))
         dy, dz = project(S, nd.offset_ref)
         fy, fz = cfg.disturbance(t)
         vals = dict(t=t, x=p[0], y=p[1], z=p[2], phi=ph, theta=th, psi=ps, s=float("nan"), vy_ref=vy_ref,

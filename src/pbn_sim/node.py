@@ -96,10 +96,9 @@ class NeedleSimNode(rclpy.node.Node):
                 break
             self.x = self.plant.step(self.k * dt, self.x, dy, dz, dt)
             self.k += 1
+        self.publish_state(rates)  # the final state too: it holds the last step's segment offsets
         if self.k >= self.n:
             self.done = True
-            return
-        self.publish_state(rates)
 
 
 def main(args=None) -> None:
