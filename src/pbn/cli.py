@@ -31,11 +31,12 @@ def _simulate(args: argparse.Namespace) -> int:
     print(f"[pbn] {cfg.name}: LLC {cfg.llc.mode}, dt = {cfg.sim.dt:g} s, {cfg.sim.duration:g} s of insertion")
     print(f"[pbn] {rep.text()}")
     bar = tqdm(total=round(cfg.sim.duration, 6), unit="s", desc="insertion", disable=args.quiet,
+               mininterval=0.5 if sys.stderr.isatty() else 5.0,
                bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s sim [{elapsed}<{remaining}] {postfix}")
 
     def progress(t: float, err: float) -> None:
-        bar.n = round(t, 3)
-        bar.set_postfix_str(f"|r| = {err:.3f} mm", refresh=True)
+        bar.set_postfix_str(f"|r| = {err:.3f} mm", refresh=False)
+        bar.update(round(t, 3) - bar.n)
 
     result = run(cfg, progress=progress)
     bar.n = bar.total

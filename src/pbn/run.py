@@ -115,17 +115,17 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
         mon.start()
         # 2. run until the sim finishes
         total = cfg.sim.duration
-        bar = tqdm(total=round(total), unit="s", desc="insertion", disable=quiet, mininterval=0.5,
+        bar = tqdm(total=round(total), unit="s", desc="insertion", disable=quiet,
+                   mininterval=0.5 if sys.stderr.isatty() else 5.0,
                    bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s sim [{elapsed}<{remaining}] {postfix}")
         last_progress, last_t = time.monotonic(), -1.0
         while True:
             ex.spin_once(timeout_sec=0.05)
             if mon.last_t > last_t:
                 last_t, last_progress = mon.last_t, time.monotonic()
-                bar.n = min(round(last_t, 2), bar.total)
                 bar.set_postfix_str(f"depth {last_t * cfg.needle.v1:.1f} mm, |r| = {mon.last_err:.3f} mm",
                                     refresh=False)
-                bar.refresh()
+                bar.update(min(round(last_t, 2), bar.total) - bar.n)  # redraws at most every mininterval
             dead = [p for p in procs if p.p.poll() is not None]
             if sim_proc is not None and sim_proc in dead and sim_proc.p.returncode == 0:
                 break
