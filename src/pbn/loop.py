@@ -77,7 +77,7 @@ def run(cfg: RunConfig, *, path: ReferencePath | None = None,
     ideal = cfg.llc.mode == "ideal"
     llc = AdaptiveLLC(cfg.llc, nd.efm.mean, nd.v1)
     alloc = SegmentAllocator(cfg.allocator)
-    est = CommandEstimator()
+    est = CommandEstimator(cfg.llc.estimator_tau)
     rng = random.Random(sc.seed)
     x = initial_state(cfg, path)
     S = tuple(float(v) for v in sc.initial_offsets)

@@ -18,7 +18,7 @@ import sys
 import tempfile
 import threading
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from pbn_interfaces_py.errors import PbnError
@@ -46,16 +46,26 @@ class Proc:
         for line in self.p.stdout:  # type: ignore[union-attr]
             sys.stderr.write(f"[{self.spec.role}] {line}")
 
-    def stop(self, grace: float = 3.0) -> None:
-        for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
-            if self.p.poll() is not None:
-                break
-            self.p.send_signal(sig)
+
+
+def stop_all(procs: list[Proc], grace: float = 1.0) -> None:
+    """Stop the graph in order: SIGINT to each (in the given order), then SIGTERM, then SIGKILL
+    to whatever is still alive after `grace` seconds per stage."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        alive = [p for p in procs if p.p.poll() is None]
+        if not alive:
+            break
+        for p in alive:
             try:
-                self.p.wait(wait)
-            except subprocess.TimeoutExpired:
-                continue
-        self.thread.join(1.0)
+                p.p.send_signal(sig)
+            except ProcessLookupError:
+                pass
+        deadline = time.monotonic() + grace
+        while time.monotonic() < deadline and any(p.p.poll() is None for p in alive):
+            time.sleep(0.01)
+    for p in procs:
+        p.p.wait()
+        p.thread.join(1.0)
 
 
 def environment(cfg: RunConfig) -> dict:
@@ -68,9 +78,17 @@ def environment(cfg: RunConfig) -> dict:
     return env
 
 
+@dataclass
+class GraphRun:
+    """What `pbn run` produced: the metrics (as in metrics.json) and the recorded log."""
+
+    metrics: dict
+    result: RunResult | None
+
+
 def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet: bool = False,
-              figures: bool = True) -> dict:
-    """Run the graph and return the metrics (also written to out/metrics.json)."""
+              figures: bool = True) -> GraphRun:
+    """Run the graph; the metrics are also written to out/metrics.json."""
     if duration is not None:
         cfg = replace(cfg, sim=build(SimConfig, {**to_dict(cfg.sim), "duration": duration}, "sim"))
     path = build_path(cfg)
@@ -96,6 +114,7 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
     t_wall = time.perf_counter()
     try:
         procs = [Proc(s, env) for s in specs]
+        print("[pbn] started " + ", ".join(f"{p.spec.role} (pid {p.p.pid})" for p in procs), flush=True)
         sim_proc = next((p for p in procs if p.spec.role == "sim"), None)
         # 1. wait until every expected publisher and subscriber is there
         deadline = time.monotonic() + cfg.graph.connect_timeout
@@ -151,16 +170,16 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
     except GraphError as exc:
         failure = str(exc)
     finally:
-        order = sorted(procs, key=lambda p: (p.spec.role != "sim",))  # sim/driver first, then the rest
-        for p in order[:1] + list(reversed(order[1:])):
-            p.stop()
+        # the sim/driver first (no more actuation), then the others in reverse start order
+        sim_first = [p for p in procs if p.spec.role == "sim"] + [p for p in reversed(procs) if p.spec.role != "sim"]
+        stop_all(sim_first)
         wall = time.perf_counter() - t_wall
         log = mon.log()
         mon.destroy_node()
         rclpy.try_shutdown()
         tmp.cleanup()
     out.mkdir(parents=True, exist_ok=True)
-    metrics = None
+    metrics, result = None, None
     if len(log["t"]) > 1:
         steps = int(round((log["t"][-1] + cfg.sim.dt * (1 if failure or interrupted else 0)) / cfg.sim.dt))
         steps = max(steps, int(round(cfg.sim.duration / cfg.sim.dt))) if not (failure or interrupted) else steps
@@ -177,4 +196,4 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
         print(f"[pbn] wrote {out / 'metrics.json'}", flush=True)
     if failure:
         raise GraphError(failure)
-    return metrics or {}
+    return GraphRun(metrics or {}, result)

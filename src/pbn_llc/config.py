@@ -24,6 +24,8 @@ class LLCConfig:
     lam: float = field(default=3.5, metadata=spec(0.0, None, unit="1/s", doc="Lambda = lam I"))
     deriv_tau: float = field(default=0.05, metadata=spec(0.0, 10.0, unit="s",
                              doc="low-pass time constant of the derivative estimates"))
+    estimator_tau: float = field(default=0.0, metadata=spec(0.0, 10.0, unit="s",
+                                 doc="low-pass time constant of the realised-command estimate; 0 = none"))
     anti_windup: bool = field(default=True, metadata=spec(
         doc="freeze adaptation while the offset command is rate- or range-limited"))
 

@@ -33,9 +33,15 @@ def body_rates(Ra, Rb, dt: float) -> tuple[float, float, float]:
 
 
 class CommandEstimator:
-    """Realised (v_y, v_z) from tracker orientations; holds the last estimate between samples."""
+    """Realised (v_y, v_z) from tracker orientations; holds the last estimate between samples.
 
-    def __init__(self) -> None:
+    tau (s) > 0 low-passes the estimate (first order): differentiating a noisy orientation
+    amplifies its noise by sqrt(2)/dt, so a tracker with noise needs it (the paper assumes a
+    filtered tip configuration, Sec. III-B).
+    """
+
+    def __init__(self, tau: float = 0.0) -> None:
+        self.tau = float(tau)
         self.reset()
 
     def reset(self) -> None:
@@ -47,7 +53,11 @@ class CommandEstimator:
     def update(self, t: float, R) -> tuple[float, float]:
         """Feed the orientation sampled at time t (s); returns the current (v_y, v_z) estimate."""
         if self._R is not None and t > self._t:
-            _, wy, wz = body_rates(self._R, R, t - self._t)
+            h = t - self._t
+            _, wy, wz = body_rates(self._R, R, h)
+            if self.tau > 0 and self.valid:
+                a = h / (self.tau + h)
+                wz, wy = self.vy + a * (wz - self.vy), self.vz + a * (wy - self.vz)
             self.vy, self.vz, self.valid = wz, wy, True
         self._R, self._t = R, t
         return self.vy, self.vz

@@ -26,9 +26,10 @@ class LLCNode(rclpy.node.Node):
     def __init__(self):
         super().__init__("llc")
         self.needle = declare_config(self, "needle", NeedleParams)
-        self.llc = AdaptiveLLC(declare_config(self, "llc", LLCConfig), self.needle.efm.mean, self.needle.v1)
+        cfg = declare_config(self, "llc", LLCConfig)
+        self.llc = AdaptiveLLC(cfg, self.needle.efm.mean, self.needle.v1)
         self.dt = float(self.declare_parameter("control_period", 0.01).value)
-        self.est = CommandEstimator()
+        self.est = CommandEstimator(cfg.estimator_tau)
         self.last_request: tuple[float, float] | None = None
         self.last_ns: int | None = None
         self.last_msg = None

@@ -24,16 +24,22 @@ class TrackerNode(rclpy.node.Node):
         super().__init__("em_tracker")
         self.sim = declare_config(self, "sim", SimConfig)
         self.rng = random.Random(self.sim.seed)
+        self.last = None
         self.pub = publisher(self, tp.TIP_POSE)
         self.sub = subscription(self, tp.TIP_POSE_TRUE, self.on_true)
 
     def on_true(self, msg) -> None:
+        ns = tp.stamp_to_ns(msg.header.stamp)
+        if self.last is not None and ns == self.last[0]:  # a re-sent step: the same sample again
+            self.pub.publish(self.last[1])
+            return
         sc = self.sim
         if sc.tracker_noise_mm > 0 or sc.tracker_noise_rad > 0:
             p, R = tp.read_pose(msg)
             p = tuple(v + self.rng.gauss(0.0, sc.tracker_noise_mm) for v in p)
             ph, th, ps = (a + self.rng.gauss(0.0, sc.tracker_noise_rad) for a in euler_zyx(R))
-            msg = tp.fill_pose(type(msg)(), p, rotation(ph, th, ps), tp.stamp_to_ns(msg.header.stamp))
+            msg = tp.fill_pose(type(msg)(), p, rotation(ph, th, ps), ns)
+        self.last = (ns, msg)
         self.pub.publish(msg)
 
 

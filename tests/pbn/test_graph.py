@@ -15,11 +15,12 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from pbn.config import GraphConfig, load_config
-from pbn.loop import run
-from pbn.metrics import compute_metrics
+from pbn.loop import control_every, run
+from pbn.metrics import tracking_errors
 from pbn.run import GraphError, run_graph
 from pbn_interfaces_py.errors import ConfigError
 
@@ -34,17 +35,23 @@ def config(duration: float, **graph):
     return dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, duration=duration), graph=g)
 
 
-def test_graph_agrees_with_the_in_process_loop(tmp_path):
-    cfg = config(3.0)
-    g = run_graph(cfg, out=tmp_path, quiet=True, figures=False)
-    m = compute_metrics(run(cfg))
+def test_graph_gives_the_same_trajectory_as_the_in_process_loop(tmp_path):
+    cfg = config(10.0)
+    gr = run_graph(cfg, out=tmp_path, quiet=True, figures=False)
+    g, glog = gr.metrics, gr.result.log
     written = json.loads((tmp_path / "metrics.json").read_text())
     assert written["position_error_mm"]["final"] == g["position_error_mm"]["final"]
-    assert g["graph"]["control_steps"] == 300  # 3 s at the 100 Hz tracker rate, nothing lost
+    assert g["graph"]["control_steps"] == 1000  # 10 s at the 100 Hz tracker rate: no step lost
     assert g["bound_violations"] == 0
-    # same cores, same sampling: the graph's last control step (t = 2.99 s) vs the loop's last plant step
-    assert g["position_error_mm"]["final"] == pytest.approx(m["position_error_mm"]["final"], abs=2e-3)
-    assert g["segments"]["max_offset_mm"] == pytest.approx(m["segments"]["max_offset_mm"], abs=1e-6)
+    r = run(cfg)
+    every = control_every(cfg)
+    pos, _ = tracking_errors(r.path, r.log)
+    assert np.array_equal(np.round(r.log["t"][::every] * 1e6), np.round(glog["t"] * 1e6))
+    # the same cores on the same samples: equal at every control step up to mm<->m rounding
+    assert np.max(np.abs(pos[::every] - glog["pos_err"])) < 1e-6
+    assert np.max(np.abs(r.log["x"][::every] - glog["x"])) < 1e-6
+    for i in range(1, 5):
+        assert np.max(np.abs(r.log[f"S{i}"][::every] - glog[f"S{i}"])) < 1e-6
 
 
 def test_a_node_that_dies_stops_the_run_and_is_named(tmp_path):
@@ -59,26 +66,88 @@ def test_unknown_node_module_is_a_config_error(tmp_path):
         run_graph(cfg, out=tmp_path, quiet=True, figures=False)
 
 
-def test_ctrl_c_stops_the_graph_in_order_and_exits_0(tmp_path):
+def _pids(text: str) -> list[int]:
+    import re
+
+    return [int(m) for m in re.findall(r"\(pid (\d+)\)", text)]
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"  # reaped soon; not running
+
+
+def start_pbn_run(tmp_path, *extra):
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    p = subprocess.Popen([sys.executable, "-m", "pbn.cli", "run", "--config", str(ROOT / "config/case1.yaml"),
-                          "--out", str(tmp_path), "--quiet", "--no-figures"], stdout=subprocess.PIPE,
-                         stderr=subprocess.STDOUT, text=True, env=env, start_new_session=True)
+    _DOMAIN[0] += 1
+    cfg_file = tmp_path / "cfg.yaml"
+    import yaml
+
+    data = yaml.safe_load((ROOT / "config/case1.yaml").read_text())
+    data["graph"] = {"domain_id": _DOMAIN[0]}
+    data["path"]["file"] = ""
+    cfg_file.write_text(yaml.safe_dump(data))
+    return subprocess.Popen([sys.executable, "-m", "pbn.cli", "run", "--config", str(cfg_file), "--out",
+                             str(tmp_path / "out"), "--quiet", "--no-figures", *extra], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env=env, start_new_session=True)
+
+
+def read_until(p, marker: str, timeout: float = 60.0) -> str:
     lines = []
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + timeout
     for line in p.stdout:
         lines.append(line)
-        if "insertion starts" in line or time.monotonic() > deadline:
+        if marker in line or time.monotonic() > deadline:
             break
+    return "".join(lines)
+
+
+def test_a_killed_node_stops_the_run_within_a_second(tmp_path):
+    p = start_pbn_run(tmp_path)
+    head = read_until(p, "insertion starts")
+    pids = dict(zip(["sim", "tracker", "hlc", "llc", "allocator"], _pids(head)))
+    time.sleep(1.0)
+    t0 = time.monotonic()
+    os.kill(pids["hlc"], signal.SIGKILL)
+    out, _ = p.communicate(timeout=30)
+    elapsed = time.monotonic() - t0
+    assert p.returncode == 1, head + out
+    assert "node 'hlc' died with exit code -9" in out
+    assert elapsed < 1.0 + 1.0  # detection (< 0.1 s) + the in-order stop (<= 1 s grace) of the others
+    assert all(_gone(pid) for pid in pids.values())
+
+
+def test_ctrl_c_stops_the_graph_in_order_and_exits_0(tmp_path):
+    p = start_pbn_run(tmp_path)
+    head = read_until(p, "insertion starts")
     time.sleep(2.0)
-    p.send_signal(signal.SIGINT)
+    os.killpg(p.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the whole process group
     out, _ = p.communicate(timeout=60)
-    text = "".join(lines) + out
+    text = head + out
     assert p.returncode == 0, text
-    m = json.loads((tmp_path / "metrics.json").read_text())
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert m["graph"]["interrupted"] is True and m["graph"]["control_steps"] > 10
-    # every node process is gone
     assert "Traceback" not in text
+    assert len(_pids(head)) == 5 and all(_gone(pid) for pid in _pids(head))  # no orphans
+
+
+def test_with_tracker_noise_the_graph_still_converges(tmp_path):
+    # 10 um and 0.1 mrad (1 sigma) per sample at 100 Hz, the command estimate low-passed (0.1 s)
+    cfg = config(40.0)
+    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, tracker_noise_mm=0.01, tracker_noise_rad=1e-4),
+                              llc=dataclasses.replace(cfg.llc, estimator_tau=0.1))
+    gr = run_graph(cfg, out=tmp_path, quiet=True, figures=False)
+    m = gr.metrics
+    assert m["bound_violations"] == 0
+    assert m["position_error_mm"]["final"] < 0.25 * m["position_error_mm"]["initial"]
+    # the tracker node draws the same noise sequence (sim.seed) as the in-process tracker model
+    # (the graph's pos_err is the HLC's, from the noisy measurement: compare the true tip instead)
+    r = run(cfg)
+    for c in ("x", "y", "z"):
+        assert np.max(np.abs(r.log[c][::control_every(cfg)] - gr.result.log[c])) < 1e-6
 
 
 def test_graph_config_rejects_unknown_roles():
