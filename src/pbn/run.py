@@ -68,6 +68,10 @@ def stop_all(procs: list[Proc], grace: float = 1.0) -> None:
         p.thread.join(1.0)
 
 
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def environment(cfg: RunConfig) -> dict:
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = env.get("PBN_DISCOVERY_RANGE", "LOCALHOST")
@@ -104,7 +108,13 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
     specs = node_specs(cfg, Path(tmp.name))
     print(f"[pbn] {cfg.name}: {len(specs)} nodes, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, "
           f"discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}, clock sim (lockstep)", flush=True)
-    rclpy.init()
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
+
+    # Ctrl-C must reach us as KeyboardInterrupt (to stop the graph in order), not shut rclpy down;
+    # SIGTERM (e.g. from a supervisor) is treated the same way
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    prev_term = signal.signal(signal.SIGTERM, _raise_interrupt)
     mon = make_monitor(cfg)
     ex = SingleThreadedExecutor()
     ex.add_node(mon)
@@ -164,7 +174,7 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
             ex.spin_once(timeout_sec=0.05)
         bar.n = bar.total
         bar.close()
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):
         interrupted = True
         print("\n[pbn] interrupted: stopping the graph", file=sys.stderr, flush=True)
     except GraphError as exc:
@@ -172,11 +182,16 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
     finally:
         # the sim/driver first (no more actuation), then the others in reverse start order
         sim_first = [p for p in procs if p.spec.role == "sim"] + [p for p in reversed(procs) if p.spec.role != "sim"]
-        stop_all(sim_first)
+        prev_int = signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not orphan nodes
+        try:
+            stop_all(sim_first)
+        finally:
+            signal.signal(signal.SIGINT, prev_int)
         wall = time.perf_counter() - t_wall
         log = mon.log()
         mon.destroy_node()
         rclpy.try_shutdown()
+        signal.signal(signal.SIGTERM, prev_term)
         tmp.cleanup()
     out.mkdir(parents=True, exist_ok=True)
     metrics, result = None, None
