@@ -56,11 +56,9 @@ def _run(args: argparse.Namespace) -> int:
     from .config import load_config
     from .run import run_graph
 
-    if args.clock == "wall":
-        raise ConfigError("--clock", "wall", "sim (the real-time mode is not implemented yet)")
     cfg = load_config(args.config).with_overrides(llc_mode=args.llc)
     out = Path(args.out or f"runs/{cfg.name}-graph")
-    run_graph(cfg, out=out, duration=args.duration, quiet=args.quiet, figures=not args.no_figures)
+    run_graph(cfg, out=out, duration=args.duration, quiet=args.quiet, figures=not args.no_figures, clock=args.clock)
     return 0
 
 
@@ -77,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
     rp = sub.add_parser("run", help="run the ROS 2 node graph (one process per node) and write metrics + figures")
     rp.add_argument("--config", required=True, help="run configuration YAML (e.g. config/case1.yaml)")
-    rp.add_argument("--clock", choices=("sim", "wall"), default="sim", help="sim: deterministic lockstep")
+    rp.add_argument("--clock", choices=("sim", "wall"), default="sim", help="sim: deterministic lockstep (default); wall: real time, as on the rig")
     rp.add_argument("--duration", type=float, help="override sim.duration [s]")
     rp.add_argument("--llc", choices=("adaptive", "pd"), help="override llc.mode")
     rp.add_argument("--out", help="output directory (default runs/<config>-graph)")

@@ -40,7 +40,7 @@ def command_for(role: str, value: str) -> list[str]:
     return shlex.split(value)
 
 
-def node_params(cfg: RunConfig, role: str) -> dict:
+def node_params(cfg: RunConfig, role: str, clock: str = "sim") -> dict:
     """The ROS parameters of a role (flat `section.key` names)."""
     dt_c = cfg.sim.dt * control_every(cfg)
     p: dict = {}
@@ -49,6 +49,7 @@ def node_params(cfg: RunConfig, role: str) -> dict:
             p.update(params_for(sec, getattr(cfg, sec)))
         p["initial_state"] = [float(v) for v in initial_state(cfg, build_path(cfg))]
         p["control_every"] = control_every(cfg)
+        p["clock_mode"] = clock
     elif role == "tracker":
         p.update(params_for("sim", cfg.sim))
     elif role == "hlc":
@@ -67,7 +68,7 @@ def node_params(cfg: RunConfig, role: str) -> dict:
     return p
 
 
-def node_specs(cfg: RunConfig, param_dir: Path) -> list[NodeSpec]:
+def node_specs(cfg: RunConfig, param_dir: Path, clock: str = "sim") -> list[NodeSpec]:
     """Specs of the roles pbn run starts, writing each role's params YAML into param_dir."""
     if cfg.llc.mode == "ideal":
         raise ConfigError("llc.mode", "ideal", "adaptive or pd for `pbn run` (ideal bypasses the segments)")
@@ -75,7 +76,7 @@ def node_specs(cfg: RunConfig, param_dir: Path) -> list[NodeSpec]:
     for role in ROLES:
         if role in cfg.graph.external:
             continue
-        params = node_params(cfg, role)
+        params = node_params(cfg, role, clock)
         f = param_dir / f"{role}.yaml"
         f.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}, sort_keys=False))
         argv = command_for(role, getattr(cfg.graph, role)) + ["--ros-args", "--params-file", str(f)]

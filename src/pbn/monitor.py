@@ -32,6 +32,8 @@ def make_monitor(cfg):
             self.last_t = -1.0
             self.last_err = float("nan")
             self.pub_start = publisher(self, tp.START)
+            self.diagnostics: dict[str, dict] = {}
+            subscription(self, tp.DIAGNOSTICS, self.on_diag)
             for topic, key in ((tp.TIP_POSE_TRUE, "true"), (tp.TRACKING_ERROR, "err"), (tp.COMMAND_REF, "ref"),
                                (tp.REALISED_COMMAND, "real"), (tp.JOINT_STATES, "joints")):
                 subscription(self, topic, lambda m, k=key: self.on(k, m))
@@ -44,6 +46,12 @@ def make_monitor(cfg):
             elif key == "err":
                 p = msg.pose.position
                 self.last_err = 1000.0 * math.sqrt(p.x ** 2 + p.y ** 2 + p.z ** 2)
+
+        def on_diag(self, msg) -> None:
+            for st in msg.status:
+                self.diagnostics[st.name] = {"level": int.from_bytes(st.level, "little") if isinstance(st.level, bytes)
+                                             else int(st.level), "message": st.message,
+                                             **{kv.key: _num(kv.value) for kv in st.values}}
 
         def missing(self) -> list[str]:
             """What the graph still lacks (empty when connected)."""
@@ -62,6 +70,16 @@ def make_monitor(cfg):
             return rows_to_log(self.cfg, self.rows)
 
     return Monitor()
+
+
+def _num(v: str):
+    try:
+        return int(v)
+    except ValueError:
+        try:
+            return float(v)
+        except ValueError:
+            return v
 
 
 def rows_to_log(cfg, rows: dict[int, dict]) -> dict[str, np.ndarray]:

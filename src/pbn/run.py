@@ -91,7 +91,7 @@ class GraphRun:
 
 
 def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet: bool = False,
-              figures: bool = True) -> GraphRun:
+              figures: bool = True, clock: str = "sim") -> GraphRun:
     """Run the graph; the metrics are also written to out/metrics.json."""
     if duration is not None:
         cfg = replace(cfg, sim=build(SimConfig, {**to_dict(cfg.sim), "duration": duration}, "sim"))
@@ -105,9 +105,10 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
     from .monitor import make_monitor
 
     tmp = tempfile.TemporaryDirectory(prefix="pbn-run-")
-    specs = node_specs(cfg, Path(tmp.name))
+    specs = node_specs(cfg, Path(tmp.name), clock)
     print(f"[pbn] {cfg.name}: {len(specs)} nodes, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, "
-          f"discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}, clock sim (lockstep)", flush=True)
+          f"discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}, clock "
+          + ("sim (lockstep)" if clock == "sim" else "wall (real time)"), flush=True)
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
@@ -163,7 +164,7 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
                                  f"at t = {max(last_t, 0):.2f} s (see its log lines above)")
             if sim_proc is None and last_t >= total - cfg.sim.dt * 1.5:
                 break
-            if time.monotonic() - last_progress > cfg.graph.stall_timeout:
+            if clock == "sim" and time.monotonic() - last_progress > cfg.graph.stall_timeout:
                 from collections import Counter
                 got = Counter(k for d in mon.rows.values() for k in d)
                 raise GraphError(f"lockstep stalled at t = {max(last_t, 0):.2f} s (received {dict(got)}): no new tip pose for "
@@ -189,6 +190,7 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
             signal.signal(signal.SIGINT, prev_int)
         wall = time.perf_counter() - t_wall
         log = mon.log()
+        diagnostics = dict(mon.diagnostics)
         mon.destroy_node()
         rclpy.try_shutdown()
         signal.signal(signal.SIGTERM, prev_term)
@@ -200,8 +202,8 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
         steps = max(steps, int(round(cfg.sim.duration / cfg.sim.dt))) if not (failure or interrupted) else steps
         result = RunResult(cfg, path, log, wall, steps)
         metrics = compute_metrics(result)
-        metrics["graph"] = {"clock": "sim", "control_steps": int(len(log["t"])), "interrupted": interrupted,
-                            "failure": failure}
+        metrics["graph"] = {"clock": clock, "control_steps": int(len(log["t"])), "interrupted": interrupted,
+                            "failure": failure, "diagnostics": diagnostics}
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         if figures:
             from .plots import write_figures

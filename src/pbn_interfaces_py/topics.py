@@ -17,6 +17,7 @@ paper's millimetres; convert only with the functions below.
 | /pbn/projected_offset_cmd | geometry_msgs/Vector3Stamped | LLC | delta_pr command: y, z dimensionless (x unused) |
 | /segment_controller/commands | std_msgs/Float64MultiArray | allocator | segment_1..4 position targets (m), ros2_control forward command controller layout |
 | /pbn/segment_targets | sensor_msgs/JointState | allocator | the same targets, stamped with their step (lockstep pairing; names segment_1..4, m) |
+| /diagnostics | diagnostic_msgs/DiagnosticArray | every node, 1 Hz | health and counters (latency, late periods, rejected samples, limited allocations) |
 | /pbn/start | std_msgs/Empty | pbn run | the insertion starts (the graph is connected) |
 
 Every stamped message of one control step carries the stamp of the tip pose it was computed
@@ -54,10 +55,11 @@ REFERENCE_PATH = Topic("/pbn/reference_path", "nav_msgs/msg/Path", latched=True)
 OFFSET_CMD = Topic("/pbn/projected_offset_cmd", "geometry_msgs/msg/Vector3Stamped")
 SEGMENT_COMMANDS = Topic("/segment_controller/commands", "std_msgs/msg/Float64MultiArray")
 SEGMENT_TARGETS = Topic("/pbn/segment_targets", "sensor_msgs/msg/JointState")
+DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")
 START = Topic("/pbn/start", "std_msgs/msg/Empty", latched=True)
 
 ALL = (CLOCK, JOINT_STATES, TIP_POSE_TRUE, REALISED_COMMAND, TIP_POSE, COMMAND_REF, VIRTUAL_TARGET,
-       TRACKING_ERROR, REFERENCE_PATH, OFFSET_CMD, SEGMENT_COMMANDS, SEGMENT_TARGETS, START)
+       TRACKING_ERROR, REFERENCE_PATH, OFFSET_CMD, SEGMENT_COMMANDS, SEGMENT_TARGETS, DIAGNOSTICS, START)
 
 
 def qos(topic: Topic):
@@ -167,3 +169,15 @@ def joint_positions_mm(msg) -> tuple[float, ...]:
     """Segment offsets (mm) from a JointState, by joint name."""
     idx = {n: i for i, n in enumerate(msg.name)}
     return tuple(msg.position[idx[n]] * MM_PER_M for n in JOINT_NAMES)
+
+
+def publish_diagnostics(pub, node, name: str, level: int, message: str, values: dict) -> None:
+    """One DiagnosticStatus (level 0 OK, 1 WARN, 2 ERROR) with key/values, stamped now."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    arr = DiagnosticArray()
+    arr.header.stamp = node.get_clock().now().to_msg()
+    st = DiagnosticStatus(level=bytes([level]), name=name, message=message, hardware_id="pbn")
+    st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+    arr.status = [st]
+    pub.publish(arr)

@@ -1,5 +1,9 @@
 """needle_sim node: the plant as the graph's actuator + ground truth (a lab replaces it with its driver).
 
+Parameter clock_mode: "sim" (lockstep, below) or "wall" (real time: a timer at the control
+period advances the plant with the newest targets held; a period whose targets did not arrive
+in time is counted as late; pose -> targets latency is measured and reported on /diagnostics).
+
 Lockstep (sim time): on /pbn/start it publishes step 0; then, for the segment targets of the
 current step (/pbn/segment_targets, the stamped twin of /segment_controller/commands), it
 realises the offsets, integrates the plant for one control period (several RK4 steps of sim.dt
@@ -12,6 +16,7 @@ from __future__ import annotations
 import rclpy.node
 
 from pbn.config import SimConfig
+from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.needle import JOINT_NAMES, project
 from pbn_interfaces_py.node import publisher, run_node, subscription
@@ -29,6 +34,15 @@ class NeedleSimNode(rclpy.node.Node):
         self.plant = NeedlePlant(self.needle, declare_config(self, "disturbance", Disturbance))
         self.x = tuple(self.declare_parameter("initial_state", [0.0] * 6).value)
         self.every = int(self.declare_parameter("control_every", 1).value)
+        self.mode = self.declare_parameter("clock_mode", "sim").value
+        if self.mode not in ("sim", "wall"):
+            raise ConfigError("clock_mode", self.mode, "sim or wall")
+        self.pending = None          # wall mode: newest targets (stamp, S) not yet applied
+        self.sent_at: dict[int, int] = {}   # stamp -> wall ns when the state was published
+        self.latencies: list[int] = []      # pose -> targets, ns
+        self.late = 0
+        self.pub_diag = publisher(self, tp.DIAGNOSTICS)
+        self.diag_timer = self.create_timer(1.0, self.publish_diagnostics)
         self.S = tuple(self.sim.initial_offsets)
         self.k, self.n = 0, int(round(self.sim.duration / self.sim.dt))
         self.started = self.done = False
@@ -50,13 +64,25 @@ class NeedleSimNode(rclpy.node.Node):
         if not self.started:
             self.started = True
             self.publish_state(rates=(0.0,) * 4)
+            if self.mode == "wall":
+                self.tick_timer = self.create_timer(self.every * self.sim.dt, self.tick)
+
+    def publish_diagnostics(self) -> None:
+        lat = sorted(self.latencies)
+        pct = (lambda q: lat[min(len(lat) - 1, int(q * len(lat)))] * 1e-6) if lat else (lambda q: float("nan"))
+        tp.publish_diagnostics(self.pub_diag, self, "needle_sim", 0 if self.late == 0 else 1,
+                               f"step {self.k}/{self.n}, {self.mode} clock", {
+                                   "step": self.k, "steps": self.n, "clock_mode": self.mode,
+                                   "late_periods": self.late, "latency_samples": len(lat),
+                                   "latency_p50_ms": pct(0.5), "latency_p99_ms": pct(0.99),
+                                   "latency_max_ms": lat[-1] * 1e-6 if lat else float("nan")})
 
     def check_resend(self) -> None:
         """Lockstep: if the command for the current step does not come, publish the step again.
 
         DDS may drop the very first messages of a writer whose readers it has not matched yet;
         every downstream node ignores a stamp it has already processed, so a re-send is safe."""
-        if self.started and not self.done and self.last_publish is not None:
+        if self.mode == "sim" and self.started and not self.done and self.last_publish is not None:
             now = self.get_clock().now().nanoseconds
             if now - self.last_publish[0] > 1_000_000_000:
                 self.get_logger().warning(f"no segment command for step {self.k} after 1 s: re-sending it")
@@ -65,6 +91,7 @@ class NeedleSimNode(rclpy.node.Node):
     def publish_state(self, rates) -> None:
         self.last_publish = (self.get_clock().now().nanoseconds, rates)
         ns = self.t_ns()
+        self.sent_at.setdefault(ns, self.last_publish[0])
         clock = self.msgs[tp.CLOCK.name]()
         tp.ns_to_stamp(ns, clock.clock)
         self.pub_clock.publish(clock)
@@ -78,10 +105,36 @@ class NeedleSimNode(rclpy.node.Node):
         self.pub_true.publish(tp.fill_pose(self.msgs[tp.TIP_POSE_TRUE.name](), x[:3], rotation(*x[3:6]), ns))
 
     def on_targets(self, msg) -> None:
-        """Lockstep: the allocator's stamped targets for the current step (others are duplicates)."""
-        if not self.started or self.done or tp.stamp_to_ns(msg.header.stamp) != self.t_ns():
+        """The allocator's stamped targets: lockstep steps on those of the current step (others are
+        duplicates); wall mode keeps the newest for the next tick."""
+        ns = tp.stamp_to_ns(msg.header.stamp)
+        if not self.started or self.done:
             return
-        S = tp.joint_positions_mm(msg)
+        sent = self.sent_at.pop(ns, None)
+        if sent is not None:
+            self.latencies.append(self.get_clock().now().nanoseconds - sent)
+        if self.mode == "wall":
+            if self.pending is None or ns > self.pending[0]:
+                self.pending = (ns, tp.joint_positions_mm(msg))
+            return
+        if ns != self.t_ns():
+            return
+        self.advance(tp.joint_positions_mm(msg))
+
+    def tick(self) -> None:
+        """Wall mode: one control period of real time has passed."""
+        if self.done:
+            return
+        if self.pending is None or self.pending[0] < self.t_ns():
+            self.late += 1  # the targets answering the last published pose did not arrive in time
+        S = self.pending[1] if self.pending is not None else self.S  # else hold the last targets
+        self.pending = None
+        for old in [s for s in self.sent_at if s < self.t_ns() - 10 * self.every * int(self.sim.dt * 1e9)]:
+            del self.sent_at[old]
+        self.advance(S)
+
+    def advance(self, S) -> None:
+        """Realise offsets S (mm) and integrate one control period."""
         off = self.needle.offset_ref
         dy, dz = project(S, off)
         dt = self.sim.dt
@@ -98,6 +151,7 @@ class NeedleSimNode(rclpy.node.Node):
             self.k += 1
         self.publish_state(rates)  # the final state too: it holds the last step's segment offsets
         if self.k >= self.n:
+            self.publish_diagnostics()
             self.done = True
 
 

@@ -153,3 +153,15 @@ def test_with_tracker_noise_the_graph_still_converges(tmp_path):
 def test_graph_config_rejects_unknown_roles():
     with pytest.raises(ConfigError, match="graph.external"):
         GraphConfig(external=("needle",))
+
+
+def test_wall_clock_mode_runs_in_real_time_and_reports_latency(tmp_path):
+    cfg = config(4.0)
+    t0 = time.monotonic()
+    m = run_graph(cfg, out=tmp_path, quiet=True, figures=False, clock="wall").metrics
+    assert time.monotonic() - t0 >= 4.0  # real time: 4 s of insertion take at least 4 s
+    d = m["graph"]["diagnostics"]["needle_sim"]
+    assert d["clock_mode"] == "wall" and d["step"] == d["steps"] == 4000
+    assert d["latency_samples"] > 0.9 * 400 and d["latency_p50_ms"] > 0
+    assert 0 <= d["late_periods"] < 400
+    assert m["bound_violations"] == 0
