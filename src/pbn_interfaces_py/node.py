@@ -7,6 +7,7 @@ and exits 2 on a configuration error (the message names the key) or 1 on any oth
 
 from __future__ import annotations
 
+import signal
 import sys
 import traceback
 
@@ -22,10 +23,18 @@ def subscription(node, topic: Topic, callback):
     return node.create_subscription(msg_class(topic), topic.name, callback, qos(topic))
 
 
+def _ignore(signum, frame) -> None:
+    pass
+
+
 def run_node(node_cls, args=None) -> None:
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
+    # SIGINT/SIGTERM only end the spin (rclpy's handlers shut the context down); our Python-level
+    # handler, which rclpy chains to, never raises, so a second signal during the teardown is harmless
+    signal.signal(signal.SIGINT, _ignore)
+    signal.signal(signal.SIGTERM, _ignore)
     rclpy.init(args=args)
     node = None
     code = 0
@@ -36,19 +45,23 @@ def run_node(node_cls, args=None) -> None:
         while rclpy.ok() and not getattr(node, "done", False):
             executor.spin_once(timeout_sec=0.1)
         code = getattr(node, "exit_code", 0)
+        if rclpy.ok():  # finished by itself: stay a moment so reliable writers deliver the last messages
+            import time
+
+            end = time.monotonic() + 0.5
+            while rclpy.ok() and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
     except ConfigError as exc:
         print(f"config error: {exc}", file=sys.stderr, flush=True)
         code = 2
     except Exception:  # noqa: BLE001 - the orchestrator shows it, named by the node
-        traceback.print_exc()
-        code = 1
+        if rclpy.ok():
+            traceback.print_exc()
+            code = 1
+        # else: a callback raced the shutdown (publishing on a context SIGINT just invalidated)
     finally:
-        import signal
-
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not interrupt the teardown
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -130,7 +130,7 @@ def test_ctrl_c_stops_the_graph_in_order_and_exits_0(tmp_path):
     assert p.returncode == 0, text
     m = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert m["graph"]["interrupted"] is True and m["graph"]["control_steps"] > 10
-    assert "Traceback" not in text
+    assert "Traceback" not in text, text[max(0, text.find("Traceback") - 300):][:3000]
     assert len(_pids(head)) == 5 and all(_gone(pid) for pid in _pids(head))  # no orphans
 
 
