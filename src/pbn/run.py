@@ -68,8 +68,19 @@ def stop_all(procs: list[Proc], grace: float = 1.0) -> None:
         p.thread.join(1.0)
 
 
-def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt
+class _StopRequest:
+    """SIGINT/SIGTERM handler that only sets a flag: raising from inside rclpy's C++ executor turns
+    the interrupt into an opaque RuntimeError, so the loops check the flag themselves."""
+
+    def __init__(self):
+        self.requested = False
+
+    def __call__(self, signum, frame) -> None:
+        self.requested = True
+
+    def check(self) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
 
 
 def environment(cfg: RunConfig) -> dict:
@@ -99,8 +110,9 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
     env = environment(cfg)
     os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from tqdm import tqdm
+
+    from pbn_interfaces_py.node import make_executor
 
     from .monitor import make_monitor
 
@@ -115,13 +127,16 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
     # Ctrl-C must reach us as KeyboardInterrupt (to stop the graph in order), not shut rclpy down;
     # SIGTERM (e.g. from a supervisor) is treated the same way
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    prev_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+    stop = _StopRequest()
+    prev_int = signal.signal(signal.SIGINT, stop)
+    prev_term = signal.signal(signal.SIGTERM, stop)
     mon = make_monitor(cfg)
-    ex = SingleThreadedExecutor()
+    ex = make_executor()
     ex.add_node(mon)
     procs: list[Proc] = []
     interrupted = False
     failure: str | None = None
+    loop_wall = float("nan")
     t_wall = time.perf_counter()
     try:
         procs = [Proc(s, env) for s in specs]
@@ -131,6 +146,7 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
         deadline = time.monotonic() + cfg.graph.connect_timeout
         while mon.missing():
             ex.spin_once(timeout_sec=0.05)
+            stop.check()
             dead = [p for p in procs if p.p.poll() is not None]
             if dead:
                 raise GraphError(f"node '{dead[0].spec.role}' exited with code {dead[0].p.returncode} before "
@@ -141,8 +157,10 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
         settle = time.monotonic() + 0.5  # let DDS match the endpoints it has discovered
         while time.monotonic() < settle:
             ex.spin_once(timeout_sec=0.05)
+            stop.check()
         print("[pbn] graph connected; insertion starts", flush=True)
         mon.start()
+        t_start = time.perf_counter()
         # 2. run until the sim finishes
         total = cfg.sim.duration
         bar = tqdm(total=round(total), unit="s", desc="insertion", disable=quiet,
@@ -151,6 +169,7 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
         last_progress, last_t = time.monotonic(), -1.0
         while True:
             ex.spin_once(timeout_sec=0.05)
+            stop.check()
             if mon.last_t > last_t:
                 last_t, last_progress = mon.last_t, time.monotonic()
                 bar.set_postfix_str(f"depth {last_t * cfg.needle.v1:.1f} mm, |r| = {mon.last_err:.3f} mm",
@@ -169,6 +188,7 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
                 got = Counter(k for d in mon.rows.values() for k in d)
                 raise GraphError(f"lockstep stalled at t = {max(last_t, 0):.2f} s (received {dict(got)}): no new tip pose for "
                                  f"{cfg.graph.stall_timeout:g} s")
+        loop_wall = time.perf_counter() - t_start
         # drain what is still in flight
         end = time.monotonic() + 0.5
         while time.monotonic() < end:
@@ -183,16 +203,13 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
     finally:
         # the sim/driver first (no more actuation), then the others in reverse start order
         sim_first = [p for p in procs if p.spec.role == "sim"] + [p for p in reversed(procs) if p.spec.role != "sim"]
-        prev_int = signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not orphan nodes
-        try:
-            stop_all(sim_first)
-        finally:
-            signal.signal(signal.SIGINT, prev_int)
+        stop_all(sim_first)  # (our handler only sets a flag: a second Ctrl-C cannot orphan nodes)
         wall = time.perf_counter() - t_wall
         log = mon.log()
         diagnostics = dict(mon.diagnostics)
         mon.destroy_node()
         rclpy.try_shutdown()
+        signal.signal(signal.SIGINT, prev_int)
         signal.signal(signal.SIGTERM, prev_term)
         tmp.cleanup()
     out.mkdir(parents=True, exist_ok=True)
@@ -203,7 +220,8 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
         result = RunResult(cfg, path, log, wall, steps)
         metrics = compute_metrics(result)
         metrics["graph"] = {"clock": clock, "control_steps": int(len(log["t"])), "interrupted": interrupted,
-                            "failure": failure, "diagnostics": diagnostics}
+                            "failure": failure, "diagnostics": diagnostics,
+                            "insertion_wall_s": loop_wall}
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         if figures:
             from .plots import write_figures

@@ -15,12 +15,46 @@ from .errors import ConfigError
 from .topics import Topic, msg_class, qos
 
 
-def publisher(node, topic: Topic):
-    return node.create_publisher(msg_class(topic), topic.name, qos(topic))
+class _Publisher:
+    """A publisher that goes quiet once the context is shut down (SIGINT races a callback)."""
+
+    def __init__(self, node, topic: Topic):
+        self._pub = node.create_publisher(msg_class(topic), topic.name, qos(topic))
+        self._context = node.context
+
+    def publish(self, msg) -> None:
+        try:
+            self._pub.publish(msg)
+        except Exception:  # noqa: BLE001
+            if self._context.ok():
+                raise
+
+    def get_subscription_count(self) -> int:
+        return self._pub.get_subscription_count()
+
+
+def publisher(node, topic: Topic) -> _Publisher:
+    return _Publisher(node, topic)
 
 
 def subscription(node, topic: Topic, callback):
     return node.create_subscription(msg_class(topic), topic.name, callback, qos(topic))
+
+
+def make_executor():
+    """The executor of every pbn node: rclpy's EventsExecutor (experimental in Jazzy, several times
+    cheaper per callback) unless PBN_EXECUTOR=single asks for the SingleThreadedExecutor. pbn's
+    nodes use no sim-time timers (their timers run on the wall clock), so the EventsExecutor's
+    sim-time limitations do not apply; docs/design.md has the measurements."""
+    import os
+
+    if os.environ.get("PBN_EXECUTOR", "events") == "single":
+        from rclpy.executors import SingleThreadedExecutor
+
+        return SingleThreadedExecutor()
+    from rclpy.experimental import EventsExecutor
+
+    return EventsExecutor()
 
 
 def _ignore(signum, frame) -> None:
@@ -29,7 +63,7 @@ def _ignore(signum, frame) -> None:
 
 def run_node(node_cls, args=None) -> None:
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
 
     # SIGINT/SIGTERM only end the spin (rclpy's handlers shut the context down); our Python-level
     # handler, which rclpy chains to, never raises, so a second signal during the teardown is harmless
@@ -40,7 +74,7 @@ def run_node(node_cls, args=None) -> None:
     code = 0
     try:
         node = node_cls()
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
         while rclpy.ok() and not getattr(node, "done", False):
             executor.spin_once(timeout_sec=0.1)

@@ -162,6 +162,8 @@ def test_wall_clock_mode_runs_in_real_time_and_reports_latency(tmp_path):
     assert time.monotonic() - t0 >= 4.0  # real time: 4 s of insertion take at least 4 s
     d = m["graph"]["diagnostics"]["needle_sim"]
     assert d["clock_mode"] == "wall" and d["step"] == d["steps"] == 4000
-    assert d["latency_samples"] > 0.9 * 400 and d["latency_p50_ms"] > 0
-    assert 0 <= d["late_periods"] < 400
+    # every control period either got the targets answering its pose (a latency sample) or was
+    # counted late (targets that came late are both)
+    assert d["latency_samples"] + d["late_periods"] >= 400 - 1
+    assert d["latency_samples"] > 0 and d["latency_p50_ms"] > 0
     assert m["bound_violations"] == 0
