@@ -33,8 +33,16 @@ class AllocatorNode(rclpy.node.Node):
         self.pub_targets = publisher(self, tp.SEGMENT_TARGETS)
         self.JointState = tp.msg_class(tp.SEGMENT_TARGETS)
         self.Msg = tp.msg_class(tp.SEGMENT_COMMANDS)
+        self.pub_diag = publisher(self, tp.DIAGNOSTICS)
+        self.steps = 0
+        self.diag_timer = self.create_timer(1.0, self.publish_diagnostics)
         self.subs = [subscription(self, tp.OFFSET_CMD, lambda m: self.add("cmd", m)),
                      subscription(self, tp.JOINT_STATES, lambda m: self.add("joints", m))]
+
+    def publish_diagnostics(self) -> None:
+        # an infeasible (saturated) request is normal while the segments slew; reported, not an error
+        tp.publish_diagnostics(self.pub_diag, self, "allocator", 0, f"backend {self.alloc.config.backend}", {
+            "steps": self.steps, "limited_steps": self.limited_steps})
 
     def add(self, key: str, msg) -> None:
         ns = tp.stamp_to_ns(msg.header.stamp)
@@ -47,6 +55,7 @@ class AllocatorNode(rclpy.node.Node):
             sol = self.alloc.solve(AllocationProblem((v.y * off, v.z * off), tp.joint_positions_mm(d["joints"]),
                                                      self.dt))
             self.limited_steps += sol.limited
+            self.steps += 1
             msg = self.Msg()
             tp.segment_command(msg, sol.S)
             self.last_ns, self.last_msg = ns, (msg, tp.fill_joint_targets(self.JointState(), sol.S, ns))

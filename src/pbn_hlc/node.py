@@ -39,8 +39,21 @@ class HLCNode(rclpy.node.Node):
         self.pub_err = publisher(self, tp.TRACKING_ERROR)
         self.pub_path = publisher(self, tp.REFERENCE_PATH)
         self.types = {t.name: tp.msg_class(t) for t in (tp.COMMAND_REF, tp.VIRTUAL_TARGET, tp.REFERENCE_PATH)}
+        self.pub_diag = publisher(self, tp.DIAGNOSTICS)
+        self.pub_markers = publisher(self, tp.PATH_MARKERS)
+        self.steps = self.saturated = 0
         self.publish_path()
         self.sub = subscription(self, tp.TIP_POSE, self.on_pose)
+        self.diag_timer = self.create_timer(1.0, self.publish_diagnostics)
+
+    def publish_diagnostics(self) -> None:
+        lg = self.hlc.log()
+        tp.publish_diagnostics(self.pub_diag, self, "hlc", 1 if self.rejected else 0,
+                               f"s = {self.hlc.s:.2f} mm", {
+                                   "steps": self.steps, "rejected_poses": self.rejected,
+                                   "saturated_steps": self.saturated, "s_mm": self.hlc.s,
+                                   "position_error_mm": (lg.get("xe", 0) ** 2 + lg.get("ye", 0) ** 2
+                                                         + lg.get("ze", 0) ** 2) ** 0.5})
 
     def publish_path(self) -> None:
         msg = self.types[tp.REFERENCE_PATH.name]()
@@ -50,6 +63,8 @@ class HLCNode(rclpy.node.Node):
             fr = self.path.frame(float(s))
             msg.poses.append(tp.fill_pose(Pose(), fr.p.tolist(), fr.R.reshape(-1).tolist(), 0))
         self.pub_path.publish(msg)
+        self.pub_markers.publish(tp.line_marker_array(
+            [fr.pose.position for fr in msg.poses], "reference_path", (0.1, 0.1, 0.1, 1.0)))
 
     def on_pose(self, msg) -> None:
         q = msg.pose.orientation
@@ -68,6 +83,8 @@ class HLCNode(rclpy.node.Node):
         p, R = tp.read_pose(msg)
         s_before = self.hlc.s
         cmd = self.hlc.step(TipPose(p, R), self.dt)
+        self.steps += 1
+        self.saturated += cmd.saturated
         p_p, R_p, _, _ = self.path.lookup(s_before)
         Pose = self.types[tp.VIRTUAL_TARGET.name]
         lg = self.hlc.log()

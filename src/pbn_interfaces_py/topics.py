@@ -17,6 +17,8 @@ paper's millimetres; convert only with the functions below.
 | /pbn/projected_offset_cmd | geometry_msgs/Vector3Stamped | LLC | delta_pr command: y, z dimensionless (x unused) |
 | /segment_controller/commands | std_msgs/Float64MultiArray | allocator | segment_1..4 position targets (m), ros2_control forward command controller layout |
 | /pbn/segment_targets | sensor_msgs/JointState | allocator | the same targets, stamped with their step (lockstep pairing; names segment_1..4, m) |
+| /pbn/markers/path | visualization_msgs/MarkerArray | HLC | the path as a line strip (transient-local), for RViz/Foxglove |
+| /pbn/markers/needle | visualization_msgs/MarkerArray | needle sim | the tip's trail as a line strip, 1 Hz |
 | /diagnostics | diagnostic_msgs/DiagnosticArray | every node, 1 Hz | health and counters (latency, late periods, rejected samples, limited allocations) |
 | /pbn/start | std_msgs/Empty | pbn run | the insertion starts (the graph is connected) |
 
@@ -55,11 +57,13 @@ REFERENCE_PATH = Topic("/pbn/reference_path", "nav_msgs/msg/Path", latched=True)
 OFFSET_CMD = Topic("/pbn/projected_offset_cmd", "geometry_msgs/msg/Vector3Stamped")
 SEGMENT_COMMANDS = Topic("/segment_controller/commands", "std_msgs/msg/Float64MultiArray")
 SEGMENT_TARGETS = Topic("/pbn/segment_targets", "sensor_msgs/msg/JointState")
+PATH_MARKERS = Topic("/pbn/markers/path", "visualization_msgs/msg/MarkerArray", latched=True)
+NEEDLE_MARKERS = Topic("/pbn/markers/needle", "visualization_msgs/msg/MarkerArray")
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")
 START = Topic("/pbn/start", "std_msgs/msg/Empty", latched=True)
 
 ALL = (CLOCK, JOINT_STATES, TIP_POSE_TRUE, REALISED_COMMAND, TIP_POSE, COMMAND_REF, VIRTUAL_TARGET,
-       TRACKING_ERROR, REFERENCE_PATH, OFFSET_CMD, SEGMENT_COMMANDS, SEGMENT_TARGETS, DIAGNOSTICS, START)
+       TRACKING_ERROR, REFERENCE_PATH, OFFSET_CMD, SEGMENT_COMMANDS, SEGMENT_TARGETS, DIAGNOSTICS, PATH_MARKERS, NEEDLE_MARKERS, START)
 
 
 def qos(topic: Topic):
@@ -181,3 +185,19 @@ def publish_diagnostics(pub, node, name: str, level: int, message: str, values: 
     st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
     arr.status = [st]
     pub.publish(arr)
+
+
+def line_marker_array(points, ns: str, rgba, width_m: float = 0.0005):
+    """MarkerArray with one LINE_STRIP in frame `world`; points are Point messages (m) or (x, y, z) in mm."""
+    from geometry_msgs.msg import Point
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    m = Marker()
+    m.header.frame_id = WORLD_FRAME
+    m.ns, m.id, m.type, m.action = ns, 0, Marker.LINE_STRIP, Marker.ADD
+    m.pose.orientation.w = 1.0
+    m.scale.x = width_m
+    m.color.r, m.color.g, m.color.b, m.color.a = rgba
+    m.points = [p if isinstance(p, Point) else Point(x=p[0] / MM_PER_M, y=p[1] / MM_PER_M, z=p[2] / MM_PER_M)
+                for p in points]
+    return MarkerArray(markers=[m])

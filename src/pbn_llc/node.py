@@ -36,9 +36,18 @@ class LLCNode(rclpy.node.Node):
         self.sync = StampSync(["ref", "pose", "joints"])
         self.pub = publisher(self, tp.OFFSET_CMD)
         self.Msg = tp.msg_class(tp.OFFSET_CMD)
+        self.pub_diag = publisher(self, tp.DIAGNOSTICS)
+        self.steps = self.limited_steps = 0
+        self.diag_timer = self.create_timer(1.0, self.publish_diagnostics)
         self.subs = [subscription(self, tp.COMMAND_REF, lambda m: self.add("ref", m)),
                      subscription(self, tp.TIP_POSE, lambda m: self.add("pose", m)),
                      subscription(self, tp.JOINT_STATES, lambda m: self.add("joints", m))]
+
+    def publish_diagnostics(self) -> None:
+        lg = self.llc.log()
+        tp.publish_diagnostics(self.pub_diag, self, "llc", 0, f"mode {self.llc.config.mode}", {
+            "steps": self.steps, "limited_steps": self.limited_steps, "e_y": lg.get("e_y", 0.0),
+            "e_z": lg.get("e_z", 0.0), "adapting": lg.get("adapting", False)})
 
     def add(self, key: str, msg) -> None:
         ns = tp.stamp_to_ns(msg.header.stamp)
@@ -56,6 +65,8 @@ class LLCNode(rclpy.node.Node):
         off = self.needle.offset_ref
         d_real = project(S, 1.0)  # mm
         limited = self.last_request is not None and is_limited(self.last_request, d_real)
+        self.steps += 1
+        self.limited_steps += limited
         cmd = self.llc.step(LLCObservation(vy_ref, vz_ref, vy, vz, d_real[0] / off, d_real[1] / off, limited),
                             self.dt)
         self.last_request = (cmd.dy * off, cmd.dz * off)

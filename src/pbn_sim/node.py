@@ -42,6 +42,8 @@ class NeedleSimNode(rclpy.node.Node):
         self.latencies: list[int] = []      # pose -> targets, ns
         self.late = 0
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
+        self.pub_markers = publisher(self, tp.NEEDLE_MARKERS)
+        self.trail: list = []
         self.diag_timer = self.create_timer(1.0, self.publish_diagnostics)
         self.S = tuple(self.sim.initial_offsets)
         self.k, self.n = 0, int(round(self.sim.duration / self.sim.dt))
@@ -68,6 +70,8 @@ class NeedleSimNode(rclpy.node.Node):
                 self.tick_timer = self.create_timer(self.every * self.sim.dt, self.tick)
 
     def publish_diagnostics(self) -> None:
+        if self.trail:
+            self.pub_markers.publish(tp.line_marker_array(self.trail, "needle", (0.0, 0.45, 0.85, 1.0)))
         lat = sorted(self.latencies)
         pct = (lambda q: lat[min(len(lat) - 1, int(q * len(lat)))] * 1e-6) if lat else (lambda q: float("nan"))
         tp.publish_diagnostics(self.pub_diag, self, "needle_sim", 0 if self.late == 0 else 1,
@@ -102,6 +106,8 @@ class NeedleSimNode(rclpy.node.Node):
         js.velocity = [r / 1000.0 for r in rates]
         self.pub_js.publish(js)
         x = self.x
+        if not self.trail or (x[0] - self.trail[-1][0]) ** 2 + (x[1] - self.trail[-1][1]) ** 2 > 0.25:
+            self.trail.append((x[0], x[1], x[2]))  # a point every 0.5 mm of tip travel (mm)
         self.pub_true.publish(tp.fill_pose(self.msgs[tp.TIP_POSE_TRUE.name](), x[:3], rotation(*x[3:6]), ns))
 
     def on_targets(self, msg) -> None:

@@ -27,6 +27,10 @@ class TrackerNode(rclpy.node.Node):
         self.last = None
         self.pub = publisher(self, tp.TIP_POSE)
         self.sub = subscription(self, tp.TIP_POSE_TRUE, self.on_true)
+        self.samples = 0
+        self.pub_diag = publisher(self, tp.DIAGNOSTICS)
+        self.diag_timer = self.create_timer(1.0, lambda: tp.publish_diagnostics(
+            self.pub_diag, self, "em_tracker", 0, "simulated", {"samples": self.samples}))
 
     def on_true(self, msg) -> None:
         ns = tp.stamp_to_ns(msg.header.stamp)
@@ -40,6 +44,7 @@ class TrackerNode(rclpy.node.Node):
             ph, th, ps = (a + self.rng.gauss(0.0, sc.tracker_noise_rad) for a in euler_zyx(R))
             msg = tp.fill_pose(type(msg)(), p, rotation(ph, th, ps), ns)
         self.last = (ns, msg)
+        self.samples += 1
         self.pub.publish(msg)
 
 
