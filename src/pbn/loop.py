@@ -28,7 +28,8 @@ from pbn_allocator import AllocationProblem, SegmentAllocator, is_limited
 from pbn_hlc import PathFollowingHLC, ReferencePath, TipPose
 from pbn_interfaces_py.needle import project
 from pbn_llc import AdaptiveLLC, CommandEstimator, LLCObservation
-from pbn_sim import NeedlePlant, euler_zyx, kinematics, rotation
+from pbn_sim import NeedlePlant, euler_zyx, rotation
+from pbn_sim.plant import rk4_commands
 
 from .config import RunConfig, build_path
 
@@ -120,7 +121,7 @@ def run(cfg: RunConfig, *, path: ReferencePath | None = None,
             vy, vz = cmd.vy, cmd.vz
             append((t, *x, s_log, cmd.vy, cmd.vz, vy, vz, est.vy, est.vz, fy, fz,
                     dy, dz, *S, cmd.saturated, False))
-            x = _step_ideal(x, nd.v1, vy, vz, dt)
+            x = rk4_commands(x, nd.v1, vy, vz, dt)
         else:
             vy, vz = plant.commands(t, dy, dz, f)
             append((t, *x, s_log, cmd.vy, cmd.vz, vy, vz, est.vy, est.vz, fy, fz,
@@ -133,15 +134,6 @@ def run(cfg: RunConfig, *, path: ReferencePath | None = None,
     arr = np.array(rows, dtype=float)
     log = {c: arr[:, i] for i, c in enumerate(COLUMNS)}
     return RunResult(cfg, path, log, wall, n)
-
-
-def _step_ideal(x, v1: float, vy: float, vz: float, h: float) -> tuple[float, ...]:
-    """RK4 step of the kinematics with the commands realised exactly (v = v_ref)."""
-    k1 = kinematics(x, v1, vy, vz)
-    k2 = kinematics(tuple(a + 0.5 * h * b for a, b in zip(x, k1)), v1, vy, vz)
-    k3 = kinematics(tuple(a + 0.5 * h * b for a, b in zip(x, k2)), v1, vy, vz)
-    k4 = kinematics(tuple(a + h * b for a, b in zip(x, k3)), v1, vy, vz)
-    return tuple(a + h / 6.0 * (b + 2 * c + 2 * d + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4))
 
 
 def _noisy(p, x, rng: random.Random, sig_mm: float, sig_rad: float):

@@ -58,8 +58,9 @@ def make_monitor(cfg):
             out = []
             for topic, pubs, subs in EXPECTED:
                 np_, ns_ = self.count_publishers(topic.name), self.count_subscribers(topic.name)
-                own = 1 if topic in (tp.JOINT_STATES, tp.TIP_POSE_TRUE, tp.COMMAND_REF) else 0
-                if np_ - (1 if topic is tp.START else 0) < pubs or ns_ - own < subs:
+                own_subs = sum(s.topic_name == topic.name for s in self.subscriptions)
+                own_pubs = sum(p.topic_name == topic.name for p in self.publishers)
+                if np_ - own_pubs < pubs or ns_ - own_subs < subs:
                     out.append(f"{topic.name} ({np_} publishers, {ns_} subscribers)")
             return out
 

@@ -22,6 +22,7 @@ it on psi'). phi' is the roll that w_x = 0 implies; eq. (1) drops it. See docs/d
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -51,17 +52,19 @@ class NeedleParams:
         if self.kmin > self.kmax:
             raise ValueError(f"needle.kmin ({self.kmin}) must be <= needle.kmax ({self.kmax})")
 
-    @property
+    @functools.cached_property
     def efm(self) -> ExperimentalFittingModel:
         return ExperimentalFittingModel(self.kmin, self.kmax)
 
 
 def realised_commands(t: float, delta: tuple[float, float], params: NeedleParams,
-                      disturbance: Disturbance) -> tuple[float, float]:
-    """(v_y, v_z) in rad/s realised by projected offsets delta at time t, eq. (10) + EFM eq. (16)."""
+                      disturbance: Disturbance, f: tuple[float, float] | None = None) -> tuple[float, float]:
+    """(v_y, v_z) in rad/s realised by projected offsets delta at time t, eq. (10) + EFM eq. (16).
+
+    f: the disturbance at t if the caller has it already."""
     dy, dz = delta
     K = params.efm.gain_of_offset(dy, dz)
-    fy, fz = disturbance(t)
+    fy, fz = disturbance(t) if f is None else f
     return (K + fy) * dy * params.v1, (K + fz) * dz * params.v1
 
 
@@ -95,10 +98,7 @@ class NeedlePlant:
 
     def commands(self, t: float, dy: float, dz: float, f: tuple[float, float] | None = None) -> tuple[float, float]:
         """Realised (v_y, v_z) in rad/s at time t for projected offsets (dy, dz); f = disturbance(t) if known."""
-        K = self._efm.gain_of_offset(dy, dz)
-        fy, fz = self.disturbance(t) if f is None else f
-        v1 = self.params.v1
-        return (K + fy) * dy * v1, (K + fz) * dz * v1
+        return realised_commands(t, (dy, dz), self.params, self.disturbance, f)
 
     def step(self, t: float, x: tuple[float, ...], dy: float, dz: float, h: float,
              f0: tuple[float, float] | None = None) -> tuple[float, ...]:
@@ -125,6 +125,15 @@ class NeedlePlant:
                              f"(|theta| < {math.degrees(PITCH_LIMIT):.0f} deg); the needle is steering "
                              "off the path: check the initial error and the HLC gains")
         return xn
+
+
+def rk4_commands(x: tuple[float, ...], v1: float, vy: float, vz: float, h: float) -> tuple[float, ...]:
+    """One RK4 step of `kinematics` with the commands (rad/s) themselves held: an ideal inner loop."""
+    k1 = kinematics(x, v1, vy, vz)
+    k2 = kinematics(tuple(a + 0.5 * h * b for a, b in zip(x, k1)), v1, vy, vz)
+    k3 = kinematics(tuple(a + 0.5 * h * b for a, b in zip(x, k2)), v1, vy, vz)
+    k4 = kinematics(tuple(a + h * b for a, b in zip(x, k3)), v1, vy, vz)
+    return tuple(a + h / 6.0 * (b + 2 * c + 2 * d + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4))
 
 
 def rotation(phi: float, theta: float, psi: float) -> tuple[float, ...]:

@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pbn.loop import _step_ideal
+from pbn_sim.plant import rk4_commands as _step_ideal
 from pbn_hlc import HLCConfig, PathFollowingHLC, ReferencePath, TipPose, from_curvatures, paper_path
 from pbn_hlc.hlc import _errors
 from pbn_sim import euler_zyx, kinematics, rotation
