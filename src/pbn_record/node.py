@@ -1,0 +1,183 @@
+"""The recorder node: subscribes raw to topics and writes the exact CDR bytes to an MCAP bag.
+
+Parameters (ROS params YAML or `pbn record` flags):
+  output (string, required): the .mcap file;
+  topics (string[]): `name:pkg/msg/Type` or `name` (type discovered); empty = every topic (`all`);
+  clock_mode (sim | wall): log time = latest /clock (sim) or reception time (wall);
+  flush_period (s, default 0.5): the chunk in progress is flushed at least this often;
+  compression (zstd | lz4 | none); metadata_json (string): a JSON object stored as the bag's
+  `pbn` metadata record (pbn run puts the resolved config, version and command line there).
+
+QoS: the contract topics with the contract's profile; other topics adapt to their publishers as
+rosbag2 does (reliable if all are, transient-local if all are), keep-all so nothing is dropped.
+SIGINT/SIGTERM: stop taking new topics, drain what has arrived, write the index, exit 0.
+Uses the SingleThreadedExecutor: the EventsExecutor cannot deliver the sample info
+(source timestamps) that publish time needs.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import time
+
+from pbn_interfaces_py import topics as tp
+from pbn_interfaces_py.errors import ConfigError
+
+from .recorder import Recorder, RecorderConfig
+
+DISCOVERY_PERIOD = 0.5  # s, for topics whose type is not given
+
+
+def qos_dict(q) -> dict:
+    """rosbag2's YAML layout of an rclpy QoSProfile."""
+    from .rosbag2 import qos_profile
+
+    return qos_profile(q.history.name.lower(), q.depth, q.reliability.name.lower(), q.durability.name.lower(),
+                       q.deadline.nanoseconds, q.lifespan.nanoseconds, q.liveliness.name.lower(),
+                       q.liveliness_lease_duration.nanoseconds, q.avoid_ros_namespace_conventions)
+
+
+def parse_topics(items) -> dict[str, str | None]:
+    out: dict[str, str | None] = {}
+    for item in items:
+        name, _, typ = str(item).partition(":")
+        if not name.startswith("/"):
+            raise ConfigError("topics", item, "absolute topic names, optionally `:pkg/msg/Type`")
+        out[name] = typ or None
+    return out
+
+
+def make_recorder_node():
+    import rclpy.node
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    contract = {t.name: t for t in tp.ALL + tp.RECORDED_EXTRA}
+
+    class RecorderNode(rclpy.node.Node):
+        def __init__(self):
+            super().__init__("pbn_recorder")
+            p = {k: self.declare_parameter(k, v).value for k, v in (
+                ("output", ""), ("clock_mode", "sim"), ("flush_period", 0.5), ("compression", "zstd"),
+                ("metadata_json", "{}"))}
+            topics = self.declare_parameter("topics", [""]).value
+            try:
+                meta = json.loads(p.pop("metadata_json") or "{}")
+            except json.JSONDecodeError as exc:
+                raise ConfigError("metadata_json", "...", f"a JSON object ({exc})") from None
+            self.cfg = RecorderConfig(**p)
+            self.rec = Recorder(self.cfg, {k: v if isinstance(v, str) else json.dumps(v) for k, v in meta.items()})
+            self.wanted = parse_topics([t for t in topics if t])
+            self.record_all = not self.wanted
+            self.subs: dict[str, object] = {}
+            self.types: dict[str, str] = {}
+            self.stopping = False
+            self._subscribe_known()
+            if self.record_all or any(v is None for v in self.wanted.values()):
+                self.create_timer(DISCOVERY_PERIOD, self._discover)
+            self.create_timer(0.1, lambda: self.rec.tick(time.time_ns()))
+            self.get_logger().info(f"recording {'every topic' if self.record_all else len(self.wanted)} "
+                                   f"to {self.cfg.output} ({self.cfg.clock_mode} clock)")
+
+        def _subscribe_known(self) -> None:
+            for name, typ in self.wanted.items():
+                if typ is None and name in contract:
+                    typ = contract[name].type
+                if typ is not None:
+                    self._subscribe(name, typ)
+
+        def _discover(self) -> None:
+            if self.stopping:
+                return
+            for name, types in self.get_topic_names_and_types():
+                if name in self.subs or not types or (not self.record_all and name not in self.wanted):
+                    continue
+                self._subscribe(name, types[0])
+
+        def _qos(self, name: str):
+            if name in contract:
+                return tp.qos(contract[name])
+            offers = [i.qos_profile for i in self.get_publishers_info_by_topic(name)]
+            reliable = bool(offers) and all(q.reliability == ReliabilityPolicy.RELIABLE for q in offers)
+            latched = bool(offers) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offers)
+            return QoSProfile(history=HistoryPolicy.KEEP_ALL,
+                              reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+        def _subscribe(self, name: str, typ: str) -> None:
+            cls = tp.msg_class(tp.Topic(name, typ))
+            self.types[name] = typ
+            self.subs[name] = self.create_subscription(cls, name, lambda data, info, n=name: self._on(n, data, info),
+                                                       self._qos(name), raw=True)
+
+        def _register(self, name: str) -> None:
+            infos = self.get_publishers_info_by_topic(name)
+            th = next((str(i.topic_type_hash) for i in infos if str(i.topic_type_hash).startswith("RIHS")), None)
+            self.rec.add_topic(name, self.types[name], [qos_dict(i.qos_profile) for i in infos], th)
+
+        def _on(self, name: str, data: bytes, info: dict) -> None:
+            if self.rec.bag.channel(name) is None:
+                self._register(name)
+            self.rec.on_message(name, data, info.get("received_timestamp") or time.time_ns(),
+                                info.get("source_timestamp") or 0)
+
+        def close(self) -> None:
+            for name in self.subs:  # topics subscribed but silent still appear, as in rosbag2
+                if self.rec.bag.channel(name) is None:
+                    self._register(name)
+            self.rec.close()
+            self.get_logger().info(f"wrote {self.rec.bag.message_count} messages on {len(self.rec.bag.topics)} "
+                                   f"topics to {self.cfg.output}")
+
+    return RecorderNode()
+
+
+def main(args=None) -> None:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = {"flag": False}
+
+    def on_signal(signum, frame) -> None:
+        stop["flag"] = True
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    code = 0
+    try:
+        node = make_recorder_node()
+        ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        while not stop["flag"]:
+            ex.spin_once(timeout_sec=0.1)
+        # drain what has already arrived, then write the index
+        node.stopping = True
+        end, quiet_since, n = time.monotonic() + 2.0, time.monotonic(), node.rec.bag.message_count
+        while time.monotonic() < end and time.monotonic() - quiet_since < 0.2:
+            ex.spin_once(timeout_sec=0.02)
+            if node.rec.bag.message_count != n:
+                n, quiet_since = node.rec.bag.message_count, time.monotonic()
+    except ConfigError as exc:
+        print(f"config error: {exc}", file=sys.stderr, flush=True)
+        code = 2
+    except Exception:  # noqa: BLE001
+        import traceback
+
+        traceback.print_exc()
+        code = 1
+    finally:
+        if node is not None:
+            try:
+                node.close()
+            finally:
+                node.destroy_node()
+        rclpy.try_shutdown()
+    sys.exit(code)
+
+
+if __name__ == "__main__":
+    main()
