@@ -58,7 +58,63 @@ def _run(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config).with_overrides(llc_mode=args.llc)
     out = Path(args.out or f"runs/{cfg.name}-graph")
-    run_graph(cfg, out=out, duration=args.duration, quiet=args.quiet, figures=not args.no_figures, clock=args.clock)
+    run_graph(cfg, out=out, duration=args.duration, quiet=args.quiet, figures=not args.no_figures, clock=args.clock,
+              record=Path(args.record) if args.record else None, argv=["pbn"] + args.argv_used)
+    return 0
+
+
+def _record(args: argparse.Namespace) -> int:
+    import os
+
+    from pbn_record.node import main as recorder_main
+
+    ros = ["--ros-args", "-p", f"output:={args.output}", "-p", f"clock_mode:={args.clock}",
+           "-p", f"compression:={args.compression}"]
+    if args.topics:
+        ros += ["-p", "topics:=[" + ",".join(f"'{t}'" for t in args.topics) + "]"]
+    if args.domain is not None:
+        os.environ["ROS_DOMAIN_ID"] = str(args.domain)
+    print(f"[pbn] recording {'every topic' if not args.topics else ' '.join(args.topics)} to {args.output}; "
+          "Ctrl-C stops and writes the index", file=sys.stderr)
+    try:
+        recorder_main(ros)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    return 0
+
+
+def _bag(args: argparse.Namespace) -> int:
+    from pbn_record.reader import recover, scan
+
+    if args.bag_cmd == "info":
+        s = scan(args.bag)
+        counts = s.counts()
+        types = s.topic_types()
+        times = [m.log_time for m in s.messages]
+        print(f"file:      {s.path} ({s.path.stat().st_size / 1e6:.2f} MB)")
+        print(f"profile:   {s.profile or '-'}; library: {s.library or '-'}")
+        print(f"state:     {'complete (indexed)' if s.complete else 'NOT finalised: ' + (s.stopped or 'no footer') + ' - run `pbn bag recover`'}")
+        if times:
+            print(f"duration:  {(max(times) - min(times)) * 1e-9:.3f} s (log time {min(times) * 1e-9:.3f} .. {max(times) * 1e-9:.3f} s)")
+        print(f"messages:  {len(s.messages)}")
+        w = max((len(t) for t in counts), default=10)
+        for t in sorted(counts):
+            print(f"  {t:<{w}}  {counts[t]:>8}  {types.get(t, '?')}")
+        for name, md in s.metadata.items():
+            print(f"metadata '{name}': " + ", ".join(k for k in md))
+        return 0
+    out = args.output or str(Path(args.bag).with_suffix("")) + ".recovered.mcap"
+    s = recover(args.bag, out)
+    print(f"[pbn] {args.bag}: {'complete' if s.complete else 'stopped: ' + (s.stopped or 'end of file')}; "
+          f"recovered {len(s.messages)} messages on {len(s.channels)} topics into {out}")
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from .report import report
+
+    out = Path(args.out) if args.out else Path(args.bags[0]).with_suffix("")
+    report([Path(b) for b in args.bags], out, html=not args.no_html)
     return 0
 
 
@@ -78,15 +134,41 @@ def main(argv: list[str] | None = None) -> int:
     rp.add_argument("--clock", choices=("sim", "wall"), default="sim", help="sim: deterministic lockstep (default); wall: real time, as on the rig")
     rp.add_argument("--duration", type=float, help="override sim.duration [s]")
     rp.add_argument("--llc", choices=("adaptive", "pd"), help="override llc.mode")
+    rp.add_argument("--record", metavar="PATH.mcap", help="record every topic to this MCAP bag (rosbag2 layout)")
     rp.add_argument("--out", help="output directory (default runs/<config>-graph)")
     rp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     rp.add_argument("--quiet", action="store_true", help="no progress bar")
+    rec = sub.add_parser("record", help="record topics of a running ROS 2 graph to an MCAP bag (rosbag2 layout)")
+    rec.add_argument("-o", "--output", required=True, help="the .mcap file to write")
+    rec.add_argument("topics", nargs="*", help="topics to record (NAME or NAME:pkg/msg/Type); none = every topic")
+    rec.add_argument("--clock", choices=("sim", "wall"), default="wall",
+                     help="log time: latest /clock (sim) or reception time (wall, default)")
+    rec.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
+    rec.add_argument("--domain", type=int, help="ROS_DOMAIN_ID to record on (default: the environment's)")
+    bp = sub.add_parser("bag", help="inspect or recover a bag")
+    bsub = bp.add_subparsers(dest="bag_cmd", required=True)
+    bi = bsub.add_parser("info", help="topics, counts, duration and metadata of a bag (also of a broken one)")
+    bi.add_argument("bag")
+    br = bsub.add_parser("recover", help="rewrite a bag a crash left without its index into a complete one")
+    br.add_argument("bag")
+    br.add_argument("-o", "--output", help="output file (default BAG.recovered.mcap)")
+    rp2 = sub.add_parser("report", help="metrics, the paper's figures and an HTML page from one or more bags")
+    rp2.add_argument("bags", nargs="+", help="bags written by `pbn run --record` or `pbn record`; two or more are overlaid")
+    rp2.add_argument("--out", help="output directory (default: the first bag's path without .mcap)")
+    rp2.add_argument("--no-html", action="store_true", help="PNG figures and metrics.json only")
     args = ap.parse_args(argv)
+    args.argv_used = sys.argv[1:] if argv is None else list(argv)
     try:
         if args.cmd == "simulate":
             return _simulate(args)
         if args.cmd == "run":
             return _run(args)
+        if args.cmd == "record":
+            return _record(args)
+        if args.cmd == "bag":
+            return _bag(args)
+        if args.cmd == "report":
+            return _report(args)
     except (ConfigError, PathError) as exc:
         print(f"pbn: error: {exc}", file=sys.stderr)
         return 2

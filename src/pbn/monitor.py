@@ -21,7 +21,10 @@ EXPECTED = ((tp.JOINT_STATES, 1, 2), (tp.TIP_POSE_TRUE, 1, 1), (tp.TIP_POSE, 1, 
             (tp.OFFSET_CMD, 1, 1), (tp.SEGMENT_TARGETS, 1, 1), (tp.START, 0, 1))
 
 
-def make_monitor(cfg):
+RECORDER_NODE = "pbn_recorder"
+
+
+def make_monitor(cfg, recording: bool = False):
     import rclpy.node
 
     class Monitor(rclpy.node.Node):
@@ -56,6 +59,10 @@ def make_monitor(cfg):
         def missing(self) -> list[str]:
             """What the graph still lacks (empty when connected)."""
             out = []
+            if recording:
+                for topic in tp.RECORDED:
+                    if not any(i.node_name == RECORDER_NODE for i in self.get_subscriptions_info_by_topic(topic.name)):
+                        out.append(f"{topic.name} (recorder not subscribed)")
             for topic, pubs, subs in EXPECTED:
                 np_, ns_ = self.count_publishers(topic.name), self.count_subscribers(topic.name)
                 own_subs = sum(s.topic_name == topic.name for s in self.subscriptions)
@@ -83,33 +90,64 @@ def _num(v: str):
             return v
 
 
-def rows_to_log(cfg, rows: dict[int, dict]) -> dict[str, np.ndarray]:
-    """Log columns (as pbn.loop.COLUMNS, plus pos_err/ang_err) from the recorded messages."""
-    nd = cfg.needle
-    stamps = sorted(s for s, d in rows.items() if {"true", "err", "ref", "real", "joints"} <= d.keys())
-    out: dict[str, list] = {k: [] for k in ("t", "x", "y", "z", "phi", "theta", "psi", "s", "vy_ref", "vz_ref",
-                                            "vy", "vz", "vy_est", "vz_est", "fy", "fz", "dy", "dz", "S1", "S2",
-                                            "S3", "S4", "hlc_sat", "alloc_limited", "pos_err", "ang_err")}
+# row keys -> the topic whose message of that step they hold ("meas" only from bags: the measured
+# pose, used for the tip path when there is no ground truth)
+ROW_TOPICS = {"true": tp.TIP_POSE_TRUE, "err": tp.TRACKING_ERROR, "ref": tp.COMMAND_REF,
+              "real": tp.REALISED_COMMAND, "joints": tp.JOINT_STATES, "meas": tp.TIP_POSE}
+LIVE_KEYS = ("true", "err", "ref", "real", "joints")  # what the live monitor pairs
+LOG_COLUMNS = ("t", "x", "y", "z", "phi", "theta", "psi", "s", "vy_ref", "vz_ref", "vy", "vz", "vy_est", "vz_est",
+               "fy", "fz", "dy", "dz", "S1", "S2", "S3", "S4", "hlc_sat", "alloc_limited", "pos_err", "ang_err")
+_NAN = float("nan")
+
+
+def rows_to_log(cfg, rows: dict[int, dict], require: tuple[str, ...] | frozenset[str] = LIVE_KEYS,
+                disturbance: bool = True) -> dict[str, np.ndarray]:
+    """Log columns (as pbn.loop.COLUMNS, plus pos_err/ang_err) from messages paired by stamp.
+
+    rows: {stamp ns: {key: message}} with the keys of ROW_TOPICS. A row is made for every stamp
+    that has all the `require` keys (default: the five the live monitor pairs, i.e. only complete
+    steps); any other key a row lacks becomes NaN in its columns. The tip path is the ground truth
+    ("true") if the row has it, else the measured pose ("meas"). `disturbance`: fill f_y, f_z
+    (dimensionless) from cfg.disturbance(t) (a simulation's model); False -> NaN (e.g. a rig).
+    Units: t s, x/y/z mm, angles rad, commands rad/s, S mm, pos_err mm, ang_err rad.
+    """
+    need = set(require)
+    stamps = sorted(s for s, d in rows.items() if d and need <= d.keys())
+    out: dict[str, list] = {k: [] for k in LOG_COLUMNS}
     joint_stamps = sorted(s for s, d in rows.items() if "joints" in d)
     next_joints = {a: rows[b]["joints"] for a, b in zip(joint_stamps, joint_stamps[1:])}
     for ns in stamps:
-        d = rows[ns]
-        t = ns * 1e-9
-        p, R = tp.read_pose(d["true"])
-        ph, th, ps = euler_zyx(R)
+        vals = _row(cfg, ns, rows[ns], next_joints, disturbance)
+        for k in LOG_COLUMNS:
+            out[k].append(vals[k])
+    return {k: np.array(v, dtype=float) for k, v in out.items()}
+
+
+def _row(cfg, ns: int, d: dict, next_joints: dict, disturbance: bool) -> dict[str, float]:
+    """One log row (see rows_to_log) from the messages of one step; absent inputs -> NaN."""
+    nd = cfg.needle
+    t = ns * 1e-9
+    vals = dict.fromkeys(LOG_COLUMNS, _NAN)
+    vals["t"] = t
+    pose = d.get("true", d.get("meas"))
+    if pose is not None:
+        p, R = tp.read_pose(pose)
+        vals.update(x=p[0], y=p[1], z=p[2])
+        vals["phi"], vals["theta"], vals["psi"] = euler_zyx(R)
+    if "err" in d:
         r, Re = tp.read_pose(d["err"])
+        vals.update(pos_err=math.sqrt(sum(v * v for v in r)), ang_err=math.acos(max(-1.0, min(1.0, Re[0]))))
+    if "ref" in d:
         vy_ref, vz_ref = tp.read_command(d["ref"])
-        vy, vz = tp.read_command(d["real"])
+        vals.update(vy_ref=vy_ref, vz_ref=vz_ref,
+                    hlc_sat=float(math.hypot(vy_ref, vz_ref) >= nd.kmax * nd.v1 * (1 - 1e-9)))
+    if "real" in d:
+        vals["vy"], vals["vz"] = tp.read_command(d["real"])
+    if "joints" in d:
         # S realised for this step = the joint states of the next step (what the allocator sent)
         S = tp.joint_positions_mm(next_joints.get(ns, d["joints"]))
-        dy, dz = project(S, nd.offset_ref)
-        fy, fz = cfg.disturbance(t)
-        vals = dict(t=t, x=p[0], y=p[1], z=p[2], phi=ph, theta=th, psi=ps, s=float("nan"), vy_ref=vy_ref,
-                    vz_ref=vz_ref, vy=vy, vz=vz, vy_est=float("nan"), vz_est=float("nan"), fy=fy, fz=fz, dy=dy,
-                    dz=dz, S1=S[0], S2=S[1], S3=S[2], S4=S[3],
-                    hlc_sat=float(math.hypot(vy_ref, vz_ref) >= nd.kmax * nd.v1 * (1 - 1e-9)),
-                    alloc_limited=float("nan"), pos_err=math.sqrt(sum(v * v for v in r)),
-                    ang_err=math.acos(max(-1.0, min(1.0, Re[0]))))
-        for k, v in vals.items():
-            out[k].append(v)
-    return {k: np.array(v, dtype=float) for k, v in out.items()}
+        vals["dy"], vals["dz"] = project(S, nd.offset_ref)
+        vals.update(S1=S[0], S2=S[1], S3=S[2], S4=S[3])
+    if disturbance:
+        vals["fy"], vals["fz"] = cfg.disturbance(t)
+    return vals

@@ -101,12 +101,36 @@ class GraphRun:
     result: RunResult | None
 
 
+def recorder_spec(cfg: RunConfig, bag: Path, param_dir: Path, clock: str, argv: list[str] | None) -> NodeSpec:
+    """The recorder process of `pbn run --record`: every topic of the contract (plus /rosout),
+    the run's provenance as the bag's `pbn` metadata."""
+    import yaml
+
+    from pbn_interfaces_py.topics import RECORDED
+
+    from .provenance import provenance
+
+    params = {"output": str(bag), "clock_mode": clock, "flush_period": 0.5,
+              "topics": [f"{t.name}:{t.type}" for t in RECORDED],
+              "metadata_json": json.dumps(provenance(cfg, clock=clock, argv=argv))}
+    f = param_dir / "recorder.yaml"
+    f.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}, sort_keys=False))
+    return NodeSpec("recorder", (sys.executable, "-u", "-m", "pbn_record.node", "--ros-args", "--params-file", str(f)),
+                    params)
+
+
 def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet: bool = False,
-              figures: bool = True, clock: str = "sim") -> GraphRun:
-    """Run the graph; the metrics are also written to out/metrics.json."""
+              figures: bool = True, clock: str = "sim", record: Path | None = None,
+              argv: list[str] | None = None) -> GraphRun:
+    """Run the graph; the metrics are also written to out/metrics.json. With `record`, a recorder
+    process writes every topic to that MCAP bag; it starts first and stops last."""
     if duration is not None:
         cfg = replace(cfg, sim=build(SimConfig, {**to_dict(cfg.sim), "duration": duration}, "sim"))
     path = build_path(cfg)
+    if record is not None and record.suffix != ".mcap":
+        from pbn_interfaces_py.errors import ConfigError
+
+        raise ConfigError("--record", str(record), "a file name ending in .mcap")
     env = environment(cfg)
     os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
     import rclpy
@@ -118,6 +142,9 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
 
     tmp = tempfile.TemporaryDirectory(prefix="pbn-run-")
     specs = node_specs(cfg, Path(tmp.name), clock)
+    if record is not None:
+        record.parent.mkdir(parents=True, exist_ok=True)
+        specs = [recorder_spec(cfg, record, Path(tmp.name), clock, argv)] + specs
     print(f"[pbn] {cfg.name}: {len(specs)} nodes, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, "
           f"discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}, clock "
           + ("sim (lockstep)" if clock == "sim" else "wall (real time)"), flush=True)
@@ -130,7 +157,7 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
     stop = _StopRequest()
     prev_int = signal.signal(signal.SIGINT, stop)
     prev_term = signal.signal(signal.SIGTERM, stop)
-    mon = make_monitor(cfg)
+    mon = make_monitor(cfg, recording=record is not None)
     ex = make_executor()
     ex.add_node(mon)
     procs: list[Proc] = []
@@ -201,9 +228,12 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
     except GraphError as exc:
         failure = str(exc)
     finally:
-        # the sim/driver first (no more actuation), then the others in reverse start order
-        sim_first = [p for p in procs if p.spec.role == "sim"] + [p for p in reversed(procs) if p.spec.role != "sim"]
+        # the sim/driver first (no more actuation), then the others in reverse start order; the
+        # recorder last, once nothing else publishes
+        graph = [p for p in procs if p.spec.role != "recorder"]
+        sim_first = [p for p in graph if p.spec.role == "sim"] + [p for p in reversed(graph) if p.spec.role != "sim"]
         stop_all(sim_first)  # (our handler only sets a flag: a second Ctrl-C cannot orphan nodes)
+        stop_all([p for p in procs if p.spec.role == "recorder"], grace=3.0)
         wall = time.perf_counter() - t_wall
         log = mon.log()
         diagnostics = dict(mon.diagnostics)
@@ -229,6 +259,13 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
             write_figures(result, out)
         print(format_table(metrics))
         print(f"[pbn] wrote {out / 'metrics.json'}", flush=True)
+    if record is not None:
+        rec = next((p for p in procs if p.spec.role == "recorder"), None)
+        if rec is not None and rec.p.returncode == 0:
+            print(f"[pbn] recorded {record} (pbn report {record})", flush=True)
+        elif rec is not None:
+            print(f"[pbn] warning: the recorder exited with code {rec.p.returncode}; "
+                  f"`pbn bag recover {record}` rewrites what it wrote", file=sys.stderr, flush=True)
     if failure:
         raise GraphError(failure)
     return GraphRun(metrics or {}, result)

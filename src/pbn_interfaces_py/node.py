@@ -15,12 +15,19 @@ from .errors import ConfigError
 from .topics import Topic, msg_class, qos
 
 
+# messages published per topic by this process; written at exit to $PBN_PUBLISH_COUNTS_DIR/<node>.json
+# when that is set (the recording tests compare them with the bag)
+PUBLISHED: dict[str, int] = {}
+
+
 class _Publisher:
     """A publisher that goes quiet once the context is shut down (SIGINT races a callback)."""
 
     def __init__(self, node, topic: Topic):
         self._pub = node.create_publisher(msg_class(topic), topic.name, qos(topic))
         self._context = node.context
+        self._name = topic.name
+        PUBLISHED.setdefault(topic.name, 0)
 
     def publish(self, msg) -> None:
         try:
@@ -28,6 +35,8 @@ class _Publisher:
         except Exception:  # noqa: BLE001
             if self._context.ok():
                 raise
+            return
+        PUBLISHED[self._name] += 1
 
     def get_subscription_count(self) -> int:
         return self._pub.get_subscription_count()
@@ -97,6 +106,17 @@ def run_node(node_cls, args=None) -> None:
         # else: a callback raced the shutdown (publishing on a context SIGINT just invalidated)
     finally:
         if node is not None:
+            _write_counts(node.get_name())
             node.destroy_node()
         rclpy.try_shutdown()
     sys.exit(code)
+
+
+def _write_counts(node_name: str) -> None:
+    import json
+    import os
+
+    d = os.environ.get("PBN_PUBLISH_COUNTS_DIR")
+    if d:
+        with open(os.path.join(d, f"{node_name}.json"), "w") as f:
+            json.dump(PUBLISHED, f)
