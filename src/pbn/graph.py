@@ -68,6 +68,20 @@ def node_params(cfg: RunConfig, role: str, clock: str = "sim") -> dict:
     return p
 
 
+# the diagnostics status name of each role's pbn node
+STATUS_NAMES = {"sim": "needle_sim", "tracker": "em_tracker", "hlc": "hlc", "llc": "llc", "allocator": "allocator"}
+
+
+def pbn_statuses(cfg: RunConfig) -> tuple[str, ...]:
+    """Status names of the roles `pbn run` starts with pbn's own node (a lab's driver need not
+    publish pbn diagnostics)."""
+    from .config import GraphConfig
+
+    default = GraphConfig()
+    return tuple(STATUS_NAMES[r] for r in ROLES
+                 if r not in cfg.graph.external and getattr(cfg.graph, r) == getattr(default, r))
+
+
 def node_specs(cfg: RunConfig, param_dir: Path, clock: str = "sim") -> list[NodeSpec]:
     """Specs of the roles pbn run starts, writing each role's params YAML into param_dir."""
     if cfg.llc.mode == "ideal":

@@ -7,6 +7,7 @@ It subscribes to the ground truth and the controllers' outputs, keeps one row pe
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -24,7 +25,11 @@ EXPECTED = ((tp.JOINT_STATES, 1, 2), (tp.TIP_POSE_TRUE, 1, 1), (tp.TIP_POSE, 1, 
 RECORDER_NODE = "pbn_recorder"
 
 
-def make_monitor(cfg, recording: bool = False):
+def make_monitor(cfg, recording: bool = False, statuses: tuple[str, ...] = ()):
+    """The orchestrator's node. `statuses`: the pbn nodes whose diagnostics must have reported
+    every publisher matched (DDS endpoint matching, writer side) before the graph counts as
+    connected; a graph-level view of the endpoints comes earlier, and a writer publishing before
+    it has matched a reader drops the sample for that reader."""
     import rclpy.node
 
     class Monitor(rclpy.node.Node):
@@ -59,6 +64,16 @@ def make_monitor(cfg, recording: bool = False):
         def missing(self) -> list[str]:
             """What the graph still lacks (empty when connected)."""
             out = []
+            for name in statuses:
+                d = self.diagnostics.get(name)
+                if d is None:
+                    out.append(f"diagnostics of {name}")
+                    continue
+                for k, v in d.items():
+                    if k.startswith(tp.MATCHED) and isinstance(v, int):
+                        need = self.count_subscribers(k[len(tp.MATCHED):])
+                        if v < need:
+                            out.append(f"{k[len(tp.MATCHED):]}: {name} has matched {v} of {need} subscribers")
             if recording:
                 for topic in tp.RECORDED:
                     if not any(i.node_name == RECORDER_NODE for i in self.get_subscriptions_info_by_topic(topic.name)):
@@ -115,7 +130,7 @@ def rows_to_log(cfg, rows: dict[int, dict], require: tuple[str, ...] | frozenset
     stamps = sorted(s for s, d in rows.items() if d and need <= d.keys())
     out: dict[str, list] = {k: [] for k in LOG_COLUMNS}
     joint_stamps = sorted(s for s, d in rows.items() if "joints" in d)
-    next_joints = {a: rows[b]["joints"] for a, b in zip(joint_stamps, joint_stamps[1:])}
+    next_joints = {a: rows[b]["joints"] for a, b in itertools.pairwise(joint_stamps)}
     for ns in stamps:
         vals = _row(cfg, ns, rows[ns], next_joints, disturbance)
         for k in LOG_COLUMNS:

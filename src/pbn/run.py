@@ -25,7 +25,7 @@ from pbn_interfaces_py.errors import PbnError
 from pbn_interfaces_py.schema import build, to_dict
 
 from .config import RunConfig, SimConfig, build_path
-from .graph import NodeSpec, node_specs
+from .graph import NodeSpec, node_specs, pbn_statuses
 from .loop import RunResult
 from .metrics import compute_metrics, format_table
 
@@ -157,7 +157,7 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
     stop = _StopRequest()
     prev_int = signal.signal(signal.SIGINT, stop)
     prev_term = signal.signal(signal.SIGTERM, stop)
-    mon = make_monitor(cfg, recording=record is not None)
+    mon = make_monitor(cfg, recording=record is not None, statuses=pbn_statuses(cfg))
     ex = make_executor()
     ex.add_node(mon)
     procs: list[Proc] = []
@@ -181,7 +181,7 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
             if time.monotonic() > deadline:
                 raise GraphError(f"graph not connected after {cfg.graph.connect_timeout:g} s; missing: "
                                  + "; ".join(mon.missing()))
-        settle = time.monotonic() + 0.5  # let DDS match the endpoints it has discovered
+        settle = time.monotonic() + 0.2  # (every writer has matched its readers: see make_monitor)
         while time.monotonic() < settle:
             ex.spin_once(timeout_sec=0.05)
             stop.check()

@@ -43,7 +43,11 @@ class _Publisher:
 
 
 def publisher(node, topic: Topic) -> _Publisher:
-    return _Publisher(node, topic)
+    """A publisher of a contract topic; the node's diagnostics then report how many subscribers
+    DDS has matched to it (`matched <topic>`), which `pbn run` waits for before it starts."""
+    p = _Publisher(node, topic)
+    node.__dict__.setdefault("_pbn_publishers", []).append(p)
+    return p
 
 
 def subscription(node, topic: Topic, callback):

@@ -179,10 +179,17 @@ def joint_positions_mm(msg) -> tuple[float, ...]:
     return tuple(msg.position[idx[n]] * MM_PER_M for n in JOINT_NAMES)
 
 
+MATCHED = "matched "  # diagnostics key prefix: subscribers DDS has matched to a node's publisher of a topic
+
+
 def publish_diagnostics(pub, node, name: str, level: int, message: str, values: dict) -> None:
-    """One DiagnosticStatus (level 0 OK, 1 WARN, 2 ERROR) with key/values, stamped now."""
+    """One DiagnosticStatus (level 0 OK, 1 WARN, 2 ERROR) with key/values, stamped now; plus
+    `matched <topic>` for each of the node's contract publishers."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
+    values = dict(values)
+    for p in getattr(node, "_pbn_publishers", ()):
+        values[MATCHED + p._name] = p.get_subscription_count()
     arr = DiagnosticArray()
     arr.header.stamp = node.get_clock().now().to_msg()
     st = DiagnosticStatus(level=bytes([level]), name=name, message=message, hardware_id="pbn")

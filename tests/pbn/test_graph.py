@@ -24,15 +24,7 @@ from pbn.metrics import tracking_errors
 from pbn.run import GraphError, run_graph
 from pbn_interfaces_py.errors import ConfigError
 
-ROOT = Path(__file__).resolve().parents[2]
-_DOMAIN = [10 + os.getpid() % 60]
-
-
-def config(duration: float, **graph):
-    cfg = load_config(ROOT / "config/case1.yaml")
-    _DOMAIN[0] += 1  # a fresh domain for every graph of this test run
-    g = dataclasses.replace(cfg.graph, domain_id=_DOMAIN[0], **graph)
-    return dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, duration=duration), graph=g)
+from graph_helpers import config, gone, pids, read_until, start_pbn_run
 
 
 def test_graph_gives_the_same_trajectory_as_the_in_process_loop(tmp_path):
@@ -66,58 +58,19 @@ def test_unknown_node_module_is_a_config_error(tmp_path):
         run_graph(cfg, out=tmp_path, quiet=True, figures=False)
 
 
-def _pids(text: str) -> list[int]:
-    import re
-
-    return [int(m) for m in re.findall(r"\(pid (\d+)\)", text)]
-
-
-def _gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    return Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"  # reaped soon; not running
-
-
-def start_pbn_run(tmp_path, *extra):
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    _DOMAIN[0] += 1
-    cfg_file = tmp_path / "cfg.yaml"
-    import yaml
-
-    data = yaml.safe_load((ROOT / "config/case1.yaml").read_text())
-    data["graph"] = {"domain_id": _DOMAIN[0]}
-    data["path"]["file"] = ""
-    cfg_file.write_text(yaml.safe_dump(data))
-    return subprocess.Popen([sys.executable, "-m", "pbn.cli", "run", "--config", str(cfg_file), "--out",
-                             str(tmp_path / "out"), "--quiet", "--no-figures", *extra], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, env=env, start_new_session=True)
-
-
-def read_until(p, marker: str, timeout: float = 60.0) -> str:
-    lines = []
-    deadline = time.monotonic() + timeout
-    for line in p.stdout:
-        lines.append(line)
-        if marker in line or time.monotonic() > deadline:
-            break
-    return "".join(lines)
-
-
 def test_a_killed_node_stops_the_run_within_a_second(tmp_path):
     p = start_pbn_run(tmp_path)
     head = read_until(p, "insertion starts")
-    pids = dict(zip(["sim", "tracker", "hlc", "llc", "allocator"], _pids(head)))
+    pid = pids(head)
     time.sleep(1.0)
     t0 = time.monotonic()
-    os.kill(pids["hlc"], signal.SIGKILL)
+    os.kill(pid["hlc"], signal.SIGKILL)
     out, _ = p.communicate(timeout=30)
     elapsed = time.monotonic() - t0
     assert p.returncode == 1, head + out
     assert "node 'hlc' died with exit code -9" in out
     assert elapsed < 1.0 + 1.0  # detection (< 0.1 s) + the in-order stop (<= 1 s grace) of the others
-    assert all(_gone(pid) for pid in pids.values())
+    assert all(gone(p_) for p_ in pid.values())
 
 
 def test_ctrl_c_stops_the_graph_in_order_and_exits_0(tmp_path):
@@ -131,7 +84,7 @@ def test_ctrl_c_stops_the_graph_in_order_and_exits_0(tmp_path):
     m = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert m["graph"]["interrupted"] is True and m["graph"]["control_steps"] > 10
     assert "Traceback" not in text, text[max(0, text.find("Traceback") - 300):][:3000]
-    assert len(_pids(head)) == 5 and all(_gone(pid) for pid in _pids(head))  # no orphans
+    assert len(pids(head)) == 5 and all(gone(p_) for p_ in pids(head).values())  # no orphans
 
 
 def test_with_tracker_noise_the_graph_still_converges(tmp_path):

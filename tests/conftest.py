@@ -1,0 +1,1 @@
+"""Shared test setup: `tests/` is on sys.path so test modules can import graph_helpers."""

@@ -1,0 +1,68 @@
+"""Helpers for tests that start the real node graph: every graph gets a ROS_DOMAIN_ID of its own
+(with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, set by pbn run), so runs cannot see each other."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from pbn.config import load_config
+
+ROOT = Path(__file__).resolve().parents[1]
+_DOMAIN = [10 + os.getpid() % 60]  # <= 101 on Linux (higher ids collide with ephemeral ports)
+
+
+def next_domain() -> int:
+    _DOMAIN[0] = 10 + (_DOMAIN[0] - 9) % 90
+    return _DOMAIN[0]
+
+
+def config(duration: float, **graph):
+    """config/case1.yaml with the given duration (s) and graph overrides, on a fresh domain."""
+    cfg = load_config(ROOT / "config/case1.yaml")
+    g = dataclasses.replace(cfg.graph, domain_id=next_domain(), **graph)
+    return dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, duration=duration), graph=g)
+
+
+def pids(text: str) -> dict[str, int]:
+    """{role: pid} from pbn run's 'started ...' line."""
+    return {role: int(pid) for role, pid in re.findall(r"(\w+) \(pid (\d+)\)", text)}
+
+
+def gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"  # reaped soon; not running
+
+
+def start_pbn_run(tmp_path: Path, *extra: str, duration: float | None = None) -> subprocess.Popen:
+    """`pbn run` on Case 1 as a subprocess in its own session (so a test can Ctrl-C its group)."""
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    cfg_file = tmp_path / "cfg.yaml"
+    data = yaml.safe_load((ROOT / "config/case1.yaml").read_text())
+    data["graph"] = {"domain_id": next_domain()}
+    if duration is not None:
+        data["sim"]["duration"] = duration
+    cfg_file.write_text(yaml.safe_dump(data))
+    return subprocess.Popen([sys.executable, "-m", "pbn.cli", "run", "--config", str(cfg_file), "--out",
+                             str(tmp_path / "out"), "--quiet", "--no-figures", *extra], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env=env, start_new_session=True)
+
+
+def read_until(p: subprocess.Popen, marker: str, timeout: float = 60.0) -> str:
+    lines = []
+    deadline = time.monotonic() + timeout
+    for line in p.stdout:
+        lines.append(line)
+        if marker in line or time.monotonic() > deadline:
+            break
+    return "".join(lines)
