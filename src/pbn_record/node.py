@@ -11,8 +11,11 @@ Parameters (ROS params YAML or `pbn record` flags):
 QoS: the contract topics with the contract's profile; other topics adapt to their publishers as
 rosbag2 does (reliable if all are, transient-local if all are), keep-all so nothing is dropped.
 SIGINT/SIGTERM: stop taking new topics, drain what has arrived, write the index, exit 0.
-Uses the SingleThreadedExecutor: the EventsExecutor cannot deliver the sample info
-(source timestamps) that publish time needs.
+
+No executor: the recorder waits on a wait set of its subscriptions and takes every ready sample
+(bytes and sample info) itself, which costs a fraction of the SingleThreadedExecutor's
+per-callback machinery (the EventsExecutor cannot deliver the sample info that publish time
+needs); benchmarks/bench_record.py has the figures.
 """
 
 from __future__ import annotations
@@ -73,10 +76,9 @@ def make_recorder_node():
             self.subs: dict[str, object] = {}
             self.types: dict[str, str] = {}
             self.stopping = False
+            self.discovering = self.record_all or any(v is None for v in self.wanted.values())
+            self._next_discovery = 0.0
             self._subscribe_known()
-            if self.record_all or any(v is None for v in self.wanted.values()):
-                self.create_timer(DISCOVERY_PERIOD, self._discover)
-            self.create_timer(0.1, lambda: self.rec.tick(time.time_ns()))
             self.get_logger().info(f"recording {'every topic' if self.record_all else len(self.wanted)} "
                                    f"to {self.cfg.output} ({self.cfg.clock_mode} clock)")
 
@@ -87,9 +89,40 @@ def make_recorder_node():
                 if typ is not None:
                     self._subscribe(name, typ)
 
+        def housekeeping(self) -> None:
+            """Flush on time; look for new topics when recording by discovery."""
+            self.rec.tick(time.time_ns())
+            if self.discovering and not self.stopping and time.monotonic() >= self._next_discovery:
+                self._next_discovery = time.monotonic() + DISCOVERY_PERIOD
+                self._discover()
+
+        def take_ready(self, timeout_s: float) -> int:
+            """Wait up to timeout_s for samples, then take and record every sample that is there."""
+            from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+            subs = list(self.subs.items())
+            if not subs:
+                time.sleep(timeout_s)
+                return 0
+            ws = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, self.context.handle)
+            ws.clear_entities()
+            for _, sub in subs:
+                ws.add_subscription(sub.handle)
+            ws.wait(int(timeout_s * 1e9))
+            ready = set(ws.get_ready_entities("subscription"))
+            n = 0
+            for name, sub in subs:
+                if sub.handle.pointer not in ready:
+                    continue
+                while True:
+                    got = sub.handle.take_message(sub.msg_type, True)
+                    if got is None:
+                        break
+                    self._on(name, got[0], got[1])
+                    n += 1
+            return n
+
         def _discover(self) -> None:
-            if self.stopping:
-                return
             for name, types in self.get_topic_names_and_types():
                 if name in self.subs or not types or (not self.record_all and name not in self.wanted):
                     continue
@@ -108,8 +141,8 @@ def make_recorder_node():
         def _subscribe(self, name: str, typ: str) -> None:
             cls = tp.msg_class(tp.Topic(name, typ))
             self.types[name] = typ
-            self.subs[name] = self.create_subscription(cls, name, lambda data, info, n=name: self._on(n, data, info),
-                                                       self._qos(name), raw=True)
+            # (the callback is unused: take_ready() takes the samples itself)
+            self.subs[name] = self.create_subscription(cls, name, lambda data, info: None, self._qos(name), raw=True)
 
         def _register(self, name: str) -> None:
             infos = self.get_publishers_info_by_topic(name)
@@ -135,7 +168,6 @@ def make_recorder_node():
 
 def main(args=None) -> None:
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
     stop = {"flag": False}
@@ -150,17 +182,15 @@ def main(args=None) -> None:
     code = 0
     try:
         node = make_recorder_node()
-        ex = SingleThreadedExecutor()
-        ex.add_node(node)
         while not stop["flag"]:
-            ex.spin_once(timeout_sec=0.1)
+            node.take_ready(0.1)
+            node.housekeeping()
         # drain what has already arrived, then write the index
         node.stopping = True
-        end, quiet_since, n = time.monotonic() + 2.0, time.monotonic(), node.rec.bag.message_count
+        end, quiet_since = time.monotonic() + 2.0, time.monotonic()
         while time.monotonic() < end and time.monotonic() - quiet_since < 0.2:
-            ex.spin_once(timeout_sec=0.02)
-            if node.rec.bag.message_count != n:
-                n, quiet_since = node.rec.bag.message_count, time.monotonic()
+            if node.take_ready(0.02):
+                quiet_since = time.monotonic()
     except ConfigError as exc:
         print(f"config error: {exc}", file=sys.stderr, flush=True)
         code = 2
