@@ -29,7 +29,11 @@ def make_monitor(cfg, recording: bool = False, statuses: tuple[str, ...] = ()):
     """The orchestrator's node. `statuses`: the pbn nodes whose diagnostics must have reported
     every publisher matched (DDS endpoint matching, writer side) before the graph counts as
     connected; a graph-level view of the endpoints comes earlier, and a writer publishing before
-    it has matched a reader drops the sample for that reader."""
+    it has matched a reader drops the sample for that reader.
+
+    When `recording`, the bag is the record of the run (pbn run computes the metrics from it, as
+    `pbn report` does), so the monitor only follows /pbn/tracking_error for the progress bar and
+    the stall check: four fewer readers per control step for the publishers to serve."""
     import rclpy.node
 
     class Monitor(rclpy.node.Node):
@@ -42,16 +46,18 @@ def make_monitor(cfg, recording: bool = False, statuses: tuple[str, ...] = ()):
             self.pub_start = publisher(self, tp.START)
             self.diagnostics: dict[str, dict] = {}
             subscription(self, tp.DIAGNOSTICS, self.on_diag)
-            for topic, key in ((tp.TIP_POSE_TRUE, "true"), (tp.TRACKING_ERROR, "err"), (tp.COMMAND_REF, "ref"),
-                               (tp.REALISED_COMMAND, "real"), (tp.JOINT_STATES, "joints")):
+            follow = ((tp.TRACKING_ERROR, "err"),) if recording else (
+                (tp.TIP_POSE_TRUE, "true"), (tp.TRACKING_ERROR, "err"), (tp.COMMAND_REF, "ref"),
+                (tp.REALISED_COMMAND, "real"), (tp.JOINT_STATES, "joints"))
+            for topic, key in follow:
                 subscription(self, topic, lambda m, k=key: self.on(k, m))
 
         def on(self, key: str, msg) -> None:
             ns = tp.stamp_to_ns(msg.header.stamp)
             self.rows.setdefault(ns, {})[key] = msg
-            if key == "true":
+            if key == "true" or (recording and key == "err"):
                 self.last_t = max(self.last_t, ns * 1e-9)
-            elif key == "err":
+            if key == "err":
                 p = msg.pose.position
                 self.last_err = 1000.0 * math.sqrt(p.x ** 2 + p.y ** 2 + p.z ** 2)
 

@@ -68,6 +68,27 @@ def stop_all(procs: list[Proc], grace: float = 1.0) -> None:
         p.thread.join(1.0)
 
 
+def _from_bag(bag: Path, rec: "Proc | None", wall: float) -> tuple[dict | None, RunResult | None]:
+    """Metrics and log of a recorded run, from its bag (as `pbn report` computes them)."""
+    from .report import load_run
+
+    if rec is not None and rec.p.returncode == 0:
+        print(f"[pbn] recorded {bag} (pbn report {bag})", flush=True)
+    elif rec is not None:
+        print(f"[pbn] warning: the recorder exited with code {rec.p.returncode}; `pbn bag recover {bag}` "
+              "rewrites what it wrote into a complete bag", file=sys.stderr, flush=True)
+    try:
+        run = load_run(bag)
+    except PbnError as exc:
+        print(f"[pbn] no metrics: {exc}", file=sys.stderr, flush=True)
+        return None, None
+    result = replace(run.result, wall_time_s=wall)
+    metrics = dict(run.metrics)  # (the insertion's own wall time is metrics["graph"]["insertion_wall_s"])
+    metrics["wall_time_s"] = wall
+    metrics["real_time_factor"] = result.steps * result.config.sim.dt / wall if wall > 0 else None
+    return metrics, result
+
+
 class _StopRequest:
     """SIGINT/SIGTERM handler that only sets a flag: raising from inside rclpy's C++ executor turns
     the interrupt into an opaque RuntimeError, so the loops check the flag themselves."""
@@ -243,13 +264,17 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
         signal.signal(signal.SIGTERM, prev_term)
         tmp.cleanup()
     out.mkdir(parents=True, exist_ok=True)
+    rec = next((p for p in procs if p.spec.role == "recorder"), None)
     metrics, result = None, None
-    if len(log["t"]) > 1:
-        steps = int(round((log["t"][-1] + cfg.sim.dt * (1 if failure or interrupted else 0)) / cfg.sim.dt))
-        steps = max(steps, int(round(cfg.sim.duration / cfg.sim.dt))) if not (failure or interrupted) else steps
-        result = RunResult(cfg, path, log, wall, steps)
+    if record is not None:
+        metrics, result = _from_bag(record, rec, wall)
+    elif len(log["t"]) > 1:
+        from .report import count_steps
+
+        result = RunResult(cfg, path, log, wall, count_steps(cfg, float(log["t"][-1])))
         metrics = compute_metrics(result)
-        metrics["graph"] = {"clock": clock, "control_steps": int(len(log["t"])), "interrupted": interrupted,
+    if metrics is not None:
+        metrics["graph"] = {"clock": clock, "control_steps": int(len(result.log["t"])), "interrupted": interrupted,
                             "failure": failure, "diagnostics": diagnostics,
                             "insertion_wall_s": loop_wall}
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
@@ -259,13 +284,6 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
             write_figures(result, out)
         print(format_table(metrics))
         print(f"[pbn] wrote {out / 'metrics.json'}", flush=True)
-    if record is not None:
-        rec = next((p for p in procs if p.spec.role == "recorder"), None)
-        if rec is not None and rec.p.returncode == 0:
-            print(f"[pbn] recorded {record} (pbn report {record})", flush=True)
-        elif rec is not None:
-            print(f"[pbn] warning: the recorder exited with code {rec.p.returncode}; "
-                  f"`pbn bag recover {record}` rewrites what it wrote", file=sys.stderr, flush=True)
     if failure:
         raise GraphError(failure)
     return GraphRun(metrics or {}, result)

@@ -31,6 +31,7 @@ from pbn_interfaces_py.errors import ConfigError
 from .recorder import Recorder, RecorderConfig
 
 DISCOVERY_PERIOD = 0.5  # s, for topics whose type is not given
+BATCH_PERIOD = 0.005  # s between wake-ups once samples flow (keep-all queues hold them meanwhile)
 
 
 def qos_dict(q) -> dict:
@@ -78,6 +79,7 @@ def make_recorder_node():
             self.stopping = False
             self.discovering = self.record_all or any(v is None for v in self.wanted.values())
             self._next_discovery = 0.0
+            self._ws, self._ws_size = None, 0
             self._subscribe_known()
             self.get_logger().info(f"recording {'every topic' if self.record_all else len(self.wanted)} "
                                    f"to {self.cfg.output} ({self.cfg.clock_mode} clock)")
@@ -104,7 +106,10 @@ def make_recorder_node():
             if not subs:
                 time.sleep(timeout_s)
                 return 0
-            ws = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, self.context.handle)
+            if self._ws is None or self._ws_size != len(subs):
+                self._ws = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, self.context.handle)
+                self._ws_size = len(subs)
+            ws = self._ws
             ws.clear_entities()
             for _, sub in subs:
                 ws.add_subscription(sub.handle)
@@ -183,7 +188,8 @@ def main(args=None) -> None:
     try:
         node = make_recorder_node()
         while not stop["flag"]:
-            node.take_ready(0.1)
+            if node.take_ready(0.1):
+                time.sleep(BATCH_PERIOD)  # let samples accumulate: one wake-up takes many
             node.housekeeping()
         # drain what has already arrived, then write the index
         node.stopping = True

@@ -10,15 +10,13 @@ import dataclasses
 import json
 import os
 import signal
-import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from pbn.config import GraphConfig, load_config
+from pbn.config import GraphConfig
 from pbn.loop import control_every, run
 from pbn.metrics import tracking_errors
 from pbn.run import GraphError, run_graph

@@ -1,16 +1,15 @@
 """`pbn report`: metrics, figures and the HTML page from recorded bags.
 
-One real graph run (`pbn run --record`, 4 s) gives the bag whose report must reproduce the run's
-own metrics; the other cases are synthetic bags written with BagWriter (a rig bag without ground
+Two real graph runs of the same 4 s insertion, one recorded: lockstep is deterministic, so the
+report of the bag must reproduce the metrics the live monitor computed for the unrecorded run (a
+recorded `pbn run` takes its metrics from its bag); the other cases are synthetic bags written with BagWriter (a rig bag without ground
 truth or provenance, wall-clock stamps, a torn file, a bag with nothing to report).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
-import os
 import re
 import shutil
 from pathlib import Path
@@ -19,7 +18,6 @@ import numpy as np
 import pytest
 
 from pbn.cli import main as cli_main
-from pbn.config import load_config
 from pbn.loop import control_every
 from pbn.report import count_steps, labels, load_run, report
 from pbn_interfaces_py import topics as tp
@@ -27,16 +25,9 @@ from pbn_interfaces_py.errors import PbnError
 from pbn_record.reader import BagError, open_bag
 from pbn_record.writer import BagWriter
 
-ROOT = Path(__file__).resolve().parents[2]
-_DOMAIN = [40 + os.getpid() % 60]  # 40..99 (+1): away from test_graph's 10..70 start, <= 101
+from graph_helpers import config
+
 SKIP = ("graph", "wall_time_s", "real_time_factor")  # the run's wall clock is not in the bag
-
-
-def config(duration: float):
-    cfg = load_config(ROOT / "config/case1.yaml")
-    _DOMAIN[0] += 1  # a fresh domain for every graph of this test run
-    g = dataclasses.replace(cfg.graph, domain_id=min(_DOMAIN[0], 101))
-    return dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, duration=duration), graph=g)
 
 
 def flat(d: dict, prefix: str = "") -> dict:
@@ -57,12 +48,13 @@ def same(a, b, rel: float = 1e-9) -> bool:
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
-    """(bag, metrics `pbn run` computed) of one short recorded graph run."""
+    """(bag of a short recorded graph run, the metrics the live monitor gave the same run unrecorded)."""
     from pbn.run import run_graph
 
     tmp = tmp_path_factory.mktemp("run")
-    gr = run_graph(config(4.0), out=tmp, quiet=True, figures=False, record=tmp / "x.mcap")
-    return tmp / "x.mcap", gr.metrics
+    live = run_graph(config(4.0), out=tmp / "live", quiet=True, figures=False)
+    run_graph(config(4.0), out=tmp, quiet=True, figures=False, record=tmp / "x.mcap")
+    return tmp / "x.mcap", live.metrics
 
 
 def copy_bag(src: Path, dst: Path, *, drop: tuple[str, ...] = (), metadata: bool = True) -> Path:
