@@ -68,8 +68,8 @@ def stop_all(procs: list[Proc], grace: float = 1.0) -> None:
         p.thread.join(1.0)
 
 
-def _from_bag(bag: Path, rec: "Proc | None", wall: float) -> tuple[dict | None, RunResult | None]:
-    """Metrics and log of a recorded run, from its bag (as `pbn report` computes them)."""
+def _from_bag(bag: Path, rec: "Proc | None", wall: float):
+    """(metrics, RunResult, report.Run) of a recorded run, from its bag; Nones if unreadable."""
     from .report import load_run
 
     if rec is not None and rec.p.returncode == 0:
@@ -81,12 +81,12 @@ def _from_bag(bag: Path, rec: "Proc | None", wall: float) -> tuple[dict | None, 
         run = load_run(bag)
     except PbnError as exc:
         print(f"[pbn] no metrics: {exc}", file=sys.stderr, flush=True)
-        return None, None
+        return None, None, None
     result = replace(run.result, wall_time_s=wall)
     metrics = dict(run.metrics)  # (the insertion's own wall time is metrics["graph"]["insertion_wall_s"])
     metrics["wall_time_s"] = wall
     metrics["real_time_factor"] = result.steps * result.config.sim.dt / wall if wall > 0 else None
-    return metrics, result
+    return metrics, result, run
 
 
 class _StopRequest:
@@ -265,9 +265,9 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
         tmp.cleanup()
     out.mkdir(parents=True, exist_ok=True)
     rec = next((p for p in procs if p.spec.role == "recorder"), None)
-    metrics, result = None, None
+    metrics, result, bag_run = None, None, None
     if record is not None:
-        metrics, result = _from_bag(record, rec, wall)
+        metrics, result, bag_run = _from_bag(record, rec, wall)
     elif len(log["t"]) > 1:
         from .report import count_steps
 
@@ -278,12 +278,18 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
                             "failure": failure, "diagnostics": diagnostics,
                             "insertion_wall_s": loop_wall}
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        wrote = [out / "metrics.json"]
         if figures:
             from .plots import write_figures
 
-            write_figures(result, out)
+            figs = write_figures(result, out)
+            if bag_run is not None:  # the page `pbn report` would write for this bag
+                from .report import write_html
+
+                wrote.append(write_html([bag_run], [bag_run.label], figs, out / "report.html"))
+            wrote.append(f"{len(figs)} figures")
         print(format_table(metrics))
-        print(f"[pbn] wrote {out / 'metrics.json'}", flush=True)
+        print(f"[pbn] wrote {', '.join(map(str, wrote))} in {out}" if figures else f"[pbn] wrote {wrote[0]}", flush=True)
     if failure:
         raise GraphError(failure)
     return GraphRun(metrics or {}, result)
