@@ -181,3 +181,30 @@ def test_record_needs_an_mcap_name(tmp_path):
 
 def test_graph_error_type_is_exported():
     assert issubclass(GraphError, Exception)
+
+
+def test_pbn_record_beside_a_running_graph_records_every_topic_it_discovers(tmp_path):
+    """The standalone recorder (`pbn record`, no topic list) on the graph's domain: it discovers
+    the topics, records them with their types, and Ctrl-C leaves a complete bag."""
+    cfg = config(3.0)
+    bag = tmp_path / "side.mcap"
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+    rec = subprocess.Popen([sys.executable, "-m", "pbn.cli", "record", "-o", str(bag), "--domain",
+                            str(cfg.graph.domain_id)], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                           text=True)
+    try:
+        time.sleep(1.0)
+        run_graph(cfg, out=tmp_path / "out", quiet=True, figures=False)
+    finally:
+        rec.send_signal(signal.SIGINT)
+        out, _ = rec.communicate(timeout=30)
+    assert rec.returncode == 0, out
+    s = scan(bag)
+    assert s.complete, out
+    types = s.topic_types()
+    for t in (tp.TIP_POSE_TRUE, tp.TIP_POSE, tp.COMMAND_REF, tp.SEGMENT_COMMANDS, tp.JOINT_STATES, tp.ROSOUT):
+        assert types.get(t.name) == t.type
+    counts = s.counts()
+    # discovered after the graph came up, so the first samples may precede its subscriptions; the
+    # 300 control steps of the run are (nearly) all there
+    assert counts[tp.TIP_POSE_TRUE.name] >= 250 and counts[tp.SEGMENT_COMMANDS.name] >= 250
