@@ -215,8 +215,13 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
                    mininterval=0.5 if sys.stderr.isatty() else 5.0,
                    bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s sim [{elapsed}<{remaining}] {postfix}")
         last_progress, last_t = time.monotonic(), -1.0
+        next_check = 0.0
         while True:
             ex.spin_once(timeout_sec=0.05)
+            now = time.monotonic()
+            if now < next_check:  # one callback per message: check the rest 50 times a second, not each time
+                continue
+            next_check = now + 0.02
             stop.check()
             if mon.last_t > last_t:
                 last_t, last_progress = mon.last_t, time.monotonic()

@@ -63,7 +63,8 @@ class AllocatorNode(rclpy.node.Node):
 
     def publish(self, command, targets) -> None:
         self.pub_targets.publish(targets)  # stamped twin first: the sim steps on it
-        self.pub.publish(command)
+        if self.pub.wanted():  # a rig's forward command controller (or a recorder) listens
+            self.pub.publish(command)
 
 
 def main(args=None) -> None:

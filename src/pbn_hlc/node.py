@@ -89,12 +89,15 @@ class HLCNode(rclpy.node.Node):
         Pose = self.types[tp.VIRTUAL_TARGET.name]
         lg = self.hlc.log()
         Re = rotation(lg["phi_e"], lg["theta_e"], lg["psi_e"])
-        self.last_out = [
-            (self.pub_cmd, tp.fill_command(self.types[tp.COMMAND_REF.name](), cmd.vy, cmd.vz, self.v1, ns)),
-            (self.pub_target, tp.fill_pose(Pose(), p_p, R_p, ns)),
-            (self.pub_err, tp.fill_pose(Pose(), (lg["xe"], lg["ye"], lg["ze"]), Re, ns, tp.TARGET_FRAME))]
-        for pub, m in self.last_out:
-            pub.publish(m)
+        # the command first (the LLC waits for it); the views only if someone listens
+        self.last_out = [(self.pub_cmd, tp.fill_command(self.types[tp.COMMAND_REF.name](), cmd.vy, cmd.vz, self.v1, ns))]
+        self.pub_cmd.publish(self.last_out[0][1])
+        for pub, make in ((self.pub_target, lambda: tp.fill_pose(Pose(), p_p, R_p, ns)),
+                          (self.pub_err, lambda: tp.fill_pose(Pose(), (lg["xe"], lg["ye"], lg["ze"]), Re, ns,
+                                                              tp.TARGET_FRAME))):
+            if pub.wanted():
+                self.last_out.append((pub, make()))
+                pub.publish(self.last_out[-1][1])
 
 
 def main(args=None) -> None:

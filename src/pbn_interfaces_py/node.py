@@ -41,6 +41,11 @@ class _Publisher:
     def get_subscription_count(self) -> int:
         return self._pub.get_subscription_count()
 
+    def wanted(self) -> bool:
+        """Whether anyone subscribes: a publish costs ~35 us even with no reader (plus ~33 us per
+        matched reader, benchmarks in docs/design.md), so optional outputs are built only if wanted."""
+        return self._pub.get_subscription_count() > 0
+
 
 def publisher(node, topic: Topic) -> _Publisher:
     """A publisher of a contract topic; the node's diagnostics then report how many subscribers
@@ -89,8 +94,16 @@ def run_node(node_cls, args=None) -> None:
         node = node_cls()
         executor = make_executor()
         executor.add_node(node)
-        while rclpy.ok() and not getattr(node, "done", False):
-            executor.spin_once(timeout_sec=0.1)
+        profiler = _profiler()
+        try:
+            while rclpy.ok() and not getattr(node, "done", False):
+                executor.spin_once(timeout_sec=0.1)
+        finally:
+            if profiler is not None:
+                import os
+
+                profiler.disable()
+                profiler.dump_stats(os.path.join(os.environ["PBN_PROFILE_DIR"], f"{node.get_name()}.prof"))
         code = getattr(node, "exit_code", 0)
         if rclpy.ok():  # finished by itself: stay a moment so reliable writers deliver the last messages
             import time
@@ -114,6 +127,19 @@ def run_node(node_cls, args=None) -> None:
             node.destroy_node()
         rclpy.try_shutdown()
     sys.exit(code)
+
+
+def _profiler():
+    """cProfile of the spin loop when $PBN_PROFILE_DIR is set (written there as <node>.prof)."""
+    import os
+
+    if not os.environ.get("PBN_PROFILE_DIR"):
+        return None
+    import cProfile
+
+    p = cProfile.Profile()
+    p.enable()
+    return p
 
 
 def _write_counts(node_name: str) -> None:

@@ -96,19 +96,23 @@ class NeedleSimNode(rclpy.node.Node):
         self.last_publish = (self.get_clock().now().nanoseconds, rates)
         ns = self.t_ns()
         self.sent_at.setdefault(ns, self.last_publish[0])
-        clock = self.msgs[tp.CLOCK.name]()
-        tp.ns_to_stamp(ns, clock.clock)
-        self.pub_clock.publish(clock)
+        x = self.x
+        # the pose first: the next node of the lockstep chain waits for it (each publish costs
+        # ~35 us + ~33 us per reader), the joint states next (the LLC needs them later), /clock
+        # only if someone listens
+        self.pub_true.publish(tp.fill_pose(self.msgs[tp.TIP_POSE_TRUE.name](), x[:3], rotation(*x[3:6]), ns))
         js = self.msgs[tp.JOINT_STATES.name]()
         tp.ns_to_stamp(ns, js.header.stamp)
         js.name = list(JOINT_NAMES)
         js.position = [s / 1000.0 for s in self.S]
         js.velocity = [r / 1000.0 for r in rates]
         self.pub_js.publish(js)
-        x = self.x
+        if self.pub_clock.wanted():
+            clock = self.msgs[tp.CLOCK.name]()
+            tp.ns_to_stamp(ns, clock.clock)
+            self.pub_clock.publish(clock)
         if not self.trail or (x[0] - self.trail[-1][0]) ** 2 + (x[1] - self.trail[-1][1]) ** 2 > 0.25:
             self.trail.append((x[0], x[1], x[2]))  # a point every 0.5 mm of tip travel (mm)
-        self.pub_true.publish(tp.fill_pose(self.msgs[tp.TIP_POSE_TRUE.name](), x[:3], rotation(*x[3:6]), ns))
 
     def on_targets(self, msg) -> None:
         """The allocator's stamped targets: lockstep steps on those of the current step (others are
@@ -146,8 +150,7 @@ class NeedleSimNode(rclpy.node.Node):
         dt = self.sim.dt
         t0 = self.k * dt
         vy, vz = self.plant.commands(t0, dy, dz)
-        self.pub_real.publish(tp.fill_command(self.msgs[tp.REALISED_COMMAND.name](), vy, vz, self.needle.v1,
-                                              self.t_ns()))
+        real = tp.fill_command(self.msgs[tp.REALISED_COMMAND.name](), vy, vz, self.needle.v1, self.t_ns())
         rates = tuple((a - b) / (self.every * dt) for a, b in zip(S, self.S))
         self.S = S
         for _ in range(self.every):
@@ -156,6 +159,8 @@ class NeedleSimNode(rclpy.node.Node):
             self.x = self.plant.step(self.k * dt, self.x, dy, dz, dt)
             self.k += 1
         self.publish_state(rates)  # the final state too: it holds the last step's segment offsets
+        if self.pub_real.wanted():  # (after the state, which the chain waits for)
+            self.pub_real.publish(real)
         if self.k >= self.n:
             self.publish_diagnostics()
             self.done = True
