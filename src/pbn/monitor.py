@@ -31,35 +31,81 @@ def make_monitor(cfg, recording: bool = False, statuses: tuple[str, ...] = ()):
     connected; a graph-level view of the endpoints comes earlier, and a writer publishing before
     it has matched a reader drops the sample for that reader.
 
+    The step topics are taken raw (pbn_interfaces_py.take.RawTaker, on a second node that no
+    executor spins) whenever the orchestrator calls `collect()`, about 50 times a second, and are
+    decoded only at the end: the monitor then costs the two cores the lockstep chain runs on a
+    fraction of what an executor callback per message did.
+
     When `recording`, the bag is the record of the run (pbn run computes the metrics from it, as
     `pbn report` does), so the monitor only follows /pbn/tracking_error for the progress bar and
     the stall check: four fewer readers per control step for the publishers to serve."""
+    import rclpy
     import rclpy.node
+
+    from pbn_interfaces_py.take import RawTaker
+    from pbn_record.recorder import cdr_time_ns
+
+    follow = ((tp.TRACKING_ERROR, "err"),) if recording else (
+        (tp.TIP_POSE_TRUE, "true"), (tp.TRACKING_ERROR, "err"), (tp.COMMAND_REF, "ref"),
+        (tp.REALISED_COMMAND, "real"), (tp.JOINT_STATES, "joints"))
+    key_of = {t.name: k for t, k in follow}
+    clock_key = "err" if recording else "true"
 
     class Monitor(rclpy.node.Node):
         def __init__(self):
             super().__init__("pbn_run")
             self.cfg = cfg
-            self.rows: dict[int, dict] = {}
+            self.raw: dict[str, list[bytes]] = {k: [] for _, k in follow}
             self.last_t = -1.0
-            self.last_err = float("nan")
             self.pub_start = publisher(self, tp.START)
             self.diagnostics: dict[str, dict] = {}
             subscription(self, tp.DIAGNOSTICS, self.on_diag)
-            follow = ((tp.TRACKING_ERROR, "err"),) if recording else (
-                (tp.TIP_POSE_TRUE, "true"), (tp.TRACKING_ERROR, "err"), (tp.COMMAND_REF, "ref"),
-                (tp.REALISED_COMMAND, "real"), (tp.JOINT_STATES, "joints"))
-            for topic, key in follow:
-                subscription(self, topic, lambda m, k=key: self.on(k, m))
+            self.log_node = rclpy.create_node("pbn_run_log", context=self.context)
+            self.taker = RawTaker(self.log_node)
+            for topic, _ in follow:
+                self.taker.add(topic.name, tp.msg_class(topic), tp.qos(topic))
 
-        def on(self, key: str, msg) -> None:
-            ns = tp.stamp_to_ns(msg.header.stamp)
-            self.rows.setdefault(ns, {})[key] = msg
-            if key == "true" or (recording and key == "err"):
-                self.last_t = max(self.last_t, ns * 1e-9)
-            if key == "err":
-                p = msg.pose.position
-                self.last_err = 1000.0 * math.sqrt(p.x ** 2 + p.y ** 2 + p.z ** 2)
+        def collect(self) -> int:
+            """Take every step message that has arrived (never blocks)."""
+            return self.taker.take(0.0, self._on_raw)
+
+        def _on_raw(self, topic: str, data: bytes, info: dict) -> None:
+            key = key_of[topic]
+            self.raw[key].append(data)
+            if key == clock_key:
+                t = cdr_time_ns(data)
+                if t is not None and t * 1e-9 > self.last_t:
+                    self.last_t = t * 1e-9
+
+        @property
+        def last_err(self) -> float:
+            """|r| (mm) of the newest tracking error."""
+            if not self.raw["err"]:
+                return float("nan")
+            from rclpy.serialization import deserialize_message
+
+            p = deserialize_message(self.raw["err"][-1], tp.msg_class(tp.TRACKING_ERROR)).pose.position
+            return 1000.0 * math.sqrt(p.x ** 2 + p.y ** 2 + p.z ** 2)
+
+        def received(self) -> dict[str, int]:
+            return {k: len(v) for k, v in self.raw.items()}
+
+        @property
+        def rows(self) -> dict[int, dict]:
+            """{stamp ns: {key: message}} of everything taken (decoded now)."""
+            from rclpy.serialization import deserialize_message
+
+            rows: dict[int, dict] = {}
+            for topic, key in follow:
+                cls = tp.msg_class(topic)
+                for data in self.raw[key]:
+                    msg = deserialize_message(data, cls)
+                    rows.setdefault(tp.stamp_to_ns(msg.header.stamp), {})[key] = msg
+            return rows
+
+        def destroy_node(self) -> None:
+            self.log_node.destroy_node()
+            super().destroy_node()
 
         def on_diag(self, msg) -> None:
             for st in msg.status:
@@ -86,7 +132,7 @@ def make_monitor(cfg, recording: bool = False, statuses: tuple[str, ...] = ()):
                         out.append(f"{topic.name} (recorder not subscribed)")
             for topic, pubs, subs in EXPECTED:
                 np_, ns_ = self.count_publishers(topic.name), self.count_subscribers(topic.name)
-                own_subs = sum(s.topic_name == topic.name for s in self.subscriptions)
+                own_subs = sum(s.topic_name == topic.name for s in [*self.subscriptions, *self.log_node.subscriptions])
                 own_pubs = sum(p.topic_name == topic.name for p in self.publishers)
                 if np_ - own_pubs < pubs or ns_ - own_subs < subs:
                     out.append(f"{topic.name} ({np_} publishers, {ns_} subscribers)")

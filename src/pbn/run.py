@@ -217,7 +217,8 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
         last_progress, last_t = time.monotonic(), -1.0
         next_check = 0.0
         while True:
-            ex.spin_once(timeout_sec=0.05)
+            ex.spin_once(timeout_sec=0.02)
+            mon.collect()
             now = time.monotonic()
             if now < next_check:  # one callback per message: check the rest 50 times a second, not each time
                 continue
@@ -237,15 +238,14 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
             if sim_proc is None and last_t >= total - cfg.sim.dt * 1.5:
                 break
             if clock == "sim" and time.monotonic() - last_progress > cfg.graph.stall_timeout:
-                from collections import Counter
-                got = Counter(k for d in mon.rows.values() for k in d)
-                raise GraphError(f"lockstep stalled at t = {max(last_t, 0):.2f} s (received {dict(got)}): no new tip pose for "
+                raise GraphError(f"lockstep stalled at t = {max(last_t, 0):.2f} s (received {mon.received()}): no new tip pose for "
                                  f"{cfg.graph.stall_timeout:g} s")
         loop_wall = time.perf_counter() - t_start
         # drain what is still in flight
         end = time.monotonic() + 0.5
         while time.monotonic() < end:
             ex.spin_once(timeout_sec=0.05)
+            mon.collect()
         bar.n = bar.total
         bar.close()
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -261,6 +261,7 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
         stop_all(sim_first)  # (our handler only sets a flag: a second Ctrl-C cannot orphan nodes)
         stop_all([p for p in procs if p.spec.role == "recorder"], grace=3.0)
         wall = time.perf_counter() - t_wall
+        mon.collect()  # what arrived since the loop's last look
         log = mon.log()
         diagnostics = dict(mon.diagnostics)
         mon.destroy_node()

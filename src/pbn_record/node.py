@@ -27,6 +27,7 @@ import time
 
 from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.errors import ConfigError
+from pbn_interfaces_py.take import RawTaker
 
 from .recorder import Recorder, RecorderConfig
 
@@ -74,12 +75,12 @@ def make_recorder_node():
             self.rec = Recorder(self.cfg, {k: v if isinstance(v, str) else json.dumps(v) for k, v in meta.items()})
             self.wanted = parse_topics([t for t in topics if t])
             self.record_all = not self.wanted
-            self.subs: dict[str, object] = {}
+            self.taker = RawTaker(self)
+            self.subs = self.taker.subs
             self.types: dict[str, str] = {}
             self.stopping = False
             self.discovering = self.record_all or any(v is None for v in self.wanted.values())
             self._next_discovery = 0.0
-            self._ws, self._ws_size = None, 0
             self._subscribe_known()
             self.get_logger().info(f"recording {'every topic' if self.record_all else len(self.wanted)} "
                                    f"to {self.cfg.output} ({self.cfg.clock_mode} clock)")
@@ -100,32 +101,7 @@ def make_recorder_node():
 
         def take_ready(self, timeout_s: float) -> int:
             """Wait up to timeout_s for samples, then take and record every sample that is there."""
-            from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-
-            subs = list(self.subs.items())
-            if not subs:
-                time.sleep(timeout_s)
-                return 0
-            if self._ws is None or self._ws_size != len(subs):
-                self._ws = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, self.context.handle)
-                self._ws_size = len(subs)
-            ws = self._ws
-            ws.clear_entities()
-            for _, sub in subs:
-                ws.add_subscription(sub.handle)
-            ws.wait(int(timeout_s * 1e9))
-            ready = set(ws.get_ready_entities("subscription"))
-            n = 0
-            for name, sub in subs:
-                if sub.handle.pointer not in ready:
-                    continue
-                while True:
-                    got = sub.handle.take_message(sub.msg_type, True)
-                    if got is None:
-                        break
-                    self._on(name, got[0], got[1])
-                    n += 1
-            return n
+            return self.taker.take(timeout_s, self._on)
 
         def _discover(self) -> None:
             for name, types in self.get_topic_names_and_types():
@@ -146,8 +122,7 @@ def make_recorder_node():
         def _subscribe(self, name: str, typ: str) -> None:
             cls = tp.msg_class(tp.Topic(name, typ))
             self.types[name] = typ
-            # (the callback is unused: take_ready() takes the samples itself)
-            self.subs[name] = self.create_subscription(cls, name, lambda data, info: None, self._qos(name), raw=True)
+            self.taker.add(name, cls, self._qos(name))
 
         def _register(self, name: str) -> None:
             infos = self.get_publishers_info_by_topic(name)
