@@ -165,7 +165,7 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
     specs = node_specs(cfg, Path(tmp.name), clock)
     if record is not None:
         record.parent.mkdir(parents=True, exist_ok=True)
-        specs = [recorder_spec(cfg, record, Path(tmp.name), clock, argv)] + specs
+        specs = specs + [recorder_spec(cfg, record, Path(tmp.name), clock, argv)]
     print(f"[pbn] {cfg.name}: {len(specs)} nodes, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, "
           f"discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}, clock "
           + ("sim (lockstep)" if clock == "sim" else "wall (real time)"), flush=True)
