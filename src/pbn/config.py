@@ -7,6 +7,9 @@
     llc:         pbn_llc.LLCConfig
     allocator:   pbn_allocator.AllocatorConfig
     sim:         SimConfig (time step, duration, tracker sampling, initial error)
+    safety:      pbn_safety.SafetyConfig (pose gate, tracker-loss and heartbeat timeouts, resume)
+    faults:      pbn_sim.faults.FaultConfig (fault injection for tests and drills; off by default)
+    graph:       GraphConfig (which process plays each role)
 
 `load_config(path)` validates everything (unknown keys, types, ranges) into frozen dataclasses;
 cores never read files.
@@ -26,7 +29,9 @@ from pbn_hlc import HLCConfig, ReferencePath, from_points, helix_path, paper_pat
 from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.schema import build, spec, to_dict
 from pbn_llc import LLCConfig
+from pbn_safety.config import SafetyConfig
 from pbn_sim import Disturbance, NeedleParams
+from pbn_sim.faults import FaultConfig
 
 
 @dataclass(frozen=True)
@@ -107,6 +112,8 @@ class RunConfig:
     llc: LLCConfig = field(default_factory=LLCConfig)
     allocator: AllocatorConfig = field(default_factory=AllocatorConfig)
     sim: SimConfig = field(default_factory=SimConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    faults: FaultConfig = field(default_factory=FaultConfig)
     graph: GraphConfig = field(default_factory=GraphConfig)
     name: str = field(default="run", metadata=spec())
     description: str = field(default="", metadata=spec())

@@ -1,0 +1,36 @@
+"""Frozen configuration of the safety layer: pose gate, tracker-loss and heartbeat timeouts, resume policy."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from pbn_interfaces_py.schema import spec
+
+RESUME = ("manual", "auto")
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Positions in mm, times in s (wall clock on the rig; sim time in lockstep)."""
+
+    pose_timeout: float = field(default=0.05, metadata=spec(0.0, 10.0, lo_open=True, unit="s",
+                                doc="no accepted tip pose for this long = tracker loss -> halt (5 periods at 100 Hz)"))
+    max_jump_mm: float = field(default=2.0, metadata=spec(0.0, 1000.0, lo_open=True, unit="mm",
+                               doc="a pose farther than this from the last accepted one is rejected"))
+    max_jump_rad: float = field(default=0.2, metadata=spec(0.0, 3.2, lo_open=True, unit="rad",
+                                doc="the same for the tip orientation (angle between rotations)"))
+    workspace_min: tuple[float, ...] = field(default=(-50.0, -100.0, -100.0), metadata=spec(
+        -1e4, 1e4, length=3, unit="mm", doc="x, y, z lower corner of the allowed tip positions"))
+    workspace_max: tuple[float, ...] = field(default=(250.0, 100.0, 100.0), metadata=spec(
+        -1e4, 1e4, length=3, unit="mm", doc="x, y, z upper corner"))
+    quaternion_tol: float = field(default=1e-3, metadata=spec(0.0, 0.5, lo_open=True,
+                                  doc="| |q| - 1 | above this is a bad sample"))
+    heartbeat_timeout: float = field(default=3.0, metadata=spec(0.0, 600.0, lo_open=True, unit="s",
+                                     doc="a node with no /diagnostics for this long (wall clock) is hung"))
+    resume: str = field(default="manual", metadata=spec(choices=RESUME,
+                        doc="after a tracker loss: manual = stay halted until resumed; auto = resume when poses return"))
+
+    def __post_init__(self) -> None:
+        if any(lo >= hi for lo, hi in zip(self.workspace_min, self.workspace_max)):
+            raise ValueError(f"safety.workspace_min {self.workspace_min} must be below safety.workspace_max "
+                             f"{self.workspace_max} in every axis")
