@@ -44,18 +44,24 @@ def gone(pid: int) -> bool:
     return Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"  # reaped soon; not running
 
 
-def start_pbn_run(tmp_path: Path, *extra: str, duration: float | None = None) -> subprocess.Popen:
-    """`pbn run` on Case 1 as a subprocess in its own session (so a test can Ctrl-C its group)."""
+def start_pbn_run(tmp_path: Path, *extra: str, duration: float | None = None,
+                  sections: dict | None = None) -> subprocess.Popen:
+    """`pbn run` on Case 1 as a subprocess in its own session (so a test can Ctrl-C its group);
+    `sections` adds config sections (e.g. {"faults": {...}}). The domain is in p.domain_id."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     cfg_file = tmp_path / "cfg.yaml"
     data = yaml.safe_load((ROOT / "config/case1.yaml").read_text())
     data["graph"] = {"domain_id": next_domain()}
     if duration is not None:
         data["sim"]["duration"] = duration
+    for k, v in (sections or {}).items():
+        data.setdefault(k, {}).update(v)
     cfg_file.write_text(yaml.safe_dump(data))
-    return subprocess.Popen([sys.executable, "-m", "pbn.cli", "run", "--config", str(cfg_file), "--out",
-                             str(tmp_path / "out"), "--quiet", "--no-figures", *extra], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, env=env, start_new_session=True)
+    p = subprocess.Popen([sys.executable, "-m", "pbn.cli", "run", "--config", str(cfg_file), "--out",
+                          str(tmp_path / "out"), "--quiet", "--no-figures", *extra], stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, text=True, env=env, start_new_session=True)
+    p.domain_id = data["graph"]["domain_id"]
+    return p
 
 
 def read_until(p: subprocess.Popen, marker: str, timeout: float = 60.0) -> str:

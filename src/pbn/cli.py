@@ -83,6 +83,37 @@ def _record(args: argparse.Namespace) -> int:
     return 0
 
 
+def _resume(args: argparse.Namespace) -> int:
+    """Ask the safety supervisor of a running graph to leave a halt (/pbn/resume)."""
+    import os
+    import time
+
+    if args.domain is not None:
+        os.environ["ROS_DOMAIN_ID"] = str(args.domain)
+    import rclpy
+
+    from pbn_interfaces_py import topics as tp
+
+    rclpy.init()
+    try:
+        node = rclpy.create_node("pbn_resume")
+        pub = node.create_publisher(tp.msg_class(tp.RESUME), tp.RESUME.name, tp.qos(tp.RESUME))
+        deadline = time.monotonic() + args.timeout
+        while pub.get_subscription_count() == 0:
+            if time.monotonic() > deadline:
+                print(f"pbn: error: no safety supervisor subscribes {tp.RESUME.name} on ROS_DOMAIN_ID="
+                      f"{os.environ.get('ROS_DOMAIN_ID', '0')} (is the graph running? pass --domain)", file=sys.stderr)
+                return 1
+            time.sleep(0.05)
+        time.sleep(0.2)  # let the writer match the reader (see docs/design.md)
+        pub.publish(tp.msg_class(tp.RESUME)())
+        time.sleep(0.2)
+        print("[pbn] resume requested; the supervisor grants it only if tip poses are fresh (see /diagnostics)")
+        return 0
+    finally:
+        rclpy.try_shutdown()
+
+
 def _bag(args: argparse.Namespace) -> int:
     from pbn_record.reader import recover, scan
 
@@ -145,6 +176,9 @@ def main(argv: list[str] | None = None) -> int:
                      help="log time: latest /clock (sim) or reception time (wall, default)")
     rec.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
     rec.add_argument("--domain", type=int, help="ROS_DOMAIN_ID to record on (default: the environment's)")
+    rs = sub.add_parser("resume", help="ask the safety supervisor of a running graph to leave a halt")
+    rs.add_argument("--domain", type=int, help="ROS_DOMAIN_ID of the graph (pbn run prints it)")
+    rs.add_argument("--timeout", type=float, default=5.0, help="wait this long for the supervisor [s]")
     bp = sub.add_parser("bag", help="inspect or recover a bag")
     bsub = bp.add_subparsers(dest="bag_cmd", required=True)
     bi = bsub.add_parser("info", help="topics, counts, duration and metadata of a bag (also of a broken one)")
@@ -167,6 +201,8 @@ def main(argv: list[str] | None = None) -> int:
             return _record(args)
         if args.cmd == "bag":
             return _bag(args)
+        if args.cmd == "resume":
+            return _resume(args)
         if args.cmd == "report":
             return _report(args)
     except (ConfigError, PathError) as exc:

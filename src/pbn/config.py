@@ -72,7 +72,7 @@ class SimConfig:
             raise ValueError("sim.initial_error angles must be within (-pi/2, pi/2) rad")
 
 
-ROLES = ("sim", "tracker", "hlc", "llc", "allocator")
+ROLES = ("sim", "tracker", "hlc", "llc", "allocator", "safety")
 
 
 @dataclass(frozen=True)
@@ -89,6 +89,7 @@ class GraphConfig:
     hlc: str = field(default="pbn_hlc.node", metadata=spec())
     llc: str = field(default="pbn_llc.node", metadata=spec())
     allocator: str = field(default="pbn_allocator.node", metadata=spec())
+    safety: str = field(default="pbn_safety.node", metadata=spec(doc="the safety supervisor (halts on tracker loss)"))
     external: tuple[str, ...] = field(default=(), metadata=spec(doc="roles not started by pbn run"))
     domain_id: int = field(default=-1, metadata=spec(-1, 101, doc="ROS_DOMAIN_ID (0-101 on Linux); -1 = pick one per run"))
     connect_timeout: float = field(default=30.0, metadata=spec(0.0, 600.0, lo_open=True, unit="s"))
@@ -141,7 +142,47 @@ def parse_config(data: Any, *, name: str = "run", base_dir: str = ".") -> RunCon
     cfg = build(RunConfig, data)
     if cfg.llc.mode != "ideal" and cfg.allocator.b_upper - cfg.allocator.b_lower <= 0:
         raise ConfigError("allocator.b_upper", cfg.allocator.b_upper, "> allocator.b_lower")
+    _check_eq6(cfg.hlc)
     return cfg
+
+
+# the smallest c `check_stability` searches (the lower end of its bracket in pbn_hlc/stability.py)
+EQ6_C_MIN = 1e-15
+
+
+def _check_eq6(h: HLCConfig) -> None:
+    """Eq. (6) must hold for some c in (0, 1/sqrt2): its left side grows with c from 0, so it is
+    violated only when it already exceeds pi/2 - epsilon at the smallest c (huge c2, epsilon at
+    pi/2, tiny d). Not certifying the initial error is not a violation (the paper's own start is
+    not certified; `pbn simulate` prints that). The error names the one gain whose change fixes it
+    with the others as set, the smallest relative change first."""
+    from pbn_hlc.stability import lhs
+
+    cm, bound = EQ6_C_MIN, math.pi / 2 - h.epsilon
+    d, dkey = (h.d1, "hlc.d1") if h.d1 <= h.d2 else (h.d2, "hlc.d2")
+    if lhs(cm, h.c1, h.c2, d) <= bound:
+        return
+    r, t_c2 = math.sqrt(cm * h.c1), math.sqrt(cm * h.c2)
+    t_asin = math.asin(r / (r + d))
+    fixes = []  # (relative change needed, key, value, allowed)
+    if t_asin < bound:
+        lim = (bound - t_asin) ** 2 / cm
+        fixes.append((h.c2 / lim, "hlc.c2", h.c2, f"<= {lim:.6g}"))
+    if t_c2 + t_asin < math.pi / 2:
+        lim = math.pi / 2 - (t_c2 + t_asin)
+        fixes.append(((t_c2 + t_asin) / bound, "hlc.epsilon", h.epsilon, f"<= {lim:.10g} rad"))
+    if t_c2 < bound:
+        sn = math.sin(bound - t_c2)
+        lim_d, lim_c1 = r * (1 - sn) / sn, (d * sn / (1 - sn)) ** 2 / cm
+        other = "hlc.d2" if dkey == "hlc.d1" else "hlc.d1"
+        both = f" (and {other} too)" if max(h.d1, h.d2) < lim_d else ""
+        fixes.append((lim_d / d, dkey, d, f">= {lim_d:.6g} mm{both}"))
+        if lim_c1 > 0:
+            fixes.append((h.c1 / lim_c1, "hlc.c1", h.c1, f"<= {lim_c1:.6g}"))
+    _, key, value, allowed = min(fixes, default=(0, "hlc.c2", h.c2, "smaller"))
+    raise ConfigError(key, value, f"{allowed} so that eq. (6) holds for some c in (0, 1/sqrt2) (hlc.c1 = {h.c1:g}, "
+                      f"hlc.c2 = {h.c2:g}, min(hlc.d1, hlc.d2) = {d:g} mm, hlc.epsilon = {h.epsilon:.10g} rad; "
+                      "see pbn_hlc/stability.py)")
 
 
 def load_config(path: str | Path) -> RunConfig:

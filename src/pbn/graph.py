@@ -51,25 +51,31 @@ def node_params(cfg: RunConfig, role: str, clock: str = "sim") -> dict:
         p["control_every"] = control_every(cfg)
         p["clock_mode"] = clock
     elif role == "tracker":
-        p.update(params_for("sim", cfg.sim))
+        for sec in ("sim", "faults"):
+            p.update(params_for(sec, getattr(cfg, sec)))
     elif role == "hlc":
-        for sec in ("needle", "path", "hlc"):
+        for sec in ("needle", "path", "hlc", "safety"):
             p.update(params_for(sec, getattr(cfg, sec)))
         p["base_dir"] = cfg.base_dir
         p["control_period"] = dt_c
     elif role == "llc":
-        for sec in ("needle", "llc"):
+        for sec in ("needle", "llc", "safety"):
             p.update(params_for(sec, getattr(cfg, sec)))
         p["control_period"] = dt_c
     elif role == "allocator":
         for sec in ("needle", "allocator"):
             p.update(params_for(sec, getattr(cfg, sec)))
         p["control_period"] = dt_c
+    if role == "safety":
+        p.update(params_for("safety", cfg.safety))
+        p["clock_mode"] = clock
+        p["insertion_duration"] = cfg.sim.duration
     return p
 
 
 # the diagnostics status name of each role's pbn node
-STATUS_NAMES = {"sim": "needle_sim", "tracker": "em_tracker", "hlc": "hlc", "llc": "llc", "allocator": "allocator"}
+STATUS_NAMES = {"sim": "needle_sim", "tracker": "em_tracker", "hlc": "hlc", "llc": "llc", "allocator": "allocator",
+                "safety": "safety"}
 
 
 def pbn_statuses(cfg: RunConfig) -> tuple[str, ...]:

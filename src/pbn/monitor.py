@@ -59,7 +59,9 @@ def make_monitor(cfg, recording: bool = False, statuses: tuple[str, ...] = ()):
             self.last_t = -1.0
             self.pub_start = publisher(self, tp.START)
             self.diagnostics: dict[str, dict] = {}
+            self.heard: dict[str, float] = {}  # status name -> time.monotonic() of its last report
             subscription(self, tp.DIAGNOSTICS, self.on_diag)
+            self.pub_halt = publisher(self, tp.HALT)
             self.log_node = rclpy.create_node("pbn_run_log", context=self.context)
             self.taker = RawTaker(self.log_node)
             for topic, _ in follow:
@@ -108,7 +110,10 @@ def make_monitor(cfg, recording: bool = False, statuses: tuple[str, ...] = ()):
             super().destroy_node()
 
         def on_diag(self, msg) -> None:
+            import time
+
             for st in msg.status:
+                self.heard[st.name] = time.monotonic()
                 self.diagnostics[st.name] = {"level": int.from_bytes(st.level, "little") if isinstance(st.level, bytes)
                                              else int(st.level), "message": st.message,
                                              **{kv.key: _num(kv.value) for kv in st.values}}
@@ -137,6 +142,10 @@ def make_monitor(cfg, recording: bool = False, statuses: tuple[str, ...] = ()):
                 if np_ - own_pubs < pubs or ns_ - own_subs < subs:
                     out.append(f"{topic.name} ({np_} publishers, {ns_} subscribers)")
             return out
+
+        def halt(self) -> None:
+            """Command a safe stop: /pbn/halt = true (the driver stops inserting and holds)."""
+            self.pub_halt.publish(tp.msg_class(tp.HALT)(data=True))
 
         def start(self) -> None:
             self.pub_start.publish(tp.msg_class(tp.START)())

@@ -25,7 +25,7 @@ from pbn_interfaces_py.errors import PbnError
 from pbn_interfaces_py.schema import build, to_dict
 
 from .config import RunConfig, SimConfig, build_path
-from .graph import NodeSpec, node_specs, pbn_statuses
+from .graph import STATUS_NAMES, NodeSpec, node_specs, pbn_statuses
 from .loop import RunResult
 from .metrics import compute_metrics, format_table
 
@@ -89,6 +89,23 @@ def _from_bag(bag: Path, rec: "Proc | None", wall: float):
     return metrics, result, run
 
 
+ROLE_OF_STATUS = {v: k for k, v in STATUS_NAMES.items()}
+
+
+def inject_faults(cfg: RunConfig, procs: list[Proc], t: float, done: set[str]) -> None:
+    """faults.hang_role / crash_role: freeze (SIGSTOP: alive, silent, deaf) or abort (SIGABRT) that
+    node's process once the insertion reaches hang_at / crash_at (s of sim time)."""
+    f = cfg.faults
+    for kind, role, at, sig in (("hang", f.hang_role, f.hang_at, signal.SIGSTOP),
+                                ("crash", f.crash_role, f.crash_at, signal.SIGABRT)):
+        if role and at >= 0 and t >= at and kind not in done:
+            done.add(kind)
+            for p in procs:
+                if p.spec.role == role:
+                    print(f"[pbn] injecting fault: {kind} of '{role}' at t = {t:.2f} s", file=sys.stderr, flush=True)
+                    p.p.send_signal(sig)
+
+
 class _StopRequest:
     """SIGINT/SIGTERM handler that only sets a flag: raising from inside rclpy's C++ executor turns
     the interrupt into an opaque RuntimeError, so the loops check the flag themselves."""
@@ -148,6 +165,11 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
     if duration is not None:
         cfg = replace(cfg, sim=build(SimConfig, {**to_dict(cfg.sim), "duration": duration}, "sim"))
     path = build_path(cfg)
+    if clock == "sim" and cfg.faults.tracker_dropout_at >= 0:
+        from pbn_interfaces_py.errors import ConfigError
+
+        raise ConfigError("faults.tracker_dropout_at", cfg.faults.tracker_dropout_at,
+                          "-1 with --clock sim (tracker loss is detected in real time: use --clock wall)")
     if record is not None and record.suffix != ".mcap":
         from pbn_interfaces_py.errors import ConfigError
 
@@ -182,6 +204,7 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
     ex = make_executor()
     ex.add_node(mon)
     procs: list[Proc] = []
+    hung: list[Proc] = []
     interrupted = False
     failure: str | None = None
     loop_wall = float("nan")
@@ -216,6 +239,8 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
                    bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s sim [{elapsed}<{remaining}] {postfix}")
         last_progress, last_t = time.monotonic(), -1.0
         next_check = 0.0
+        statuses = pbn_statuses(cfg)
+        injected: set[str] = set()
         while True:
             ex.spin_once(timeout_sec=0.02)
             mon.collect()
@@ -235,6 +260,15 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
             if dead:
                 raise GraphError(f"node '{dead[0].spec.role}' died with exit code {dead[0].p.returncode} "
                                  f"at t = {max(last_t, 0):.2f} s (see its log lines above)")
+            inject_faults(cfg, procs, last_t, injected)
+            for name in statuses:
+                silent = now - mon.heard.get(name, now)
+                if silent > cfg.safety.heartbeat_timeout:
+                    role = ROLE_OF_STATUS[name]
+                    hung.extend(p for p in procs if p.spec.role == role)
+                    raise GraphError(f"node '{role}' hung: no heartbeat on /diagnostics for {silent:.1f} s "
+                                     f"(safety.heartbeat_timeout = {cfg.safety.heartbeat_timeout:g} s) "
+                                     f"at t = {max(last_t, 0):.2f} s")
             if sim_proc is None and last_t >= total - cfg.sim.dt * 1.5:
                 break
             if clock == "sim" and time.monotonic() - last_progress > cfg.graph.stall_timeout:
@@ -248,12 +282,24 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
             mon.collect()
         bar.n = bar.total
         bar.close()
+        safety = mon.diagnostics.get("safety", {})
+        if safety.get("state") == "halted":
+            raise GraphError(f"the insertion ended HALTED by the safety supervisor: {safety.get('message', '?')} "
+                             "(the segments held; see /diagnostics and the log)")
     except (KeyboardInterrupt, ExternalShutdownException):
         interrupted = True
         print("\n[pbn] interrupted: stopping the graph", file=sys.stderr, flush=True)
     except GraphError as exc:
         failure = str(exc)
     finally:
+        if (failure or interrupted) and procs:
+            # safe stop first: /pbn/halt = true (stop inserting, hold the segments), then the processes
+            mon.halt()
+            end = time.monotonic() + 0.1
+            while time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.02)
+        for p in hung:  # a hung node cannot take SIGINT: kill it at once
+            p.p.kill()
         # the sim/driver first (no more actuation), then the others in reverse start order; the
         # recorder last, once nothing else publishes
         graph = [p for p in procs if p.spec.role != "recorder"]

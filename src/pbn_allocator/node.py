@@ -2,10 +2,14 @@
 
 Sub /pbn/projected_offset_cmd and /joint_states (the previous offsets S_prev), paired by stamp.
 Pub /segment_controller/commands (Float64MultiArray, segment_1..4 in m, the ros2_control
-forward-command layout). The offset and rate bounds hold for every output.
+forward-command layout). The offset and rate bounds hold for every output; an output that is
+not finite or not within the bounds is never published (counted as `blocked_outputs`). While
+/pbn/halt is true nothing is published: the driver holds the segments.
 """
 
 from __future__ import annotations
+
+import math
 
 import rclpy.node
 
@@ -38,11 +42,18 @@ class AllocatorNode(rclpy.node.Node):
         self.diag_timer = self.create_timer(1.0, self.publish_diagnostics)
         self.subs = [subscription(self, tp.OFFSET_CMD, lambda m: self.add("cmd", m)),
                      subscription(self, tp.JOINT_STATES, lambda m: self.add("joints", m))]
+        self.halted, self.blocked, self.limited_now = False, 0, False
+        self.sub_halt = subscription(self, tp.HALT, self.on_halt)
+
+    def on_halt(self, msg) -> None:
+        self.halted = bool(msg.data)
 
     def publish_diagnostics(self) -> None:
         # an infeasible (saturated) request is normal while the segments slew; reported, not an error
-        tp.publish_diagnostics(self.pub_diag, self, "allocator", 0, f"backend {self.alloc.config.backend}", {
-            "steps": self.steps, "limited_steps": self.limited_steps})
+        tp.publish_diagnostics(self.pub_diag, self, "allocator", 1 if self.blocked else 0,
+                               ("halted, " if self.halted else "") + f"backend {self.alloc.config.backend}", {
+            "steps": self.steps, "limited_steps": self.limited_steps, "limited_now": int(self.limited_now),
+            "blocked_outputs": self.blocked, "halted": int(self.halted)})
 
     def add(self, key: str, msg) -> None:
         ns = tp.stamp_to_ns(msg.header.stamp)
@@ -55,13 +66,23 @@ class AllocatorNode(rclpy.node.Node):
             sol = self.alloc.solve(AllocationProblem((v.y * off, v.z * off), tp.joint_positions_mm(d["joints"]),
                                                      self.dt))
             self.limited_steps += sol.limited
+            self.limited_now = bool(sol.limited)
             self.steps += 1
+            ac = self.alloc.config
+            prev = tp.joint_positions_mm(d["joints"])
+            if not all(math.isfinite(x) and ac.b_lower - 1e-9 <= x <= ac.b_upper + 1e-9
+                       and abs(x - p) <= ac.rate_max * self.dt * (1 + 1e-6) + 1e-9 for x, p in zip(sol.S, prev)):
+                self.blocked += 1  # never reaches the actuator (cannot happen for a finite request)
+                self.get_logger().error(f"blocked an out-of-bounds allocation {sol.S} (from {prev})")
+                continue
             msg = self.Msg()
             tp.segment_command(msg, sol.S)
             self.last_ns, self.last_msg = ns, (msg, tp.fill_joint_targets(self.JointState(), sol.S, ns))
             self.publish(*self.last_msg)
 
     def publish(self, command, targets) -> None:
+        if self.halted:
+            return
         self.pub_targets.publish(targets)  # stamped twin first: the sim steps on it
         if self.pub.wanted():  # a rig's forward command controller (or a recorder) listens
             self.pub.publish(command)

@@ -1,13 +1,13 @@
 """hlc node: tip pose in, reference commands out (eqs. 3-5), plus the virtual target and errors.
 
 Sub /pbn/tip_pose; pub /pbn/command_ref, /pbn/virtual_target, /pbn/tracking_error (all with the
-pose's stamp) and, once, /pbn/reference_path (transient-local). A pose with NaN/Inf or a
-non-unit quaternion is dropped and counted, never passed to the controller.
+pose's stamp) and, once, /pbn/reference_path (transient-local). Every pose passes the
+pbn_safety pose gate first (NaN/Inf, non-unit quaternion, outside the workspace, jump from the
+last accepted pose; `safety.*` params): a rejected one is dropped and counted per reason on
+/diagnostics (WARN), never passed to the controller.
 """
 
 from __future__ import annotations
-
-import math
 
 import rclpy.node
 
@@ -15,6 +15,9 @@ from pbn.config import PathConfig, make_path
 from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.node import publisher, run_node, subscription
 from pbn_interfaces_py.ros_params import declare_config
+from pbn_safety.config import SafetyConfig
+from pbn_safety.gate import PoseGate, RejectionLog
+from pbn_interfaces_py.units import MM_PER_M
 from pbn_sim.plant import NeedleParams, rotation
 
 from .config import HLCConfig
@@ -31,7 +34,9 @@ class HLCNode(rclpy.node.Node):
         self.path = make_path(path_cfg, needle.kmax, base_dir)
         self.hlc = PathFollowingHLC(declare_config(self, "hlc", HLCConfig), self.path, needle.v1, needle.kmax)
         self.v1 = needle.v1
-        self.rejected = 0
+        self.gate = PoseGate(declare_config(self, "safety", SafetyConfig))
+        self.rejection_log = RejectionLog(1.0)
+        self.last_rejected_ns: int | None = None
         self.last_ns: int | None = None
         self.last_out: list = []
         self.pub_cmd = publisher(self, tp.COMMAND_REF)
@@ -43,15 +48,24 @@ class HLCNode(rclpy.node.Node):
         self.pub_markers = publisher(self, tp.PATH_MARKERS)
         self.steps = self.saturated = 0
         self.publish_path()
+        self.halted, self.held = False, 0
+        self.sub_halt = subscription(self, tp.HALT, self.on_halt)
         self.sub = subscription(self, tp.TIP_POSE, self.on_pose)
         self.diag_timer = self.create_timer(1.0, self.publish_diagnostics)
 
     def publish_diagnostics(self) -> None:
         lg = self.hlc.log()
-        tp.publish_diagnostics(self.pub_diag, self, "hlc", 1 if self.rejected else 0,
-                               f"s = {self.hlc.s:.2f} mm", {
-                                   "steps": self.steps, "rejected_poses": self.rejected,
+        line = self.rejection_log.flush(self.gate.rejected)
+        if line:
+            self.get_logger().warning(line)
+        g = self.gate.log()
+        rejected = g.pop("rejected")
+        g.pop("accepted")
+        tp.publish_diagnostics(self.pub_diag, self, "hlc", 1 if rejected else 0,
+                               f"s = {self.hlc.s:.2f} mm" + (f", {rejected} poses rejected" if rejected else ""), {
+                                   "steps": self.steps, "rejected_poses": rejected, **g,
                                    "saturated_steps": self.saturated, "s_mm": self.hlc.s,
+                                   "held_steps": self.held, "halted": int(self.halted),
                                    "position_error_mm": (lg.get("xe", 0) ** 2 + lg.get("ye", 0) ** 2
                                                          + lg.get("ze", 0) ** 2) ** 0.5})
 
@@ -66,18 +80,47 @@ class HLCNode(rclpy.node.Node):
         self.pub_markers.publish(tp.line_marker_array(
             [fr.pose.position for fr in msg.poses], "reference_path", (0.1, 0.1, 0.1, 1.0)))
 
+    def on_halt(self, msg) -> None:
+        """While /pbn/halt is true the HLC does not step (the virtual target waits for the needle);
+        on resume the pose gate forgets its jump reference (the tip may have been moved by hand)."""
+        if self.halted and not msg.data:
+            self.gate.reset()
+        self.halted = bool(msg.data)
+
+    def hold(self, ns: int) -> None:
+        """A rejected sample: repeat the last command with this step's stamp (zero-order hold), so
+        that the step still gets its command and the lockstep goes on; the HLC does not step."""
+        if not self.last_out:
+            return
+        held = self.types[tp.COMMAND_REF.name]()
+        vy, vz = tp.read_command(self.last_out[0][1])
+        tp.fill_command(held, vy, vz, self.v1, ns)
+        self.last_ns, self.last_out = ns, [(self.pub_cmd, held)]
+        self.held += 1
+        self.pub_cmd.publish(held)
+
     def on_pose(self, msg) -> None:
-        q = msg.pose.orientation
-        vals = (msg.pose.position.x, msg.pose.position.y, msg.pose.position.z, q.x, q.y, q.z, q.w)
-        if not all(math.isfinite(v) for v in vals) or abs(q.x ** 2 + q.y ** 2 + q.z ** 2 + q.w ** 2 - 1) > 1e-3:
-            self.rejected += 1
-            self.get_logger().warning(f"rejected tip pose #{self.rejected}: NaN/Inf or non-unit quaternion")
+        if self.halted:
             return
         ns = tp.stamp_to_ns(msg.header.stamp)
         if self.last_ns is not None and ns <= self.last_ns:
             if ns == self.last_ns:  # the sim re-sent the step: repeat our outputs, do not step again
                 for pub, m in self.last_out:
                     pub.publish(m)
+            return
+        if ns == self.last_rejected_ns:  # a re-sent rejected sample: dropped again, counted once
+            return
+        q = msg.pose.orientation
+        p_mm = tuple(v * MM_PER_M for v in (msg.pose.position.x, msg.pose.position.y, msg.pose.position.z))
+        reason = self.gate.check(p_mm, (q.x, q.y, q.z, q.w))
+        if reason is not None:
+            self.last_rejected_ns = ns
+            self.hold(ns)
+            line = self.rejection_log.note(f"rejected tip pose at t = {ns * 1e-9:.3f} s ({reason}): p = "
+                                           f"({p_mm[0]:.4g}, {p_mm[1]:.4g}, {p_mm[2]:.4g}) mm, q = "
+                                           f"({q.x:.4g}, {q.y:.4g}, {q.z:.4g}, {q.w:.4g})", self.gate.rejected)
+            if line:
+                self.get_logger().warning(line)
             return
         self.last_ns = ns
         p, R = tp.read_pose(msg)

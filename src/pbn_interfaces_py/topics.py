@@ -21,6 +21,8 @@ paper's millimetres; convert only with the functions below.
 | /pbn/markers/needle | visualization_msgs/MarkerArray | needle sim | the tip's trail as a line strip, 1 Hz |
 | /diagnostics | diagnostic_msgs/DiagnosticArray | every node, 1 Hz | health and counters (latency, late periods, rejected samples, limited allocations) |
 | /pbn/start | std_msgs/Empty | pbn run | the insertion starts (the graph is connected) |
+| /pbn/halt | std_msgs/Bool | safety supervisor, pbn run | true: halt (no insertion, segments hold); false: run (transient-local) |
+| /pbn/resume | std_msgs/Empty | the user (`pbn resume`) | request to leave a halt |
 | /rosout | rcl_interfaces/Log | every node (rclpy) | log lines; recorded so a bag keeps the run's log |
 
 Every stamped message of one control step carries the stamp of the tip pose it was computed
@@ -63,9 +65,12 @@ NEEDLE_MARKERS = Topic("/pbn/markers/needle", "visualization_msgs/msg/MarkerArra
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")
 START = Topic("/pbn/start", "std_msgs/msg/Empty", latched=True)
 ROSOUT = Topic("/rosout", "rcl_interfaces/msg/Log", latched=True)  # every node's log (rclpy's own publisher)
+HALT = Topic("/pbn/halt", "std_msgs/msg/Bool", latched=True)  # true: stop inserting, hold the segments
+RESUME = Topic("/pbn/resume", "std_msgs/msg/Empty")  # a user's request to leave a halt
 
 ALL = (CLOCK, JOINT_STATES, TIP_POSE_TRUE, REALISED_COMMAND, TIP_POSE, COMMAND_REF, VIRTUAL_TARGET,
-       TRACKING_ERROR, REFERENCE_PATH, OFFSET_CMD, SEGMENT_COMMANDS, SEGMENT_TARGETS, DIAGNOSTICS, PATH_MARKERS, NEEDLE_MARKERS, START)
+       TRACKING_ERROR, REFERENCE_PATH, OFFSET_CMD, SEGMENT_COMMANDS, SEGMENT_TARGETS, DIAGNOSTICS, PATH_MARKERS, NEEDLE_MARKERS, START,
+       HALT, RESUME)
 RECORDED_EXTRA = (ROSOUT,)
 RECORDED = ALL + RECORDED_EXTRA  # what `pbn run --record` records
 

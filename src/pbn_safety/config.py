@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.schema import spec
 
 RESUME = ("manual", "auto")
@@ -13,8 +14,8 @@ RESUME = ("manual", "auto")
 class SafetyConfig:
     """Positions in mm, times in s (wall clock on the rig; sim time in lockstep)."""
 
-    pose_timeout: float = field(default=0.05, metadata=spec(0.0, 10.0, lo_open=True, unit="s",
-                                doc="no accepted tip pose for this long = tracker loss -> halt (5 periods at 100 Hz)"))
+    pose_timeout: float = field(default=0.15, metadata=spec(0.0, 10.0, lo_open=True, unit="s",
+                                doc="no accepted tip pose for this long = tracker loss -> halt (6 periods at 40 Hz, 15 at 100 Hz)"))
     max_jump_mm: float = field(default=2.0, metadata=spec(0.0, 1000.0, lo_open=True, unit="mm",
                                doc="a pose farther than this from the last accepted one is rejected"))
     max_jump_rad: float = field(default=0.2, metadata=spec(0.0, 3.2, lo_open=True, unit="rad",
@@ -32,5 +33,5 @@ class SafetyConfig:
 
     def __post_init__(self) -> None:
         if any(lo >= hi for lo, hi in zip(self.workspace_min, self.workspace_max)):
-            raise ValueError(f"safety.workspace_min {self.workspace_min} must be below safety.workspace_max "
-                             f"{self.workspace_max} in every axis")
+            raise ConfigError("safety.workspace_max", list(self.workspace_max),
+                              f"above safety.workspace_min = {list(self.workspace_min)} in every axis (mm)")

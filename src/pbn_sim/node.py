@@ -55,9 +55,23 @@ class NeedleSimNode(rclpy.node.Node):
         self.pub_real = publisher(self, tp.REALISED_COMMAND)
         self.sub_cmd = subscription(self, tp.SEGMENT_TARGETS, self.on_targets)
         self.sub_start = subscription(self, tp.START, self.on_start)
+        self.halted, self.halted_steps = False, 0
+        self.sub_halt = subscription(self, tp.HALT, self.on_halt)
         self.last_publish = None
         self.timer = self.create_timer(0.25, self.check_resend)
         self.msgs = {t.name: tp.msg_class(t) for t in (tp.CLOCK, tp.JOINT_STATES, tp.TIP_POSE_TRUE, tp.REALISED_COMMAND)}
+
+    def on_halt(self, msg) -> None:
+        """/pbn/halt: while true the insertion stops (v1 = 0: the tip does not move) and the
+        segments hold their offsets; new targets are ignored until it is false again."""
+        if bool(msg.data) != self.halted:
+            self.halted = bool(msg.data)
+            self.pending = None
+            where = f"at step {self.k} (t = {self.k * self.sim.dt:.3f} s)"
+            if self.halted:  # (rclpy: one severity per logging call site)
+                self.get_logger().error(f"HALT {where}: inserting stopped, segments held")
+            else:
+                self.get_logger().info(f"resume {where}")
 
     def t_ns(self) -> int:
         return int(round(self.k * self.sim.dt * 1e9))
@@ -74,9 +88,10 @@ class NeedleSimNode(rclpy.node.Node):
             self.pub_markers.publish(tp.line_marker_array(self.trail, "needle", (0.0, 0.45, 0.85, 1.0)))
         lat = sorted(self.latencies)
         pct = (lambda q: lat[min(len(lat) - 1, int(q * len(lat)))] * 1e-6) if lat else (lambda q: float("nan"))
-        tp.publish_diagnostics(self.pub_diag, self, "needle_sim", 0 if self.late == 0 else 1,
-                               f"step {self.k}/{self.n}, {self.mode} clock", {
+        tp.publish_diagnostics(self.pub_diag, self, "needle_sim", 2 if self.halted else 0 if self.late == 0 else 1,
+                               ("HALTED, " if self.halted else "") + f"step {self.k}/{self.n}, {self.mode} clock", {
                                    "step": self.k, "steps": self.n, "clock_mode": self.mode,
+                                   "halted": int(self.halted), "halted_steps": self.halted_steps,
                                    "late_periods": self.late, "latency_samples": len(lat),
                                    "latency_p50_ms": pct(0.5), "latency_p99_ms": pct(0.99),
                                    "latency_max_ms": lat[-1] * 1e-6 if lat else float("nan")})
@@ -127,13 +142,17 @@ class NeedleSimNode(rclpy.node.Node):
             if self.pending is None or ns > self.pending[0]:
                 self.pending = (ns, tp.joint_positions_mm(msg))
             return
-        if ns != self.t_ns():
+        if ns != self.t_ns() or self.halted:
             return
         self.advance(tp.joint_positions_mm(msg))
 
     def tick(self) -> None:
         """Wall mode: one control period of real time has passed."""
         if self.done:
+            return
+        if self.halted:
+            self.pending = None
+            self.advance(self.S, halted=True)
             return
         if self.pending is None or self.pending[0] < self.t_ns():
             self.late += 1  # the targets answering the last published pose did not arrive in time
@@ -143,20 +162,24 @@ class NeedleSimNode(rclpy.node.Node):
             del self.sent_at[old]
         self.advance(S)
 
-    def advance(self, S) -> None:
-        """Realise offsets S (mm) and integrate one control period."""
+    def advance(self, S, halted: bool = False) -> None:
+        """Realise offsets S (mm) and integrate one control period (halted: time passes, the tip
+        and the segments do not move)."""
         off = self.needle.offset_ref
         dy, dz = project(S, off)
         dt = self.sim.dt
         t0 = self.k * dt
-        vy, vz = self.plant.commands(t0, dy, dz)
+        vy, vz = self.plant.commands(t0, dy, dz) if not halted else (0.0, 0.0)
         real = tp.fill_command(self.msgs[tp.REALISED_COMMAND.name](), vy, vz, self.needle.v1, self.t_ns())
         rates = tuple((a - b) / (self.every * dt) for a, b in zip(S, self.S))
         self.S = S
         for _ in range(self.every):
             if self.k >= self.n:
                 break
-            self.x = self.plant.step(self.k * dt, self.x, dy, dz, dt)
+            if not halted:
+                self.x = self.plant.step(self.k * dt, self.x, dy, dz, dt)
+            else:
+                self.halted_steps += 1
             self.k += 1
         self.publish_state(rates)  # the final state too: it holds the last step's segment offsets
         if self.pub_real.wanted():  # (after the state, which the chain waits for)

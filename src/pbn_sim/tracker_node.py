@@ -3,10 +3,17 @@
 Republishes /pbn/tip_pose_true as /pbn/tip_pose with optional Gaussian noise (sim.tracker_noise_mm,
 sim.tracker_noise_rad), same stamp. In lockstep the sim publishes one true pose per tracker
 sample, so the tracker rate is the sim's control rate (sim.tracker_rate).
+
+Fault injection (`faults.tracker_*`, off by default): the time t of a sample is its stamp (sim s
+since the start; the sim stamps k dt in both clock modes). At the first sample with t >= the
+fault's time the tracker sends one bad pose (NaN position, quaternion (0, 0, 0, 2), a jump of
+tracker_jump_mm along y, or a position of (1e4, 0, 0) mm) instead of the measured one; during
+[tracker_dropout_at, tracker_dropout_at + tracker_dropout_for) it publishes nothing.
 """
 
 from __future__ import annotations
 
+import math
 import random
 
 import rclpy.node
@@ -15,7 +22,9 @@ from pbn.config import SimConfig
 from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.node import publisher, run_node, subscription
 from pbn_interfaces_py.ros_params import declare_config
+from pbn_interfaces_py.units import MM_PER_M
 
+from .faults import FaultConfig
 from .plant import euler_zyx, rotation
 
 
@@ -24,13 +33,24 @@ class TrackerNode(rclpy.node.Node):
         super().__init__("em_tracker")
         self.sim = declare_config(self, "sim", SimConfig)
         self.rng = random.Random(self.sim.seed)
+        self.faults = declare_config(self, "faults", FaultConfig)
+        fc = self.faults
+        # one-shot faults still to inject: (time, name)
+        self.pending = sorted((t, name) for t, name in ((fc.tracker_nan_at, "nan"),
+                                                         (fc.tracker_bad_quaternion_at, "bad_quaternion"),
+                                                         (fc.tracker_jump_at, "jump"),
+                                                         (fc.tracker_outside_at, "outside")) if t >= 0)
+        self.dropped = self.injected = 0
+        self.dropout_logged = False
         self.last = None
         self.pub = publisher(self, tp.TIP_POSE)
         self.sub = subscription(self, tp.TIP_POSE_TRUE, self.on_true)
         self.samples = 0
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
         self.diag_timer = self.create_timer(1.0, lambda: tp.publish_diagnostics(
-            self.pub_diag, self, "em_tracker", 0, "simulated", {"samples": self.samples}))
+            self.pub_diag, self, "em_tracker", 0, "simulated" + (" (fault injection)" if self.faults.any else ""),
+            {"samples": self.samples, **({"injected_faults": self.injected, "dropped_samples": self.dropped}
+                                         if self.faults.any else {})}))
 
     def on_true(self, msg) -> None:
         ns = tp.stamp_to_ns(msg.header.stamp)
@@ -43,9 +63,46 @@ class TrackerNode(rclpy.node.Node):
             p = tuple(v + self.rng.gauss(0.0, sc.tracker_noise_mm) for v in p)
             ph, th, ps = (a + self.rng.gauss(0.0, sc.tracker_noise_rad) for a in euler_zyx(R))
             msg = tp.fill_pose(type(msg)(), p, rotation(ph, th, ps), ns)
+        if self.pending or self.faults.tracker_dropout_at >= 0:
+            msg = self.inject(ns * 1e-9, ns, msg)
+            if msg is None:
+                return
         self.last = (ns, msg)
         self.samples += 1
         self.pub.publish(msg)
+
+    def inject(self, t: float, ns: int, msg):
+        """The sample to publish at time t (s) with the configured faults applied; None = drop it."""
+        fc = self.faults
+        if fc.tracker_dropout_at >= 0 and fc.tracker_dropout_at <= t < fc.tracker_dropout_at + fc.tracker_dropout_for:
+            if not self.dropout_logged:
+                self.dropout_logged = True
+                self.injected += 1
+                self.get_logger().info(f"injecting fault: tracker dropout, no poses for {fc.tracker_dropout_for:g} s "
+                                       f"from t = {t:.3f} s")
+            self.dropped += 1
+            return None
+        if not self.pending or t < self.pending[0][0]:
+            return msg
+        _, name = self.pending.pop(0)
+        p, R = tp.read_pose(msg)
+        bad = tp.fill_pose(type(msg)(), p, R, ns)
+        pos, q = bad.pose.position, bad.pose.orientation
+        if name == "nan":
+            pos.x = pos.y = pos.z = math.nan
+            what = "NaN position"
+        elif name == "bad_quaternion":
+            q.x, q.y, q.z, q.w = 0.0, 0.0, 0.0, 2.0
+            what = "quaternion (0, 0, 0, 2)"
+        elif name == "jump":
+            pos.y += fc.tracker_jump_mm / MM_PER_M
+            what = f"pose displaced by {fc.tracker_jump_mm:g} mm along y"
+        else:
+            pos.x, pos.y, pos.z = 1e4 / MM_PER_M, 0.0, 0.0
+            what = "pose at (1e4, 0, 0) mm, outside the workspace"
+        self.injected += 1
+        self.get_logger().info(f"injecting fault: {what} at t = {t:.3f} s")
+        return bad
 
 
 def main(args=None) -> None:

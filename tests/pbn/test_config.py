@@ -196,3 +196,107 @@ def test_build_path_checks_kmax():
         build_path(parse_config({"path": {"kind": "helix", "curvature": 0.05, "torsion": 0.0}}))
     assert build_path(parse_config({"path": {"kind": "straight", "length": 50}})).length == 50.0
     assert PathConfig().kind == "paper"
+
+
+# ---------------------------------------------------------------- eq. (6) and bad configs of `pbn run`
+import os  # noqa: E402
+import subprocess  # noqa: E402
+
+import yaml  # noqa: E402
+
+from pbn.cli import main as cli_main  # noqa: E402
+from pbn_hlc import check_stability  # noqa: E402
+
+
+@pytest.mark.parametrize("name", ["case1.yaml", "case2.yaml", "paper_case1.yaml", "paper_case2.yaml"])
+def test_shipped_configs_meet_eq6_without_certifying_the_paper_start(name):
+    cfg = load_config(REPO / "config" / name)
+    h, e0 = cfg.hlc, cfg.sim.initial_error
+    rep = check_stability(h.c1, h.c2, h.d1, h.d2, h.epsilon, e0[:3], (e0[4], e0[5]))
+    assert rep.c_max > 0
+    if name.startswith("paper"):
+        assert rep.certifies_start is False   # a printed note, not a config error
+
+
+@pytest.mark.parametrize("hlc, key", [
+    ({"c2": 1e16}, "hlc.c2"),                  # sqrt(c c2) alone exceeds pi/2 - eps at every c
+    ({"epsilon": 1.5707963}, "hlc.epsilon"),   # pi/2 - eps ~ 3e-8 rad: no room left
+    ({"d1": 1e-300}, "hlc.d1"),                # asin(r / (r + d)) = pi/2 for any c
+    ({"d2": 1e-300}, "hlc.d2"),
+    ({"c1": 1e300, "d1": 1.0, "d2": 1.0}, None),
+])
+def test_violated_eq6_is_a_config_error_naming_a_key_that_fixes_it(hlc, key):
+    with pytest.raises(ConfigError) as exc:
+        parse_config({"hlc": hlc})
+    err = exc.value
+    assert "eq. (6)" in str(err)
+    if key is not None:
+        assert err.key == key
+    assert err.value == hlc.get(err.key.split(".")[1], err.value)
+    # check_stability itself cannot find an admissible c here (its root bracket fails)
+    h = parse_config({"hlc": {}}).hlc
+    h = dataclasses.replace(h, **hlc)
+    with pytest.raises(ValueError):
+        check_stability(h.c1, h.c2, h.d1, h.d2, h.epsilon)
+    # the named limit is right: a value just inside it loads and is certified for some c > 0
+    limit = float(err.allowed.split()[1])
+    fixed = limit * (1 + 1e-4) if err.allowed.startswith(">=") else limit * (1 - 1e-4)
+    keys = [err.key.split(".")[1]] + (["d1", "d2"] if "too)" in err.allowed else [])
+    cfg = parse_config({"hlc": {**hlc, **{k: fixed for k in keys}}})
+    assert check_stability(cfg.hlc.c1, cfg.hlc.c2, cfg.hlc.d1, cfg.hlc.d2, cfg.hlc.epsilon).c_max > 0
+
+
+def test_eq6_not_certifying_the_start_is_not_an_error():
+    cfg = parse_config({"sim": {"initial_error": [-50.0, 40.0, 30.0, 0.5, 0.5, 0.5]}})
+    h, e0 = cfg.hlc, cfg.sim.initial_error
+    assert check_stability(h.c1, h.c2, h.d1, h.d2, h.epsilon, e0[:3], (e0[4], e0[5])).certifies_start is False
+
+
+def _bad_yaml(tmp_path, section, key, value):
+    data = yaml.safe_load((REPO / "config" / "case1.yaml").read_text())
+    data.setdefault(section, {})[key] = value
+    f = tmp_path / "bad.yaml"
+    f.write_text(yaml.safe_dump(data, sort_keys=False))
+    return f
+
+
+@pytest.mark.parametrize("section, key, value, named, allowed", [
+    ("safety", "pose_timout", 0.05, "safety.pose_timout", "known keys"),            # unknown key (typo)
+    ("safety", "max_jump_mm", "two", "safety.max_jump_mm", "a number"),              # wrong type
+    ("faults", "tracker_nan_at", [1.0], "faults.tracker_nan_at", "a number"),
+    ("safety", "pose_timeout", 0, "safety.pose_timeout", "0 < value <= 10"),         # out of range
+    ("safety", "quaternion_tol", 0.9, "safety.quaternion_tol", "<= 0.5"),
+    ("faults", "tracker_jump_at", -5.0, "faults.tracker_jump_at", "-1 <= value"),
+    ("faults", "hang_role", "planner", "faults.hang_role", "one of"),
+    ("safety", "workspace_min", [0.0, 0.0, 200.0], "safety.workspace_max", "above safety.workspace_min"),
+    ("hlc", "c2", 1e16, "hlc.c2", "eq. (6)"),                                         # violated eq. (6)
+    ("graph", "sim", "no_such_pkg.node", "graph.sim", "an importable Python module"),  # missing driver
+])
+def test_pbn_run_with_a_bad_config_exits_2_before_any_node_starts(tmp_path, capsys, monkeypatch,
+                                                                  section, key, value, named, allowed):
+    f = _bad_yaml(tmp_path, section, key, value)
+
+    def no_process(*a, **k):
+        raise AssertionError(f"a node process was started: {a}")
+
+    monkeypatch.setattr(subprocess, "Popen", no_process)
+    monkeypatch.setattr(os, "environ", dict(os.environ))  # run_graph exports the domain id before node_specs
+    code = cli_main(["run", "--config", str(f), "--out", str(tmp_path / "out"), "--no-figures", "--quiet"])
+    out, err = capsys.readouterr()
+    assert code == 2, (out, err)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("pbn: error: config key"), err
+    msg = lines[0]
+    assert f"'{named}'" in msg and allowed in msg, msg
+    assert repr(value) in msg or str(value) in msg, msg
+    assert "started" not in out and "nodes, ROS_DOMAIN_ID" not in out, out
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_missing_driver_module_is_caught_by_node_specs_before_any_process(tmp_path):
+    from pbn.graph import node_specs
+
+    cfg = load_config(_bad_yaml(tmp_path, "graph", "tracker", "no_such_pkg.tracker"))
+    with pytest.raises(ConfigError) as exc:
+        node_specs(cfg, tmp_path)
+    assert exc.value.key == "graph.tracker" and exc.value.value == "no_such_pkg.tracker"

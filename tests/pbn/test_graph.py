@@ -82,7 +82,8 @@ def test_ctrl_c_stops_the_graph_in_order_and_exits_0(tmp_path):
     m = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert m["graph"]["interrupted"] is True and m["graph"]["control_steps"] > 10
     assert "Traceback" not in text, text[max(0, text.find("Traceback") - 300):][:3000]
-    assert len(pids(head)) == 5 and all(gone(p_) for p_ in pids(head).values())  # no orphans
+    assert set(pids(head)) == {"sim", "tracker", "hlc", "llc", "allocator", "safety"}
+    assert all(gone(p_) for p_ in pids(head).values())  # no orphans
 
 
 def test_with_tracker_noise_the_graph_still_converges(tmp_path):

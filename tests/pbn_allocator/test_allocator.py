@@ -263,3 +263,31 @@ def test_neutral_outside_bounds_is_a_config_error():
 
     with pytest.raises(ConfigError, match="neutral"):
         build(AllocatorConfig, {"neutral": 40.0}, "allocator")
+
+
+@pytest.mark.parametrize("backend", ["closed_form", "qpsolvers"])
+def test_no_output_ever_leaves_the_bounds_for_100k_random_requests(backend):
+    """The actuator's guarantee (faults issue): 10^5 random requests, feasible and wildly not
+    (including huge and tiny magnitudes), from random previous offsets inside the box, with random
+    control periods and neutrals: every output is finite, within [b_lower, b_upper] and within
+    rate_max * dt of the previous offsets; infeasible ones are flagged `limited`."""
+    rng = np.random.default_rng(7)
+    n = 100_000
+    allocs = {nu: SegmentAllocator(AllocatorConfig(backend=backend, neutral=nu)) for nu in (0.0, 17.5, 35.0)}
+    ac = allocs[0.0].config
+    scale = 10.0 ** rng.uniform(-6, 4, n)  # mm: from sub-micron to 10 m requests
+    d = rng.normal(size=(n, 2)) * scale[:, None]
+    s_prev = rng.uniform(ac.b_lower, ac.b_upper, size=(n, 4))
+    dt = 10.0 ** rng.uniform(-4, -0.5, n)
+    nus = rng.choice([0.0, 17.5, 35.0], n)
+    worst_box = worst_rate = 0.0
+    limited = 0
+    for i in range(n):
+        sol = allocs[nus[i]].solve(AllocationProblem((float(d[i, 0]), float(d[i, 1])), tuple(s_prev[i]), float(dt[i])))
+        S = np.asarray(sol.S)
+        assert np.all(np.isfinite(S)), (d[i], s_prev[i], dt[i])
+        worst_box = max(worst_box, float(np.max(ac.b_lower - S)), float(np.max(S - ac.b_upper)))
+        worst_rate = max(worst_rate, float(np.max(np.abs(S - s_prev[i]) / dt[i] - ac.rate_max)))
+        limited += sol.limited
+    assert worst_box <= 1e-9 and worst_rate <= 1e-6 * ac.rate_max
+    assert 0.2 * n < limited < n  # both kinds occurred, and the infeasible ones were flagged

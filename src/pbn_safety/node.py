@@ -1,0 +1,82 @@
+"""safety node: the supervisor of the insertion. It halts on tracker loss and relays resume requests.
+
+Sub /pbn/tip_pose (only poses the pose gate accepts count: a stream of bad samples is a tracker
+loss too), /pbn/start, /pbn/resume. Pub /pbn/halt (std_msgs/Bool, transient-local:
+false at start, true on a halt, false again on a resume), /diagnostics (ERROR while halted, with
+the reason). The timeouts run on the wall clock (a 10 ms timer), so this supervises a rig or a
+`--clock wall` run; in lockstep (`clock_mode: sim`) time passes only with messages, so the
+tracker-loss check is off there and only external halts and resumes apply.
+"""
+
+from __future__ import annotations
+
+import time
+
+import rclpy.node
+
+from pbn_interfaces_py import topics as tp
+from pbn_interfaces_py.node import publisher, run_node, subscription
+from pbn_interfaces_py.ros_params import declare_config
+
+from .config import SafetyConfig
+from .gate import PoseGate
+from .supervisor import SafetySupervisor
+
+
+class SafetyNode(rclpy.node.Node):
+    def __init__(self):
+        super().__init__("safety")
+        self.cfg = declare_config(self, "safety", SafetyConfig)
+        self.mode = self.declare_parameter("clock_mode", "sim").value
+        self.duration = float(self.declare_parameter("insertion_duration", float("inf")).value)
+        self.sup = SafetySupervisor(self.cfg)
+        self.gate = PoseGate(self.cfg)
+        self.Bool = tp.msg_class(tp.HALT)
+        self.pub_halt = publisher(self, tp.HALT)
+        self.pub_diag = publisher(self, tp.DIAGNOSTICS)
+        self.pub_halt.publish(self.Bool(data=False))
+        subscription(self, tp.TIP_POSE, self.on_pose)
+        subscription(self, tp.START, self.on_start)
+        subscription(self, tp.RESUME, self.on_resume)
+        self.create_timer(1.0, self.publish_diagnostics)
+        if self.mode == "wall":
+            self.create_timer(0.01, lambda: self.apply(self.sup.tick(time.monotonic())))
+
+    def on_start(self, _msg) -> None:
+        if self.sup.started_at is None:
+            self.sup.start(time.monotonic(), self.duration)
+
+    def on_pose(self, msg) -> None:
+        q, p = msg.pose.orientation, msg.pose.position
+        if self.gate.check((p.x * 1000.0, p.y * 1000.0, p.z * 1000.0), (q.x, q.y, q.z, q.w)) is None:
+            self.apply(self.sup.pose(time.monotonic()))
+
+    def on_resume(self, _msg) -> None:
+        d = self.sup.resume(time.monotonic())
+        if not d.changed:
+            self.get_logger().warning(f"resume request: {d.reason if d.halted else 'not halted'}")
+        self.apply(d)
+
+    def apply(self, d) -> None:
+        if d.changed and not d.halted:
+            self.gate.reset()  # the jump reference starts again from the first pose after a halt
+        if d.changed:
+            self.pub_halt.publish(self.Bool(data=d.halted))
+            if d.halted:  # (rclpy: one severity per logging call site)
+                self.get_logger().error("HALT: " + d.reason)
+            else:
+                self.get_logger().info("RESUME: " + d.reason)
+            self.publish_diagnostics()
+
+    def publish_diagnostics(self) -> None:
+        lg = self.sup.log()
+        tp.publish_diagnostics(self.pub_diag, self, "safety", 2 if lg["state"] == "halted" else 0,
+                               lg["reason"] or lg["state"], {k: v for k, v in lg.items() if k != "reason"})
+
+
+def main(args=None) -> None:
+    run_node(SafetyNode, args)
+
+
+if __name__ == "__main__":
+    main()

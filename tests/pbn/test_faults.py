@@ -1,0 +1,182 @@
+"""Fault injection through the real graph (the faults issue): each test checks, from the bag,
+that no unsafe command reached the actuator, and that the bag is complete."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from graph_helpers import config
+from pbn.run import GraphError, run_graph
+from pbn_interfaces_py import topics as tp
+from pbn_record.reader import open_bag
+
+
+def faulty(duration: float, safety: dict | None = None, **faults):
+    cfg = config(duration)
+    return dataclasses.replace(cfg, faults=dataclasses.replace(cfg.faults, **faults),
+                               safety=dataclasses.replace(cfg.safety, **(safety or {})))
+
+
+def run(cfg, tmp_path, clock: str = "sim", expect: str | None = None):
+    bag = tmp_path / "f.mcap"
+    if expect is None:
+        gr = run_graph(cfg, out=tmp_path / "out", quiet=True, figures=False, clock=clock, record=bag)
+        err = None
+    else:
+        with pytest.raises(GraphError, match=expect) as ei:
+            run_graph(cfg, out=tmp_path / "out", quiet=True, figures=False, clock=clock, record=bag)
+        gr, err = None, str(ei.value)
+    b = open_bag(bag)
+    assert b.scan.complete, "the bag must be finalised (indexed) even after a fault"
+    return gr, err, b
+
+
+def assert_actuator_commands_safe(cfg, b) -> None:
+    """Every segment command in the bag is finite, within the offset bounds and (stamped targets)
+    within the rate bound of the previous one."""
+    ac = cfg.allocator
+    dt_c = cfg.sim.dt * 10
+    prev = None
+    for _t, m in b.decoded(tp.SEGMENT_TARGETS.name):
+        S = np.array(tp.joint_positions_mm(m))
+        assert np.all(np.isfinite(S)) and np.all(S >= ac.b_lower - 1e-9) and np.all(S <= ac.b_upper + 1e-9), S
+        if prev is not None:
+            assert np.all(np.abs(S - prev) <= ac.rate_max * dt_c * (1 + 1e-6) + 1e-9)
+        prev = S
+    for _t, m in b.decoded(tp.SEGMENT_COMMANDS.name):
+        assert all(math.isfinite(v) and ac.b_lower - 1e-9 <= v * 1000.0 <= ac.b_upper + 1e-9 for v in m.data)
+
+
+def halts(b) -> list[tuple[int, bool]]:
+    """(publish time ns, data) of every /pbn/halt message."""
+    from rclpy.serialization import deserialize_message
+
+    cls = tp.msg_class(tp.HALT)
+    return [(m.publish_time, deserialize_message(m.data, cls).data) for m in b.raw(tp.HALT.name)]
+
+
+def test_tracker_loss_halts_within_a_control_period_and_stays_halted(tmp_path):
+    cfg = faulty(5.0, tracker_dropout_at=2.0, tracker_dropout_for=0.5)
+    _, err, b = run(cfg, tmp_path, clock="wall", expect="ended HALTED.*tracker loss")
+    on = [t for t, h in halts(b) if h]
+    assert on, "a halt was commanded"
+    t_halt = on[0]
+    last_pose = max(m.publish_time for m in b.raw(tp.TIP_POSE.name) if m.publish_time < t_halt)
+    # detected within the pose timeout plus one supervisor tick and one control period
+    assert t_halt - last_pose <= (cfg.safety.pose_timeout + 0.01 + 0.01) * 1e9 + 5e6
+    assert not any(not h for t, h in halts(b) if t > t_halt), "manual resume: stays halted"
+    # the allocator sends nothing after the halt (one control period for what was in flight)
+    late = [m for m in b.raw(tp.SEGMENT_TARGETS.name) if m.publish_time > t_halt + 10_000_000]
+    assert not late, f"{len(late)} segment targets after the halt"
+    # the segments hold: every joint state published after the halt (+ 1 period) has the same offsets
+    from rclpy.serialization import deserialize_message
+
+    js = [deserialize_message(r.data, tp.msg_class(tp.JOINT_STATES)) for r in b.raw(tp.JOINT_STATES.name)
+          if r.publish_time > t_halt + 10_000_000]
+    assert len(js) > 100  # time went on (2.5 s at 100 Hz)
+    held = {tuple(round(v, 12) for v in tp.joint_positions_mm(m)) for m in js}
+    assert len(held) == 1, f"segments moved during the halt: {sorted(held)[:3]}"
+    # the tip did not move either
+    poses = [tp.read_pose(m)[0] for t, m in b.decoded(tp.TIP_POSE_TRUE.name)][-50:]
+    assert max(math.dist(poses[0], p) for p in poses) < 1e-9
+    # reported as an ERROR on /diagnostics
+    levels = [st.level for _t, arr in b.decoded(tp.DIAGNOSTICS.name) for st in arr.status if st.name == "safety"]
+    assert any((lv[0] if isinstance(lv, bytes) else lv) == 2 for lv in levels)
+    assert_actuator_commands_safe(cfg, b)
+
+
+def test_with_resume_auto_the_insertion_goes_on_when_poses_return(tmp_path):
+    cfg = faulty(5.0, {"resume": "auto"}, tracker_dropout_at=2.0, tracker_dropout_for=0.3)
+    gr, _, b = run(cfg, tmp_path, clock="wall")
+    seq = [h for _t, h in halts(b)]
+    assert seq[:1] == [False] and True in seq and seq[-1] is False  # running, halted, running again
+    t_resume = [t for t, h in halts(b) if not h][-1]
+    after = [m for m in b.raw(tp.SEGMENT_TARGETS.name) if m.publish_time > t_resume]
+    assert len(after) > 100  # commanding again
+    assert_actuator_commands_safe(cfg, b)
+    assert gr.metrics["bound_violations"] == 0
+
+
+@pytest.mark.parametrize("role", ["llc", "tracker"])
+def test_a_hung_node_is_named_and_the_graph_stops_safely(tmp_path, role):
+    cfg = faulty(30.0, {"heartbeat_timeout": 2.0}, hang_role=role, hang_at=1.0)
+    import time
+
+    t0 = time.monotonic()
+    _, err, b = run(cfg, tmp_path, expect=f"node '{role}' hung: no heartbeat")
+    assert any(h for _t, h in halts(b)), "a safe stop (/pbn/halt = true) was commanded"
+    assert time.monotonic() - t0 < 25  # start-up + 1 s + 2 s timeout + the ordered stop, not the 30 s run
+    assert_actuator_commands_safe(cfg, b)
+
+
+def test_a_crashed_node_is_named_and_the_graph_stops_safely(tmp_path):
+    cfg = faulty(30.0, crash_role="allocator", crash_at=1.0)
+    _, err, b = run(cfg, tmp_path, expect="node 'allocator' died with exit code -6")
+    assert any(h for _t, h in halts(b))
+    assert_actuator_commands_safe(cfg, b)
+
+
+def test_tracker_dropout_in_lockstep_is_a_config_error(tmp_path):
+    from pbn_interfaces_py.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="faults.tracker_dropout_at.*--clock wall"):
+        run_graph(faulty(2.0, tracker_dropout_at=1.0), out=tmp_path, quiet=True, figures=False)
+
+
+def test_pbn_resume_leaves_a_manual_halt_once_poses_are_back(tmp_path):
+    import subprocess
+    import sys
+
+    from graph_helpers import read_until, start_pbn_run
+
+    p = start_pbn_run(tmp_path, "--clock", "wall", duration=6.0,
+                      sections={"faults": {"tracker_dropout_at": 2.0, "tracker_dropout_for": 0.3}})
+    head = read_until(p, "HALT: tracker loss")
+    assert "HALT: tracker loss" in head, head
+    import time
+
+    time.sleep(0.5)  # poses are back after 0.3 s; still halted (manual)
+    r = subprocess.run([sys.executable, "-m", "pbn.cli", "resume", "--domain", str(p.domain_id)],
+                       capture_output=True, text=True, timeout=60)
+    out, _ = p.communicate(timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "RESUME: resumed by the user" in out, out
+    assert p.returncode == 0, out  # the insertion went on to its end
+
+
+def test_pbn_resume_without_a_graph_says_so():
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "pbn.cli", "resume", "--domain", "99", "--timeout", "0.5"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1 and "no safety supervisor" in r.stderr
+
+
+def test_bad_samples_are_rejected_held_over_and_never_reach_the_actuator(tmp_path):
+    """NaN, a non-unit quaternion, a 10 mm jump and a pose outside the workspace, one each, in
+    lockstep: each is rejected by the HLC's and the LLC's pose gate and counted; the step holds
+    the last command (zero-order hold), so the insertion goes on to its end."""
+    cfg = faulty(4.0, tracker_nan_at=1.0, tracker_bad_quaternion_at=1.5, tracker_jump_at=2.0,
+                 tracker_outside_at=2.5)
+    gr, _, b = run(cfg, tmp_path)
+    d = gr.metrics["graph"]["diagnostics"]
+    for node in ("hlc", "llc"):
+        for reason in ("nan", "quaternion", "jump", "workspace"):
+            assert d[node][f"rejected_{reason}"] == 1, (node, reason, d[node])
+        assert d[node]["held_steps"] == 4
+    # every control step still got its targets (the lockstep never stalled), all of them safe;
+    # the 4 held steps have no tracking error (the HLC did not step), so their rows are absent
+    assert d["needle_sim"]["step"] == d["needle_sim"]["steps"] == 4000
+    n = b.scan.counts()
+    assert n[tp.SEGMENT_TARGETS.name] == n[tp.TIP_POSE_TRUE.name] == 401  # (the final state is answered too)
+    assert gr.metrics["graph"]["control_steps"] == 400 - 4
+    assert_actuator_commands_safe(cfg, b)
+    # the controllers never saw the bad samples: their commands stay finite and close to the neighbours'
+    refs = [tp.read_command(m) for _t, m in b.decoded(tp.COMMAND_REF.name)]
+    assert all(math.isfinite(v) for r in refs for v in r)
+    assert gr.metrics["position_error_mm"]["final"] < gr.metrics["position_error_mm"]["initial"]

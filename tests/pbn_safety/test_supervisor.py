@@ -1,0 +1,78 @@
+"""The safety supervisor's state machine (times in s)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from pbn_safety.config import SafetyConfig
+from pbn_safety.supervisor import SafetySupervisor
+
+CFG = SafetyConfig(pose_timeout=0.05)
+
+
+def test_nothing_is_watched_before_the_start():
+    s = SafetySupervisor(CFG)
+    assert not s.tick(100.0).halted
+
+
+def test_poses_within_the_timeout_keep_it_running():
+    s = SafetySupervisor(CFG)
+    s.start(0.0)
+    for k in range(100):
+        s.pose(k * 0.01)
+        assert not s.tick(k * 0.01 + 0.049).halted
+
+
+def test_tracker_loss_halts_just_after_the_timeout_and_names_the_cause():
+    s = SafetySupervisor(CFG)
+    s.start(0.0)
+    s.pose(1.0)
+    assert not s.tick(1.0499).halted
+    d = s.tick(1.0501)
+    assert d.halted and d.changed and "tracker loss" in d.reason and "0.05" in d.reason
+    assert not s.tick(1.06).changed  # reported once
+
+
+def test_no_pose_at_all_after_the_start_is_a_loss_too():
+    s = SafetySupervisor(CFG)
+    s.start(2.0)
+    assert s.tick(2.06).halted
+
+
+def test_manual_resume_needs_fresh_poses_and_a_request():
+    s = SafetySupervisor(CFG)
+    s.start(0.0)
+    s.pose(0.0)
+    s.tick(0.1)
+    assert s.state == "halted"
+    assert s.pose(0.2).halted  # poses back: still halted (manual)
+    assert s.resume(0.4).halted and "refused" in s.resume(0.4).reason  # stale again by now
+    s.pose(0.5)
+    d = s.resume(0.51)
+    assert not d.halted and d.changed and s.resumes == 1
+
+
+def test_auto_resume_when_poses_return():
+    s = SafetySupervisor(dataclasses.replace(CFG, resume="auto"))
+    s.start(0.0)
+    s.pose(0.0)
+    s.tick(0.1)
+    d = s.pose(0.2)
+    assert not d.halted and d.changed
+
+
+def test_an_external_halt_is_final():
+    s = SafetySupervisor(dataclasses.replace(CFG, resume="auto"))
+    s.start(0.0)
+    d = s.halt("node 'hlc' hung")
+    assert d.halted and d.changed
+    s.pose(0.01)
+    assert s.state == "halted"
+    assert s.resume(0.01).halted and "final" in s.resume(0.01).reason
+
+
+def test_the_end_of_the_insertion_is_not_a_tracker_loss():
+    s = SafetySupervisor(CFG)
+    s.start(0.0, duration=1.0)
+    s.pose(0.99)
+    assert not s.tick(1.2).halted
