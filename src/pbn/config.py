@@ -92,6 +92,11 @@ class GraphConfig:
     safety: str = field(default="pbn_safety.node", metadata=spec(doc="the safety supervisor (halts on tracker loss)"))
     external: tuple[str, ...] = field(default=(), metadata=spec(doc="roles not started by pbn run"))
     domain_id: int = field(default=-1, metadata=spec(-1, 101, doc="ROS_DOMAIN_ID (0-101 on Linux); -1 = pick one per run"))
+    discovery: str = field(default="localhost", metadata=spec(choices=("localhost", "subnet"),
+                           doc="ROS_AUTOMATIC_DISCOVERY_RANGE: localhost (default, nothing leaves the machine) "
+                               "or subnet (controller PC + rig PC; see README 'Across machines')"))
+    static_peers: tuple[str, ...] = field(default=(), metadata=spec(
+        doc="ROS_STATIC_PEERS: host names or IPs to reach even with localhost discovery"))
     connect_timeout: float = field(default=30.0, metadata=spec(0.0, 600.0, lo_open=True, unit="s"))
     stall_timeout: float = field(default=10.0, metadata=spec(0.0, 600.0, lo_open=True, unit="s",
                                  doc="lockstep: no progress for this long is a failure"))

@@ -123,7 +123,9 @@ class _StopRequest:
 
 def environment(cfg: RunConfig) -> dict:
     env = dict(os.environ)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = env.get("PBN_DISCOVERY_RANGE", "LOCALHOST")
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = cfg.graph.discovery.upper()  # (only the config opts into a network)
+    if cfg.graph.static_peers:
+        env["ROS_STATIC_PEERS"] = ";".join(cfg.graph.static_peers)
     # Linux: domains above 101 collide with the ephemeral port range (ROS 2 docs, "The ROS_DOMAIN_ID")
     dom = cfg.graph.domain_id if cfg.graph.domain_id >= 0 else 1 + os.getpid() % 100
     env["ROS_DOMAIN_ID"] = str(dom)
@@ -175,7 +177,8 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
 
         raise ConfigError("--record", str(record), "a file name ending in .mcap")
     env = environment(cfg)
-    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_STATIC_PEERS")
+                       if k in env})
     import rclpy
     from tqdm import tqdm
 

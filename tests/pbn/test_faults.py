@@ -180,3 +180,18 @@ def test_bad_samples_are_rejected_held_over_and_never_reach_the_actuator(tmp_pat
     refs = [tp.read_command(m) for _t, m in b.decoded(tp.COMMAND_REF.name)]
     assert all(math.isfinite(v) for r in refs for v in r)
     assert gr.metrics["position_error_mm"]["final"] < gr.metrics["position_error_mm"]["initial"]
+
+
+def test_discovery_is_localhost_only_unless_the_config_opts_into_a_network(monkeypatch):
+    from pbn.run import environment
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "SUBNET")  # an inherited setting does not widen it
+    cfg = config(1.0)
+    assert environment(cfg)["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert "ROS_STATIC_PEERS" not in environment(cfg) or environment(cfg)["ROS_STATIC_PEERS"] == \
+        __import__("os").environ.get("ROS_STATIC_PEERS")
+    net = dataclasses.replace(cfg, graph=dataclasses.replace(cfg.graph, discovery="subnet",
+                                                             static_peers=("rig-pc", "192.168.1.20")))
+    env = environment(net)
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET" and env["ROS_STATIC_PEERS"] == "rig-pc;192.168.1.20"
+    assert env["ROS_DOMAIN_ID"] == str(cfg.graph.domain_id)
