@@ -47,7 +47,7 @@ def recorded(tmp_path_factory):
 
 def test_every_published_message_is_in_the_bag(recorded):
     cfg, gr, bag, published, nodes = recorded
-    assert nodes == ["allocator", "em_tracker", "hlc", "llc", "needle_sim"]
+    assert nodes == ["allocator", "em_tracker", "hlc", "llc", "needle_sim", "safety"]
     counts = scan(bag).counts()
     expected = {t: n for t, n in published.items() if n > 0}
     expected[tp.START.name] = 1  # published by pbn run itself
@@ -100,6 +100,9 @@ def test_the_bag_has_rosbag2s_layout(recorded):
         assert sc.data.decode() == full_text(topic.type)
         assert ch.metadata["topic_type_hash"] == type_hash(topic.type)
         offered = yaml.safe_load(ch.metadata["offered_qos_profiles"])
+        if topic == tp.RESUME:  # subscribed, never published in this run: no offer to record
+            assert not offered
+            continue
         assert offered and all(q["reliability"] == "reliable" for q in offered), topic.name
         want = "transient_local" if topic.latched else "volatile"
         assert all(q["durability"] == want for q in offered), topic.name
