@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import importlib.util
 import shlex
+import shutil
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,16 +29,22 @@ class NodeSpec:
 
 
 def command_for(role: str, value: str) -> list[str]:
-    """argv for a role's configured process: `python -m MODULE` or a command line."""
-    if " " not in value and "/" not in value:
+    """argv for a role's configured process: `python -m MODULE [ARGS]` when the first word is an
+    importable module (e.g. `my_lab.driver --ros-args -p port:=/dev/ttyUSB0`), else the command line."""
+    words = shlex.split(value)
+    first = words[0] if words else ""
+    if first and "/" not in first:
         try:
-            found = importlib.util.find_spec(value) is not None
+            if importlib.util.find_spec(first) is not None:
+                return [sys.executable, "-u", "-m", first, *words[1:]]
         except (ImportError, ValueError):
-            found = False
-        if not found:
-            raise ConfigError(f"graph.{role}", value, "an importable Python module (e.g. pbn_sim.node) or a command line")
-        return [sys.executable, "-u", "-m", value]
-    return shlex.split(value)
+            pass
+        if shutil.which(first) is not None:  # a console script or program on PATH
+            return words
+    elif first and Path(first).is_file():
+        return words
+    raise ConfigError(f"graph.{role}", value, "an importable Python module (e.g. pbn_sim.node), optionally followed "
+                      "by arguments, or a command line whose program exists")
 
 
 def node_params(cfg: RunConfig, role: str, clock: str = "sim") -> dict:
@@ -66,6 +73,8 @@ def node_params(cfg: RunConfig, role: str, clock: str = "sim") -> dict:
         for sec in ("needle", "allocator"):
             p.update(params_for(sec, getattr(cfg, sec)))
         p["control_period"] = dt_c
+    if role in ("llc", "allocator"):
+        p["joints_pairing"] = "stamp" if clock == "sim" else "latest"
     if role == "safety":
         p.update(params_for("safety", cfg.safety))
         p["clock_mode"] = clock

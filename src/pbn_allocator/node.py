@@ -14,6 +14,7 @@ import math
 import rclpy.node
 
 from pbn_interfaces_py import topics as tp
+from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.node import publisher, run_node, subscription
 from pbn_interfaces_py.ros_params import declare_config
 from pbn_interfaces_py.sync import StampSync
@@ -32,7 +33,12 @@ class AllocatorNode(rclpy.node.Node):
         self.limited_steps = 0
         self.last_ns: int | None = None
         self.last_msg = None
-        self.sync = StampSync(["cmd", "joints"])
+        # joint states by stamp in lockstep; the newest one on a rig (see the LLC node)
+        self.pairing = self.declare_parameter("joints_pairing", "stamp").value
+        if self.pairing not in ("stamp", "latest"):
+            raise ConfigError("joints_pairing", self.pairing, "stamp or latest")
+        self.latest_joints = None
+        self.sync = StampSync(["cmd", "joints"] if self.pairing == "stamp" else ["cmd"])
         self.pub = publisher(self, tp.SEGMENT_COMMANDS)
         self.pub_targets = publisher(self, tp.SEGMENT_TARGETS)
         self.JointState = tp.msg_class(tp.SEGMENT_TARGETS)
@@ -60,7 +66,15 @@ class AllocatorNode(rclpy.node.Node):
         if ns == self.last_ns and self.last_msg is not None:  # the sim re-sent the step: repeat our output
             self.publish(*self.last_msg)
             return
+        if key == "joints" and self.pairing == "latest":
+            if all(math.isfinite(v) for v in msg.position):
+                self.latest_joints = msg
+            return
         for ns, d in self.sync.add(key, ns, msg):
+            if self.pairing == "latest":
+                if self.latest_joints is None:
+                    continue
+                d["joints"] = self.latest_joints
             off = self.needle.offset_ref
             v = d["cmd"].vector
             sol = self.alloc.solve(AllocationProblem((v.y * off, v.z * off), tp.joint_positions_mm(d["joints"]),

@@ -17,6 +17,7 @@ import rclpy.node
 
 from pbn_allocator import is_limited
 from pbn_interfaces_py import topics as tp
+from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.needle import project
 from pbn_interfaces_py.node import publisher, run_node, subscription
 from pbn_interfaces_py.ros_params import declare_config
@@ -46,7 +47,14 @@ class LLCNode(rclpy.node.Node):
         self.last_request: tuple[float, float] | None = None
         self.last_ns: int | None = None
         self.last_msg = None
-        self.sync = StampSync(["ref", "pose", "joints"])
+        # joint states: paired by stamp in lockstep (the sim stamps them with the pose's time); on a
+        # rig (`joints_pairing: latest`, set by pbn run --clock wall) the newest one is used, since a
+        # driver cannot know the tip pose's stamp
+        self.pairing = self.declare_parameter("joints_pairing", "stamp").value
+        if self.pairing not in ("stamp", "latest"):
+            raise ConfigError("joints_pairing", self.pairing, "stamp or latest")
+        self.latest_joints = None
+        self.sync = StampSync(["ref", "pose", "joints"] if self.pairing == "stamp" else ["ref", "pose"])
         self.pub = publisher(self, tp.OFFSET_CMD)
         self.Msg = tp.msg_class(tp.OFFSET_CMD)
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
@@ -108,7 +116,12 @@ class LLCNode(rclpy.node.Node):
             return
         if self.rejected_input(key, ns, msg) is not None:
             msg = None  # the step completes without it and holds the last command
+        if key == "joints" and self.pairing == "latest":
+            self.latest_joints = msg
+            return
         for ns, d in self.sync.add(key, ns, msg):
+            if self.pairing == "latest":
+                d["joints"] = self.latest_joints
             if d["pose"] is None or d["joints"] is None:
                 self.hold(ns)
             else:
