@@ -16,5 +16,7 @@ stamp=.venv/.pbn-installed
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   .venv/bin/python -m pip install -q --upgrade pip
   .venv/bin/python -m pip install -q -e '.[test]'
+  # the NDI source's tests mock its compiled dependency (ndicapi), so the package goes in without it
+  .venv/bin/python -m pip install -q --no-deps 'scikit-surgerynditracker>=1.0.6'
   touch "$stamp"
 fi

@@ -28,7 +28,7 @@ import numpy as np
 from .config import TrackerSourceConfig
 from .five_dof import BadFrame, RollTransport
 
-__all__ = ["BadFrame", "TipConverter", "check_transform", "nearest_rotation", "matrix16"]
+__all__ = ["BadFrame", "TipConverter", "check_transform", "matrix16", "nearest_rotation"]
 
 
 def matrix16(values) -> np.ndarray:

@@ -1,0 +1,31 @@
+"""The last line of defence before an actuator: offset and rate limits applied to every target.
+
+The allocator already keeps its outputs within the bounds; the driver node applies them again
+so that nothing else publishing on /segment_controller/commands (a test tool, a bug, a second
+controller) can drive a segment out of range or too fast. Pure; mm, mm/s, s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class LastLineLimits:
+    b_lower: float  # mm
+    b_upper: float  # mm
+    rate_max: float  # mm/s
+
+    def apply(self, S_cmd, S_last, dt: float) -> tuple[tuple[float, ...] | None, bool]:
+        """(safe targets, clamped?) for command S_cmd after last written S_last over dt (s).
+        Non-finite commands give (None, True): hold, write nothing."""
+        if len(S_cmd) != len(S_last) or not all(math.isfinite(v) for v in S_cmd):
+            return None, True
+        step = self.rate_max * max(dt, 0.0)
+        out = []
+        for c, last in zip(S_cmd, S_last):
+            v = min(max(c, last - step), last + step)
+            out.append(min(max(v, self.b_lower), self.b_upper))
+        clamped = any(abs(a - b) > 1e-12 for a, b in zip(out, S_cmd))
+        return tuple(out), clamped

@@ -1,0 +1,120 @@
+"""The actuator-driver API: last-line limits, the sim as a driver, and a driver written outside
+the package replacing the sim by configuration only (real graph, real time)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import textwrap
+
+import pytest
+
+from pbn_interfaces_py.errors import ConfigError
+from pbn_sim.driver import ActuatorDriver, load_driver
+from pbn_sim.limits import LastLineLimits
+from pbn_sim.sim_driver import SimDriver
+
+LIM = LastLineLimits(0.0, 35.0, 2.0)
+
+
+def test_last_line_limits_clamp_offsets_and_rates():
+    S, clamped = LIM.apply((10.05, 9.95, 40.0, -1.0), (10.0, 10.0, 34.99, 0.005), 0.01)
+    assert S == pytest.approx((10.02, 9.98, 35.0, 0.0)) and clamped
+    S, clamped = LIM.apply((10.01, 10.0, 20.0, 1.0), (10.0, 10.0, 20.0, 1.0), 0.01)
+    assert S == (10.01, 10.0, 20.0, 1.0) and not clamped
+    assert LIM.apply((math.nan, 1, 1, 1), (1, 1, 1, 1), 0.01) == (None, True)
+    assert LIM.apply((1, 1, 1), (1, 1, 1, 1), 0.01) == (None, True)
+
+
+def test_the_sim_driver_does_not_move_while_stopped_and_follows_targets():
+    d = SimDriver(initial_state=(0, 0, 0, 0, 0, 0), initial_offsets=(17.5,) * 4)
+    d.connect(), d.enable()
+    d.update(0.5)
+    assert d.tip_pose()[0] == (0.0, 0.0, 0.0)  # insertion speed 0: no motion
+    d.set_insertion_speed(1.0)
+    d.write_targets((20.0, 17.5, 15.0, 17.5))
+    d.update(1.0)
+    p, _ = d.tip_pose()
+    assert p[0] == pytest.approx(1.0, abs=1e-3) and abs(p[1]) > 1e-6  # inserted 1 mm and bent
+    assert d.read_positions() == (20.0, 17.5, 15.0, 17.5)
+    d.stop()
+    before = d.tip_pose()[0]
+    d.update(1.0)
+    assert d.tip_pose()[0] == before
+
+
+def test_load_driver_names_what_is_wrong():
+    with pytest.raises(ConfigError, match="importable"):
+        load_driver("no_such_mod:X", {})
+    with pytest.raises(ConfigError, match="subclass of pbn_sim.driver.ActuatorDriver"):
+        load_driver("pbn_sim.limits:LastLineLimits", {})
+    assert isinstance(load_driver("pbn_sim.sim_driver:SimDriver", {"dt": 0.002}), ActuatorDriver)
+
+
+TINY_RIG = '''
+"""A lab's driver, outside the pbn package: segments with a first-order servo lag, the needle
+plant for the tissue (a test stand-in for the hardware)."""
+import math
+
+from pbn_sim.driver import ActuatorDriver
+from pbn_sim.plant import NeedleParams, NeedlePlant, rotation
+from pbn_interfaces_py.needle import project
+
+
+class TinyRig(ActuatorDriver):
+    def __init__(self, tau=0.02, **params):
+        super().__init__(**params)
+        self.tau = float(tau)
+
+    @classmethod
+    def from_graph(cls, context, **params):
+        rig = cls(**params)
+        rig.x = tuple(context["initial_state"])
+        rig.S = tuple(context["sim"].initial_offsets)
+        rig.target = rig.S
+        rig.needle = context["needle"]
+        return rig
+
+    def connect(self): self.v = 0.0; self.t = 0.0
+    def enable(self): pass
+    def write_targets(self, S): self.target = tuple(S)
+    def set_insertion_speed(self, v): self.v = v
+    def read_positions(self): return self.S
+    def stop(self): self.v = 0.0
+    def disable(self): self.v = 0.0
+
+    def update(self, dt):
+        a = 1.0 - math.exp(-dt / self.tau)
+        self.S = tuple(s + a * (g - s) for s, g in zip(self.S, self.target))
+        if self.v > 0:
+            import dataclasses
+            plant = NeedlePlant(dataclasses.replace(self.needle, v1=self.v))
+            dy, dz = project(self.S, self.needle.offset_ref)
+            for i in range(10):
+                self.x = plant.step(self.t + i * dt / 10, self.x, dy, dz, dt / 10)
+        self.t += dt
+
+    def tip_pose(self):
+        return self.x[:3], rotation(*self.x[3:6])
+'''
+
+
+def test_a_driver_written_outside_the_package_replaces_the_sim_by_config_only(tmp_path, monkeypatch):
+    from graph_helpers import config
+    from pbn.run import run_graph
+    from pbn_interfaces_py import topics as tp
+    from pbn_record.reader import open_bag
+
+    (tmp_path / "tiny_rig.py").write_text(textwrap.dedent(TINY_RIG))
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    cfg = config(6.0)
+    cfg = dataclasses.replace(cfg, graph=dataclasses.replace(
+        cfg.graph, sim="pbn_sim.driver_node --ros-args -p driver:=tiny_rig:TinyRig -p driver.tau:=0.03"))
+    gr = run_graph(cfg, out=tmp_path / "out", quiet=True, figures=False, clock="wall", record=tmp_path / "r.mcap")
+    m = gr.metrics
+    assert m["bound_violations"] == 0
+    assert m["position_error_mm"]["final"] < 0.8 * m["position_error_mm"]["initial"]  # the loop closes on it
+    assert "TinyRig" in m["graph"]["diagnostics"]["needle_sim"]["message"]
+    b = open_bag(tmp_path / "r.mcap")
+    js = [tp.joint_positions_mm(msg) for _t, msg in b.decoded(tp.JOINT_STATES.name)]
+    assert len(js) > 500 and all(0.0 <= s <= 35.0 for S in js for s in S)
