@@ -13,15 +13,14 @@ per igtl.stamp (default: ROS clock at reception). /diagnostics at 1 Hz, status `
 
 from __future__ import annotations
 
-import rclpy.node
-
 from pbn_interfaces_py import topics as tp
-from pbn_interfaces_py.node import publisher, run_node
+from pbn_interfaces_py.node import run_node
 from pbn_interfaces_py.ros_params import declare_config
 
 from .config import IGTLConfig, TrackerSourceConfig
 from .igtl_source import IGTLPoller
 from .source import SourceCore
+from .source_node import PollingSourceNode
 
 
 def _pyigtl():
@@ -33,34 +32,19 @@ def _pyigtl():
     return pyigtl
 
 
-class IGTLTrackerNode(rclpy.node.Node):
+class IGTLTrackerNode(PollingSourceNode):
     def __init__(self):
         super().__init__("em_tracker")
         self.cfg = declare_config(self, "tracking", TrackerSourceConfig)
         self.icfg = declare_config(self, "igtl", IGTLConfig)
         pyigtl = _pyigtl()
-        from geometry_msgs.msg import PoseStamped
-
-        self.Msg = PoseStamped
         now = self.now_ns()
         ic = self.icfg
         self.poller = IGTLPoller(ic, SourceCore(self.cfg, now),
                                  lambda: pyigtl.OpenIGTLinkClient(host=ic.host, port=ic.port), now)
-        self.pub = publisher(self, tp.TIP_POSE)
-        self.pub_diag = publisher(self, tp.DIAGNOSTICS)
-        self.timer = self.create_timer(1.0 / self.cfg.rate_hz, self.poll)
-        self.diag_timer = self.create_timer(1.0, self.diagnostics)
+        self.start_polling()
         self.get_logger().info(f"OpenIGTLink client of {ic.host}:{ic.port}, device '{ic.device}', "
                                f"{self.cfg.rate_hz:g} Hz, {'5' if self.cfg.five_dof else '6'}-DOF")
-
-    def now_ns(self) -> int:
-        return self.get_clock().now().nanoseconds
-
-    def poll(self) -> None:
-        out = self.poller.poll(self.now_ns())
-        if out is not None:
-            p, R, stamp = out
-            self.pub.publish(tp.fill_pose(self.Msg(), p, R, stamp))
 
     def diagnostics(self) -> None:
         level, message = self.poller.core.status()

@@ -16,18 +16,17 @@ published). /diagnostics at 1 Hz, status `em_tracker`.
 
 from __future__ import annotations
 
-import rclpy.node
-
 from pbn_interfaces_py import topics as tp
-from pbn_interfaces_py.node import publisher, run_node
+from pbn_interfaces_py.node import run_node
 from pbn_interfaces_py.ros_params import declare_config
 
 from .config import NDIConfig, TrackerSourceConfig
 from .ndi_source import NDIAdapter, NDIPoller, import_nditracker
 from .source import SourceCore
+from .source_node import PollingSourceNode
 
 
-class NDITrackerNode(rclpy.node.Node):
+class NDITrackerNode(PollingSourceNode):
     def __init__(self, adapter=None):
         super().__init__("em_tracker")
         self.cfg = declare_config(self, "tracking", TrackerSourceConfig)
@@ -38,24 +37,9 @@ class NDITrackerNode(rclpy.node.Node):
             except ImportError as exc:
                 raise SystemExit(f"em_tracker (pbn_tracking.ndi_node): {exc}") from exc
             adapter = NDIAdapter(self.ncfg)
-        from geometry_msgs.msg import PoseStamped
-
-        self.Msg = PoseStamped
         now = self.now_ns()
         self.poller = NDIPoller(self.ncfg, SourceCore(self.cfg, now), adapter, now)
-        self.pub = publisher(self, tp.TIP_POSE)
-        self.pub_diag = publisher(self, tp.DIAGNOSTICS)
-        self.timer = self.create_timer(1.0 / self.cfg.rate_hz, self.poll)
-        self.diag_timer = self.create_timer(1.0, self.diagnostics)
-
-    def now_ns(self) -> int:
-        return self.get_clock().now().nanoseconds
-
-    def poll(self) -> None:
-        out = self.poller.poll(self.now_ns())
-        if out is not None:
-            p, R, stamp = out
-            self.pub.publish(tp.fill_pose(self.Msg(), p, R, stamp))
+        self.start_polling()
 
     def diagnostics(self) -> None:
         level, message = self.poller.core.status()

@@ -158,7 +158,7 @@ def test_roll_drift_from_axis_noise_is_small():
     rt = RollTransport()
     sigma, n = 5e-3, 6000  # 0.3 deg axis noise, 2 min at 50 Hz, needle held still along +x
     for _ in range(n):
-        R = rt.frame(np.array([1.0, 0.0, 0.0]) + np.r_[0.0, rng.normal(0, sigma, 2)])
+        rt.frame(np.array([1.0, 0.0, 0.0]) + np.r_[0.0, rng.normal(0, sigma, 2)])
     Rc = rt.frame(np.array([1.0, 0.0, 0.0]))
     roll = math.atan2(Rc[2, 1], Rc[1, 1])
     assert abs(roll) < 1e-3
