@@ -11,7 +11,7 @@ import signal
 import sys
 import traceback
 
-from .errors import ConfigError
+from .errors import ConfigError, PbnError
 from .topics import Topic, msg_class, qos
 
 
@@ -116,6 +116,9 @@ def run_node(node_cls, args=None) -> None:
     except ConfigError as exc:
         print(f"config error: {exc}", file=sys.stderr, flush=True)
         code = 2
+    except PbnError as exc:  # e.g. a DriverError: the message says what to check
+        print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
+        code = 1
     except Exception:  # noqa: BLE001 - the orchestrator shows it, named by the node
         if rclpy.ok():
             traceback.print_exc()
