@@ -133,7 +133,7 @@ def test_pbn_resume_leaves_a_manual_halt_once_poses_are_back(tmp_path):
 
     from graph_helpers import read_until, start_pbn_run
 
-    p = start_pbn_run(tmp_path, "--clock", "wall", duration=6.0,
+    p = start_pbn_run(tmp_path, "--clock", "wall", duration=14.0,  # (room for pbn resume to start up)
                       sections={"faults": {"tracker_dropout_at": 2.0, "tracker_dropout_for": 0.3}})
     head = read_until(p, "HALT: tracker loss")
     assert "HALT: tracker loss" in head, head
