@@ -70,7 +70,7 @@ class DriverNode(rclpy.node.Node):
         self.driver = drv
         self.driver.connect()
         self.driver.enable()
-        self.S = tuple(self.driver.read_positions())
+        self.S = self.S_ref = tuple(self.driver.read_positions())
         self.k, self.n = 0, int(round(self.sim.duration / self.period))
         self.started = self.done = self.halted = False
         self.stale = True
@@ -107,7 +107,9 @@ class DriverNode(rclpy.node.Node):
             S_cmd = tp.read_segment_command(msg)
         except ValueError:
             S_cmd = (float("nan"),) * 4
-        S, clamped = self.limits.apply(S_cmd, self.S, self.period)
+        # the rate budget is per period from the offsets measured at its start, so that several
+        # commands within one period (a second publisher) cannot add up
+        S, clamped = self.limits.apply(S_cmd, self.S_ref, self.period)
         if S is None:
             self.counts["rejected"] += 1
             return
@@ -119,7 +121,6 @@ class DriverNode(rclpy.node.Node):
             self._apply_speed()
         if not self.halted:
             self.driver.write_targets(S)
-            self.S = S
 
     def _apply_speed(self) -> None:
         run = self.started and not self.halted and not self.stale and not self.done
@@ -140,7 +141,7 @@ class DriverNode(rclpy.node.Node):
             self._apply_speed()
         try:
             self.driver.update(self.period)
-            self.S = tuple(self.driver.read_positions())
+            self.S = self.S_ref = tuple(self.driver.read_positions())
         except DriverError as exc:
             self.get_logger().error(f"driver fault: {exc}")
             self.exit_code, self.done = 1, True

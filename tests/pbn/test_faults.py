@@ -195,3 +195,48 @@ def test_discovery_is_localhost_only_unless_the_config_opts_into_a_network(monke
     env = environment(net)
     assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET" and env["ROS_STATIC_PEERS"] == "rig-pc;192.168.1.20"
     assert env["ROS_DOMAIN_ID"] == str(cfg.graph.domain_id)
+
+
+ROGUE = """
+import math, os, sys, time
+import rclpy
+from std_msgs.msg import Float64MultiArray
+from pbn_interfaces_py import topics as tp
+rclpy.init()
+n = rclpy.create_node("rogue")
+pub = n.create_publisher(Float64MultiArray, tp.SEGMENT_COMMANDS.name, tp.qos(tp.SEGMENT_COMMANDS))
+end = time.monotonic() + float(sys.argv[1])
+k = 0
+while time.monotonic() < end:
+    bad = [[0.1, 0.1, 0.1, 0.1], [-0.05, 0.0, 0.0, 0.0], [math.nan, 0.0, 0.0, 0.0], [0.01]][k % 4]
+    pub.publish(Float64MultiArray(data=bad))  # 100 mm, -50 mm, NaN, wrong length
+    k += 1
+    time.sleep(0.05)
+"""
+
+
+def test_rogue_segment_commands_are_stopped_at_the_last_line(tmp_path):
+    """A second publisher on /segment_controller/commands sends out-of-range, NaN and malformed
+    targets during a run on the driver node: the driver's offsets stay within the offset and
+    rate bounds, and the clamped/rejected commands are counted on /diagnostics."""
+    import os
+    import subprocess
+    import sys
+
+    cfg = faulty(6.0)
+    cfg = dataclasses.replace(cfg, graph=dataclasses.replace(cfg.graph, sim="pbn_sim.driver_node"))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(cfg.graph.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    rogue = subprocess.Popen([sys.executable, "-c", ROGUE, "20"], env=env)
+    try:
+        gr, _, b = run(cfg, tmp_path, clock="wall")
+    finally:
+        rogue.kill()
+        rogue.wait()
+    d = gr.metrics["graph"]["diagnostics"]["needle_sim"]
+    assert d["clamped"] > 10 and d["rejected"] > 10, d
+    ac = cfg.allocator
+    S = np.array([tp.joint_positions_mm(m) for _t, m in b.decoded(tp.JOINT_STATES.name)])
+    assert len(S) > 300
+    assert S.min() >= ac.b_lower - 1e-9 and S.max() <= ac.b_upper + 1e-9
+    assert np.max(np.abs(np.diff(S, axis=0))) <= ac.rate_max * cfg.sim.dt * 10 * (1 + 1e-6) + 1e-9
+    assert gr.metrics["bound_violations"] == 0
