@@ -149,6 +149,33 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _replay(args: argparse.Namespace) -> int:
+    from .config import load_config
+    from .replay import replay
+
+    cfg = load_config(args.config) if args.config else None
+    out = Path(args.out) if args.out else Path(str(Path(args.bag).with_suffix("")) + "-replay")
+    replay(Path(args.bag), out, cfg=cfg, llc_mode=args.llc, html=not args.no_html)
+    return 0
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from .metrics import _fmt
+    from .sweep import sweep
+
+    r = sweep(args.config, args.spec, Path(args.out), workers=args.workers, scheduler=args.scheduler,
+              limit=args.limit, retry_failed=args.retry_failed, figures=not args.no_figures, quiet=args.quiet)
+    s = r.summary
+    print(f"[pbn] sweep: {r.planned} runs ({r.skipped} resumed, {len(r.executed)} run now): "
+          f"{s['runs_ok']} ok, {s['runs_failed']} failed; success ({s['success']['metric']}) "
+          f"{_fmt(s['success_rate'])} overall")
+    for mode, m in s["by_llc_mode"].items():
+        print(f"[pbn]   llc {mode}: {m['success']}/{m['runs']} successful ({_fmt(m['success_rate'])}), "
+              f"{m['failed'] + m['invalid']} failed")
+    print(f"[pbn] wrote {r.out / 'runs.csv'}, {r.out / 'summary.json'} and {len(r.figures)} figures")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="pbn", description="Adaptive path-following for a programmable bevel-tip needle")
     ap.add_argument("--version", action="version", version=f"pbn {__version__}")
@@ -190,6 +217,23 @@ def main(argv: list[str] | None = None) -> int:
     rp2.add_argument("bags", nargs="+", help="bags written by `pbn run --record` or `pbn record`; two or more are overlaid")
     rp2.add_argument("--out", help="output directory (default: the first bag's path without .mcap)")
     rp2.add_argument("--no-html", action="store_true", help="PNG figures and metrics.json only")
+    rpl = sub.add_parser("replay", help="recompute a bag's commands offline with the controller cores (open loop) "
+                         "and compare them with the recorded ones")
+    rpl.add_argument("bag", help="a bag written by `pbn run --record` (needs /pbn/tip_pose and /joint_states)")
+    rpl.add_argument("--config", help="run configuration YAML to replay with (default: the bag's recorded config)")
+    rpl.add_argument("--llc", choices=("adaptive", "pd"), help="override llc.mode")
+    rpl.add_argument("--out", help="output directory (default: the bag's path without .mcap, plus -replay)")
+    rpl.add_argument("--no-html", action="store_true", help="PNG figures and JSON only")
+    swp = sub.add_parser("sweep", help="Monte-Carlo / grid robustness sweep of the in-process closed loop (resumable)")
+    swp.add_argument("--config", required=True, help="base run configuration YAML (e.g. config/case1.yaml)")
+    swp.add_argument("--spec", required=True, help="sweep spec YAML (e.g. studies/robustness.yaml)")
+    swp.add_argument("--out", required=True, help="output directory (runs.csv, summary.json, figures); rerun to resume")
+    swp.add_argument("--workers", type=int, help="local worker processes (default: CPU count; 0 = serial in-process)")
+    swp.add_argument("--scheduler", metavar="ADDR", help="use a running dask scheduler (tcp://HOST:8786) instead")
+    swp.add_argument("--limit", type=int, help="run at most this many new runs, then stop (resume later)")
+    swp.add_argument("--retry-failed", action="store_true", help="rerun runs recorded as failed")
+    swp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    swp.add_argument("--quiet", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
     args.argv_used = sys.argv[1:] if argv is None else list(argv)
     try:
@@ -205,6 +249,10 @@ def main(argv: list[str] | None = None) -> int:
             return _resume(args)
         if args.cmd == "report":
             return _report(args)
+        if args.cmd == "replay":
+            return _replay(args)
+        if args.cmd == "sweep":
+            return _sweep(args)
     except (ConfigError, PathError) as exc:
         print(f"pbn: error: {exc}", file=sys.stderr)
         return 2

@@ -1,0 +1,498 @@
+"""`pbn replay`: run the controller cores offline on a recorded bag and compare with what the
+graph published.
+
+The recorded tracker poses (/pbn/tip_pose) and joint states (/joint_states) are fed, in order,
+through the same cores the ROS nodes use (PathFollowingHLC -> AdaptiveLLC with its
+CommandEstimator -> SegmentAllocator, each behind its node's pose gate, zero-order hold, re-send
+dedupe and StampSync pairing), and the recomputed /pbn/command_ref, /pbn/projected_offset_cmd and
+/pbn/segment_targets are compared stamp by stamp with the recorded ones.
+
+OPEN LOOP: the poses and joint states are the recorded ones; a changed config (other gains,
+`--llc pd`) changes the commands but not the needle's response to them. A replay with other
+settings shows what the controllers would have commanded on the same measurements, not what the
+needle would have done.
+
+With the bag's own config and a lockstep (`--clock sim`) bag the replay is bit-for-bit: every
+input is a float64 read from the same message fields with the same conversions (tp.read_pose,
+x * MM_PER_M, ns * 1e-9), every parameter is the same float64 (ROS params and the bag's
+config_yaml both carry Python reprs), and the cores are deterministic pure Python/NumPy, so the
+same operations in the same order give the same doubles. Wall-clock bags pair joint states with
+the newest one received (`joints_pairing: latest`), which depends on arrival order; the replay
+uses the bag's log (reception) order, so agreement there is close but not guaranteed.
+
+The per-step logic below is a re-implementation of the thin node layers (rclpy-free); each
+method names the node code it mirrors. Units: as the nodes (cores in mm, messages in m).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pbn_allocator import AllocationProblem, SegmentAllocator, is_limited
+from pbn_hlc import PathFollowingHLC, TipPose
+from pbn_interfaces_py import topics as tp
+from pbn_interfaces_py.errors import PbnError
+from pbn_interfaces_py.needle import project
+from pbn_interfaces_py.sync import StampSync
+from pbn_interfaces_py.units import MM_PER_M
+from pbn_llc import AdaptiveLLC, CommandEstimator, LLCObservation
+from pbn_safety.gate import PoseGate
+
+from .config import RunConfig, build_path
+from .loop import control_every
+
+INPUTS = (tp.TIP_POSE, tp.JOINT_STATES)
+COMPARED = (tp.COMMAND_REF, tp.OFFSET_CMD, tp.SEGMENT_TARGETS)
+OPEN_LOOP_NOTE = ("open loop: the recorded poses and joint states are replayed unchanged; replayed commands "
+                  "never act on the needle, so a changed config shows what the controllers would have "
+                  "commanded on the same measurements, not how the needle would have moved")
+
+
+# ------------------------------------------------------------------ node mirrors
+class HLCMirror:
+    """pbn_hlc/node.py HLCNode: on_pose (stamp dedupe, rejected re-send, gate, hold, step), hold,
+    on_halt. Outputs (stamp ns, v_y, v_z) of /pbn/command_ref, re-publications left out."""
+
+    def __init__(self, cfg: RunConfig, dt: float):
+        needle = cfg.needle
+        self.path = build_path(cfg)  # node: make_path(path_cfg, needle.kmax, base_dir)
+        self.hlc = PathFollowingHLC(cfg.hlc, self.path, needle.v1, needle.kmax)
+        self.v1 = needle.v1
+        self.dt = dt
+        self.gate = PoseGate(cfg.safety)
+        self.Cmd = tp.msg_class(tp.COMMAND_REF)
+        self.last_rejected_ns: int | None = None
+        self.last_ns: int | None = None
+        self.last_cmd = None  # node: last_out[0][1]
+        self.halted = False
+        self.steps = self.held = 0
+
+    def on_halt(self, data: bool) -> None:
+        if self.halted and not data:
+            self.gate.reset()
+        self.halted = bool(data)
+
+    def hold(self, ns: int):
+        if self.last_cmd is None:
+            return None
+        vy, vz = tp.read_command(self.last_cmd)
+        self.last_cmd = tp.fill_command(self.Cmd(), vy, vz, self.v1, ns)
+        self.last_ns = ns
+        self.held += 1
+        return self.last_cmd
+
+    def on_pose(self, ns: int, msg):
+        """The new /pbn/command_ref message this pose produces (None: nothing new)."""
+        if self.halted:
+            return None
+        if self.last_ns is not None and ns <= self.last_ns:
+            return None  # node: a re-sent step repeats its outputs (no new command), an older one is dropped
+        if ns == self.last_rejected_ns:
+            return None
+        q = msg.pose.orientation
+        p_mm = tuple(v * MM_PER_M for v in (msg.pose.position.x, msg.pose.position.y, msg.pose.position.z))
+        if self.gate.check(p_mm, (q.x, q.y, q.z, q.w)) is not None:
+            self.last_rejected_ns = ns
+            return self.hold(ns)
+        self.last_ns = ns
+        p, R = tp.read_pose(msg)
+        cmd = self.hlc.step(TipPose(p, R), self.dt)
+        self.steps += 1
+        self.last_cmd = tp.fill_command(self.Cmd(), cmd.vy, cmd.vz, self.v1, ns)
+        return self.last_cmd
+
+
+class LLCMirror:
+    """pbn_llc/node.py LLCNode: add (re-send repeat, rejected_input, latest/stamp pairing,
+    StampSync, hold vs step), rejected_input (gate / finite joints, decided-once per stamp), hold,
+    step (estimator, d_real, is_limited, core step, last_request), on_halt."""
+
+    def __init__(self, cfg: RunConfig, dt: float, pairing: str):
+        self.needle = cfg.needle
+        self.llc = AdaptiveLLC(cfg.llc, self.needle.efm.mean, self.needle.v1)
+        self.dt = dt
+        self.est = CommandEstimator(cfg.llc.estimator_tau)
+        self.gate = PoseGate(cfg.safety)
+        self.decided: dict[str, tuple[int, str | None]] = {}
+        self.last_request: tuple[float, float] | None = None
+        self.last_ns: int | None = None
+        self.last_msg = None
+        self.pairing = pairing
+        self.latest_joints = None
+        self.sync = StampSync(["ref", "pose", "joints"] if pairing == "stamp" else ["ref", "pose"])
+        self.Msg = tp.msg_class(tp.OFFSET_CMD)
+        self.halted = False
+        self.steps = self.held = self.limited_steps = 0
+
+    def on_halt(self, data: bool) -> None:
+        if self.halted and not data:
+            self.gate.reset()
+        self.halted = bool(data)
+
+    def rejected_input(self, key: str, ns: int, msg) -> str | None:
+        if key not in ("pose", "joints"):
+            return None
+        seen = self.decided.get(key)
+        if seen is not None and seen[0] == ns:
+            return seen[1]
+        if key == "pose":
+            p, q = msg.pose.position, msg.pose.orientation
+            p_mm = (p.x * MM_PER_M, p.y * MM_PER_M, p.z * MM_PER_M)
+            reason = self.gate.check(p_mm, (q.x, q.y, q.z, q.w))
+        else:
+            reason = None if all(math.isfinite(v) for v in msg.position) else "joints"
+        self.decided[key] = (ns, reason)
+        return reason
+
+    def add(self, key: str, ns: int, msg) -> list:
+        """The new /pbn/projected_offset_cmd messages this input completes."""
+        if self.halted:
+            return []
+        if ns == self.last_ns and self.last_msg is not None:
+            return []  # node: re-publishes last_msg
+        if self.rejected_input(key, ns, msg) is not None:
+            msg = None
+        if key == "joints" and self.pairing == "latest":
+            self.latest_joints = msg
+            return []
+        out = []
+        for step_ns, d in self.sync.add(key, ns, msg):  # (the node reuses the name ns)
+            if self.pairing == "latest":
+                d["joints"] = self.latest_joints
+            if d["pose"] is None or d["joints"] is None:
+                m = self.hold(step_ns)
+            else:
+                m = self.step(step_ns, d)
+            if m is not None:
+                out.append(m)
+        return out
+
+    def hold(self, ns: int):
+        if self.last_msg is None:
+            return None
+        msg = self.Msg()
+        tp.ns_to_stamp(ns, msg.header.stamp)
+        msg.header.frame_id = "tip"
+        msg.vector.y, msg.vector.z = self.last_msg.vector.y, self.last_msg.vector.z
+        self.last_ns, self.last_msg = ns, msg
+        self.held += 1
+        return msg
+
+    def step(self, ns: int, d: dict):
+        vy_ref, vz_ref = tp.read_command(d["ref"])
+        _, R = tp.read_pose(d["pose"])
+        vy, vz = self.est.update(ns * 1e-9, R)
+        S = tp.joint_positions_mm(d["joints"])
+        off = self.needle.offset_ref
+        d_real = project(S, 1.0)
+        limited = self.last_request is not None and is_limited(self.last_request, d_real)
+        self.steps += 1
+        self.limited_steps += limited
+        cmd = self.llc.step(LLCObservation(vy_ref, vz_ref, vy, vz, d_real[0] / off, d_real[1] / off, limited),
+                            self.dt)
+        self.last_request = (cmd.dy * off, cmd.dz * off)
+        msg = self.Msg()
+        tp.ns_to_stamp(ns, msg.header.stamp)
+        msg.header.frame_id = "tip"
+        msg.vector.y, msg.vector.z = cmd.dy, cmd.dz
+        self.last_ns, self.last_msg = ns, msg
+        return msg
+
+
+class AllocatorMirror:
+    """pbn_allocator/node.py AllocatorNode: add (re-send repeat, latest/stamp pairing, StampSync,
+    solve, the bounds check that blocks an output), publish (nothing while halted), on_halt.
+    Outputs (stamp ns, S in mm)."""
+
+    def __init__(self, cfg: RunConfig, dt: float, pairing: str):
+        self.needle = cfg.needle
+        self.alloc = SegmentAllocator(cfg.allocator)
+        self.dt = dt
+        self.pairing = pairing
+        self.latest_joints = None
+        self.sync = StampSync(["cmd", "joints"] if pairing == "stamp" else ["cmd"])
+        self.last_ns: int | None = None
+        self.last_S = None
+        self.halted = False
+        self.steps = self.blocked = self.limited_steps = 0
+
+    def on_halt(self, data: bool) -> None:
+        self.halted = bool(data)
+
+    def add(self, key: str, ns: int, msg) -> list[tuple[int, tuple[float, ...]]]:
+        if ns == self.last_ns and self.last_S is not None:
+            return []  # node: re-publishes its last output
+        if key == "joints" and self.pairing == "latest":
+            if all(math.isfinite(v) for v in msg.position):
+                self.latest_joints = msg
+            return []
+        out = []
+        for step_ns, d in self.sync.add(key, ns, msg):  # (the node reuses the name ns)
+            if self.pairing == "latest":
+                if self.latest_joints is None:
+                    continue
+                d["joints"] = self.latest_joints
+            off = self.needle.offset_ref
+            v = d["cmd"].vector
+            sol = self.alloc.solve(AllocationProblem((v.y * off, v.z * off), tp.joint_positions_mm(d["joints"]),
+                                                     self.dt))
+            self.limited_steps += sol.limited
+            self.steps += 1
+            ac = self.alloc.config
+            prev = tp.joint_positions_mm(d["joints"])
+            if not all(math.isfinite(x) and ac.b_lower - 1e-9 <= x <= ac.b_upper + 1e-9
+                       and abs(x - p) <= ac.rate_max * self.dt * (1 + 1e-6) + 1e-9 for x, p in zip(sol.S, prev)):
+                self.blocked += 1
+                continue
+            self.last_ns, self.last_S = step_ns, tuple(sol.S)
+            if not self.halted:
+                out.append((step_ns, self.last_S))
+        return out
+
+
+# ------------------------------------------------------------------ the replay
+@dataclass
+class ReplayResult:
+    """Recorded and replayed series ({topic: {stamp ns: values}}), their comparison and the files."""
+
+    config: RunConfig
+    pairing: str
+    recorded: dict[str, dict[int, tuple[float, ...]]]
+    replayed: dict[str, dict[int, tuple[float, ...]]]
+    summary: dict
+    files: list[Path] = field(default_factory=list)
+
+
+def _values(topic: str, msg) -> tuple[float, ...]:
+    """The compared values of a message, in the topic's SI units (as published)."""
+    if topic == tp.COMMAND_REF.name:
+        return tuple(tp.read_command(msg))  # (v_y, v_z) rad/s
+    if topic == tp.OFFSET_CMD.name:
+        return (msg.vector.y, msg.vector.z)  # delta_pr, dimensionless
+    return tuple(float(v) for v in msg.position)  # segment targets, m
+
+
+def events(bag, pairing: str) -> list[tuple[str, int, object]]:
+    """(key, stamp ns, message) of the inputs in delivery order: lockstep (stamp pairing) by stamp
+    (poses before joint states of the same step; file order otherwise); wall clock by log
+    (reception) time. /pbn/halt is placed by its log time after the inputs of that time."""
+    ev = []
+    for key, topic, prio in (("pose", tp.TIP_POSE, 0), ("joints", tp.JOINT_STATES, 1)):
+        for i, (log_ns, msg) in enumerate(bag.decoded(topic.name)):
+            ns = tp.stamp_to_ns(msg.header.stamp)
+            ev.append(((ns if pairing == "stamp" else log_ns), prio, log_ns, i, key, ns, msg))
+    for i, (log_ns, msg) in enumerate(bag.decoded(tp.HALT.name)):
+        ev.append((log_ns, 2, log_ns, i, "halt", log_ns, msg))
+    ev.sort(key=lambda e: e[:4])
+    return [(e[4], e[5], e[6]) for e in ev]
+
+
+def recompute(bag, cfg: RunConfig, pairing: str) -> tuple[dict[str, dict[int, tuple]], dict]:
+    """Run the three node mirrors on the bag's inputs; ({topic: {stamp: values}}, counters)."""
+    dt = control_every(cfg) * cfg.sim.dt  # the nodes' control_period (pbn.graph.node_params)
+    hlc, llc, alloc = HLCMirror(cfg, dt), LLCMirror(cfg, dt, pairing), AllocatorMirror(cfg, dt, pairing)
+    out: dict[str, dict[int, tuple]] = {t.name: {} for t in COMPARED}
+
+    def to_alloc(key: str, ns: int, msg) -> None:
+        for ns2, S in alloc.add(key, ns, msg):
+            out[tp.SEGMENT_TARGETS.name].setdefault(ns2, tuple(s / MM_PER_M for s in S))
+
+    def to_llc(key: str, ns: int, msg) -> None:
+        for m in llc.add(key, ns, msg):
+            n = tp.stamp_to_ns(m.header.stamp)
+            out[tp.OFFSET_CMD.name].setdefault(n, _values(tp.OFFSET_CMD.name, m))
+            to_alloc("cmd", n, m)
+
+    for key, ns, msg in events(bag, pairing):
+        if key == "halt":
+            for node in (hlc, llc, alloc):
+                node.on_halt(msg.data)
+        elif key == "pose":
+            ref = hlc.on_pose(ns, msg)
+            if ref is not None:
+                out[tp.COMMAND_REF.name].setdefault(ns, _values(tp.COMMAND_REF.name, ref))
+                to_llc("ref", ns, ref)
+            to_llc("pose", ns, msg)
+        else:
+            to_llc("joints", ns, msg)
+            to_alloc("joints", ns, msg)
+    counters = {"hlc_steps": hlc.steps, "hlc_held": hlc.held, "hlc_rejected": hlc.gate.rejected_total,
+                "llc_steps": llc.steps, "llc_held": llc.held, "llc_limited": llc.limited_steps,
+                "allocator_steps": alloc.steps, "allocator_blocked": alloc.blocked,
+                "allocator_limited": alloc.limited_steps}
+    return out, counters
+
+
+def recorded_series(bag) -> tuple[dict[str, dict[int, tuple]], dict[str, int]]:
+    """{topic: {stamp: values}} of the recorded outputs (first message per stamp) and, per topic,
+    how many re-published copies differ from the first (should be 0)."""
+    rec: dict[str, dict[int, tuple]] = {}
+    inconsistent: dict[str, int] = {}
+    for t in COMPARED:
+        series: dict[int, tuple] = {}
+        bad = 0
+        for _, msg in bag.decoded(t.name):
+            ns, v = tp.stamp_to_ns(msg.header.stamp), _values(t.name, msg)
+            if ns in series:
+                bad += series[ns] != v
+            else:
+                series[ns] = v
+        rec[t.name], inconsistent[t.name] = series, bad
+    return rec, inconsistent
+
+
+def compare(recorded: dict, replayed: dict) -> dict:
+    """Per topic: steps compared (common stamps), stamps only in one, max abs/rel difference and
+    how many steps are bit-for-bit equal."""
+    out = {}
+    for t in COMPARED:
+        r, p = recorded[t.name], replayed[t.name]
+        common = sorted(set(r) & set(p))
+        a = np.array([r[s] for s in common], dtype=float).reshape(len(common), -1)
+        b = np.array([p[s] for s in common], dtype=float).reshape(len(common), -1)
+        diff = np.abs(a - b)
+        scale = np.maximum(np.abs(a), np.abs(b))
+        rel = np.where(scale > 0, diff / np.where(scale > 0, scale, 1.0), 0.0)
+        out[t.name] = {
+            "steps_compared": len(common),
+            "recorded_steps": len(r), "replayed_steps": len(p),
+            "only_recorded": len(set(r) - set(p)), "only_replayed": len(set(p) - set(r)),
+            "max_abs_diff": float(diff.max()) if diff.size else 0.0,
+            "max_rel_diff": float(rel.max()) if rel.size else 0.0,
+            "identical_steps": int(sum(r[s] == p[s] for s in common)),
+        }
+    return out
+
+
+def bag_pairing(bag) -> str:
+    """The joints pairing the graph used: stamp (lockstep, --clock sim) or latest (--clock wall)."""
+    mode = bag.metadata.get("pbn", {}).get("clock_mode", "")
+    if mode in ("sim", "wall"):
+        return "stamp" if mode == "sim" else "latest"
+    from .report import WALL_STAMP_NS
+
+    poses = bag.decoded(tp.TIP_POSE.name)
+    return "latest" if poses and tp.stamp_to_ns(poses[0][1].header.stamp) >= WALL_STAMP_NS else "stamp"
+
+
+def replay_bag(bag_path: Path, cfg: RunConfig | None = None, llc_mode: str | None = None) -> ReplayResult:
+    """Replay a bag (no files written). cfg: None = the bag's recorded config; llc_mode overrides llc.mode."""
+    from pbn_record.reader import open_bag
+
+    from .report import bag_config
+
+    bag = open_bag(bag_path)
+    counts = bag.scan.counts()
+    absent = [t.name for t in INPUTS + COMPARED if counts.get(t.name, 0) == 0]
+    if absent:
+        raise PbnError(f"{bag_path}: pbn replay needs the topics {', '.join(absent)}, which the bag lacks "
+                       f"(inputs {', '.join(t.name for t in INPUTS)}; compared {', '.join(t.name for t in COMPARED)}; "
+                       f"the bag has: {', '.join(sorted(t for t, n in counts.items() if n)) or 'no messages'})")
+    notes: list[str] = []
+    source = "--config"
+    if cfg is None:
+        cfg, _, _, from_bag = bag_config(bag, notes)
+        source = "bag" if from_bag else "default"
+    if llc_mode is not None:
+        cfg = cfg.with_overrides(llc_mode=llc_mode)
+    if cfg.llc.mode == "ideal":
+        from pbn_interfaces_py.errors import ConfigError
+
+        raise ConfigError("llc.mode", "ideal", "adaptive or pd for a replay (ideal has no LLC or allocator)")
+    pairing = bag_pairing(bag)
+    if pairing == "latest":
+        notes.append("wall-clock bag (joints_pairing latest): joint states are paired in the bag's reception "
+                     "order, which may differ from the live arrival order; agreement is not guaranteed exact")
+    replayed, counters = recompute(bag, cfg, pairing)
+    recorded, inconsistent = recorded_series(bag)
+    per_topic = compare(recorded, replayed)
+    summary = {
+        "bag": str(bag_path), "config": cfg.name, "config_source": source, "llc_mode": cfg.llc.mode,
+        "joints_pairing": pairing, "control_period_s": control_every(cfg) * cfg.sim.dt,
+        "open_loop": True, "note": OPEN_LOOP_NOTE,
+        "steps_compared": min(v["steps_compared"] for v in per_topic.values()),
+        "topics": per_topic, "recorded_inconsistent_resends": inconsistent,
+        "counters": counters, "notes": notes,
+    }
+    return ReplayResult(cfg, pairing, recorded, replayed, summary)
+
+
+# ------------------------------------------------------------------ output
+def write_commands_figure(res: ReplayResult, dest: Path) -> Path:
+    """recorded (solid) vs replayed (dashed) v_y/v_z refs, offset commands and segment targets."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    def arr(series: dict) -> tuple[np.ndarray, np.ndarray]:
+        st = sorted(series)
+        return np.array(st, dtype=float) * 1e-9, np.array([series[s] for s in st], dtype=float).reshape(len(st), -1)
+
+    panels = [(tp.COMMAND_REF.name, ("v_y,ref", "v_z,ref"), 1.0, "rad/s"),
+              (tp.OFFSET_CMD.name, ("delta_pr,y", "delta_pr,z"), 1.0, "-"),
+              (tp.SEGMENT_TARGETS.name, tuple(f"S{i}" for i in range(1, 5)), MM_PER_M, "mm")]
+    fig, axs = plt.subplots(4, 1, figsize=(9, 11), sharex=True)
+    rows = [(panels[0], (0,)), (panels[0], (1,)), (panels[1], (0, 1)), (panels[2], (0, 1, 2, 3))]
+    for ax, ((topic, names, scale, unit), cols) in zip(axs, rows):
+        tr, vr = arr(res.recorded[topic])
+        tq, vq = arr(res.replayed[topic])
+        for j, c in enumerate(cols):
+            color = f"C{j}"
+            if len(tr):
+                ax.plot(tr, vr[:, c] * scale, color=color, lw=1.4, label=f"{names[c]} recorded")
+            if len(tq):
+                ax.plot(tq, vq[:, c] * scale, color=color, lw=1.0, ls="--", label=f"{names[c]} replayed")
+        d = res.summary["topics"][topic]
+        ax.set_title(f"{topic}  (max |diff| {d['max_abs_diff']:.3g}, {d['steps_compared']} steps)", fontsize=9)
+        ax.set_ylabel(unit)
+        ax.legend(fontsize=7, ncol=4, loc="best")
+        ax.grid(alpha=0.3)
+    axs[-1].set_xlabel("t [s]")
+    fig.suptitle(f"pbn replay ({res.summary['config']}, LLC {res.summary['llc_mode']}): recorded vs replayed "
+                 "commands\nOPEN LOOP: recorded poses, the replayed commands did not act on the needle", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(dest, dpi=110)
+    plt.close(fig)
+    return dest
+
+
+def format_summary(s: dict) -> str:
+    lines = [(f"[pbn] replay of {s['bag']}: config {s['config']} ({s['config_source']}), LLC {s['llc_mode']}, "
+              f"pairing {s['joints_pairing']}, {s['steps_compared']} steps compared"),
+             f"{'topic':<28} {'steps':>6} {'identical':>9} {'max |diff|':>12} {'max rel':>10}"]
+    for t, d in s["topics"].items():
+        extra = ""
+        if d["only_recorded"] or d["only_replayed"]:
+            extra = f"  (only recorded {d['only_recorded']}, only replayed {d['only_replayed']})"
+        lines.append(f"{t:<28} {d['steps_compared']:>6} {d['identical_steps']:>9} {d['max_abs_diff']:>12.3g} "
+                     f"{d['max_rel_diff']:>10.3g}{extra}")
+    lines.append(f"[pbn] NOTE {s['note']}")
+    lines += [f"[pbn] note: {n}" for n in s["notes"]]
+    return "\n".join(lines)
+
+
+def replay(bag_path: Path, out: Path, cfg: RunConfig | None = None, llc_mode: str | None = None,
+           html: bool = True) -> ReplayResult:
+    """`pbn replay`: the recorded run's report (metrics.json, figures, report.html, as `pbn report`)
+    plus replay.json and replay_commands.png (recorded vs replayed commands) in `out`."""
+    from .report import report
+
+    res = replay_bag(bag_path, cfg, llc_mode)
+    out.mkdir(parents=True, exist_ok=True)
+    rep = report([Path(bag_path)], out, html=html)
+    fig = write_commands_figure(res, out / "replay_commands.png")
+    rj = out / "replay.json"
+    rj.write_text(json.dumps(res.summary, indent=2) + "\n")
+    res.files = [rj, fig, *rep.figures] + ([rep.html] if rep.html else [])
+    print(format_summary(res.summary))
+    print(f"[pbn] wrote {rj} and {fig}")
+    return res
+
+
+__all__ = ["ReplayResult", "compare", "recompute", "replay", "replay_bag"]
