@@ -9,6 +9,7 @@
     sim:         SimConfig (time step, duration, tracker sampling, initial error)
     safety:      pbn_safety.SafetyConfig (pose gate, tracker-loss and heartbeat timeouts, resume)
     faults:      pbn_sim.faults.FaultConfig (fault injection for tests and drills; off by default)
+    tracking, igtl, ndi: pbn_tracking configs of the real EM-tracker sources (used when graph.tracker is one)
     graph:       GraphConfig (which process plays each role)
 
 `load_config(path)` validates everything (unknown keys, types, ranges) into frozen dataclasses;
@@ -32,6 +33,7 @@ from pbn_llc import LLCConfig
 from pbn_safety.config import SafetyConfig
 from pbn_sim import Disturbance, NeedleParams
 from pbn_sim.faults import FaultConfig
+from pbn_tracking.config import IGTLConfig, NDIConfig, TrackerSourceConfig
 
 
 @dataclass(frozen=True)
@@ -120,6 +122,9 @@ class RunConfig:
     sim: SimConfig = field(default_factory=SimConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     faults: FaultConfig = field(default_factory=FaultConfig)
+    tracking: TrackerSourceConfig = field(default_factory=TrackerSourceConfig)
+    igtl: IGTLConfig = field(default_factory=IGTLConfig)
+    ndi: NDIConfig = field(default_factory=NDIConfig)
     graph: GraphConfig = field(default_factory=GraphConfig)
     name: str = field(default="run", metadata=spec())
     description: str = field(default="", metadata=spec())

@@ -57,8 +57,8 @@ def node_params(cfg: RunConfig, role: str, clock: str = "sim") -> dict:
         p["initial_state"] = [float(v) for v in initial_state(cfg, build_path(cfg))]
         p["control_every"] = control_every(cfg)
         p["clock_mode"] = clock
-    elif role == "tracker":
-        for sec in ("sim", "faults"):
+    elif role == "tracker":  # (the real sources of pbn_tracking read tracking/igtl/ndi, the sim's sim/faults)
+        for sec in ("sim", "faults", "tracking", "igtl", "ndi"):
             p.update(params_for(sec, getattr(cfg, sec)))
     elif role == "hlc":
         for sec in ("needle", "path", "hlc", "safety"):

@@ -300,3 +300,21 @@ def test_the_missing_driver_module_is_caught_by_node_specs_before_any_process(tm
     with pytest.raises(ConfigError) as exc:
         node_specs(cfg, tmp_path)
     assert exc.value.key == "graph.tracker" and exc.value.value == "no_such_pkg.tracker"
+
+
+def test_tracker_source_sections_reach_the_tracker_role():
+    """A real tracker source (pbn_tracking) is configured in the run config, like every node."""
+    import yaml
+
+    from pbn.config import parse_config
+    from pbn.graph import node_params
+
+    from graph_helpers import ROOT
+
+    data = yaml.safe_load((ROOT / "config/case1.yaml").read_text())
+    data["igtl"] = {"host": "10.0.0.2", "device": "NeedleTip"}
+    data["tracking"] = {"rate_hz": 40.0, "stale_after": 0.2}
+    p = node_params(parse_config(data), "tracker", "wall")
+    assert p["igtl.host"] == "10.0.0.2" and p["igtl.device"] == "NeedleTip"
+    assert p["tracking.rate_hz"] == 40.0 and p["tracking.stale_after"] == 0.2
+    assert len(p["tracking.registration"]) == 16
