@@ -27,20 +27,17 @@ method names the node code it mirrors. Units: as the nodes (cores in mm, message
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from pbn_allocator import AllocationProblem, SegmentAllocator, is_limited
 from pbn_hlc import PathFollowingHLC, TipPose
+from pbn_allocator.stepper import AllocatorStepper
 from pbn_interfaces_py import topics as tp
+from pbn_llc.stepper import LLCStepper
 from pbn_interfaces_py.errors import PbnError
-from pbn_interfaces_py.needle import project
-from pbn_interfaces_py.sync import StampSync
 from pbn_interfaces_py.units import MM_PER_M
-from pbn_llc import AdaptiveLLC, CommandEstimator, LLCObservation
 from pbn_safety.gate import PoseGate
 
 from .config import RunConfig, build_path
@@ -107,154 +104,6 @@ class HLCMirror:
         return self.last_cmd
 
 
-class LLCMirror:
-    """pbn_llc/node.py LLCNode: add (re-send repeat, rejected_input, latest/stamp pairing,
-    StampSync, hold vs step), rejected_input (gate / finite joints, decided-once per stamp), hold,
-    step (estimator, d_real, is_limited, core step, last_request), on_halt."""
-
-    def __init__(self, cfg: RunConfig, dt: float, pairing: str):
-        self.needle = cfg.needle
-        self.llc = AdaptiveLLC(cfg.llc, self.needle.efm.mean, self.needle.v1)
-        self.dt = dt
-        self.est = CommandEstimator(cfg.llc.estimator_tau)
-        self.gate = PoseGate(cfg.safety)
-        self.decided: dict[str, tuple[int, str | None]] = {}
-        self.last_request: tuple[float, float] | None = None
-        self.last_ns: int | None = None
-        self.last_msg = None
-        self.pairing = pairing
-        self.latest_joints = None
-        self.sync = StampSync(["ref", "pose", "joints"] if pairing == "stamp" else ["ref", "pose"])
-        self.Msg = tp.msg_class(tp.OFFSET_CMD)
-        self.halted = False
-        self.steps = self.held = self.limited_steps = 0
-
-    def on_halt(self, data: bool) -> None:
-        if self.halted and not data:
-            self.gate.reset()
-        self.halted = bool(data)
-
-    def rejected_input(self, key: str, ns: int, msg) -> str | None:
-        if key not in ("pose", "joints"):
-            return None
-        seen = self.decided.get(key)
-        if seen is not None and seen[0] == ns:
-            return seen[1]
-        if key == "pose":
-            p, q = msg.pose.position, msg.pose.orientation
-            p_mm = (p.x * MM_PER_M, p.y * MM_PER_M, p.z * MM_PER_M)
-            reason = self.gate.check(p_mm, (q.x, q.y, q.z, q.w))
-        else:
-            reason = None if all(math.isfinite(v) for v in msg.position) else "joints"
-        self.decided[key] = (ns, reason)
-        return reason
-
-    def add(self, key: str, ns: int, msg) -> list:
-        """The new /pbn/projected_offset_cmd messages this input completes."""
-        if self.halted:
-            return []
-        if ns == self.last_ns and self.last_msg is not None:
-            return []  # node: re-publishes last_msg
-        if self.rejected_input(key, ns, msg) is not None:
-            msg = None
-        if key == "joints" and self.pairing == "latest":
-            self.latest_joints = msg
-            return []
-        out = []
-        for step_ns, d in self.sync.add(key, ns, msg):  # (the node reuses the name ns)
-            if self.pairing == "latest":
-                d["joints"] = self.latest_joints
-            if d["pose"] is None or d["joints"] is None:
-                m = self.hold(step_ns)
-            else:
-                m = self.step(step_ns, d)
-            if m is not None:
-                out.append(m)
-        return out
-
-    def hold(self, ns: int):
-        if self.last_msg is None:
-            return None
-        msg = self.Msg()
-        tp.ns_to_stamp(ns, msg.header.stamp)
-        msg.header.frame_id = "tip"
-        msg.vector.y, msg.vector.z = self.last_msg.vector.y, self.last_msg.vector.z
-        self.last_ns, self.last_msg = ns, msg
-        self.held += 1
-        return msg
-
-    def step(self, ns: int, d: dict):
-        vy_ref, vz_ref = tp.read_command(d["ref"])
-        _, R = tp.read_pose(d["pose"])
-        vy, vz = self.est.update(ns * 1e-9, R)
-        S = tp.joint_positions_mm(d["joints"])
-        off = self.needle.offset_ref
-        d_real = project(S, 1.0)
-        limited = self.last_request is not None and is_limited(self.last_request, d_real)
-        self.steps += 1
-        self.limited_steps += limited
-        cmd = self.llc.step(LLCObservation(vy_ref, vz_ref, vy, vz, d_real[0] / off, d_real[1] / off, limited),
-                            self.dt)
-        self.last_request = (cmd.dy * off, cmd.dz * off)
-        msg = self.Msg()
-        tp.ns_to_stamp(ns, msg.header.stamp)
-        msg.header.frame_id = "tip"
-        msg.vector.y, msg.vector.z = cmd.dy, cmd.dz
-        self.last_ns, self.last_msg = ns, msg
-        return msg
-
-
-class AllocatorMirror:
-    """pbn_allocator/node.py AllocatorNode: add (re-send repeat, latest/stamp pairing, StampSync,
-    solve, the bounds check that blocks an output), publish (nothing while halted), on_halt.
-    Outputs (stamp ns, S in mm)."""
-
-    def __init__(self, cfg: RunConfig, dt: float, pairing: str):
-        self.needle = cfg.needle
-        self.alloc = SegmentAllocator(cfg.allocator)
-        self.dt = dt
-        self.pairing = pairing
-        self.latest_joints = None
-        self.sync = StampSync(["cmd", "joints"] if pairing == "stamp" else ["cmd"])
-        self.last_ns: int | None = None
-        self.last_S = None
-        self.halted = False
-        self.steps = self.blocked = self.limited_steps = 0
-
-    def on_halt(self, data: bool) -> None:
-        self.halted = bool(data)
-
-    def add(self, key: str, ns: int, msg) -> list[tuple[int, tuple[float, ...]]]:
-        if ns == self.last_ns and self.last_S is not None:
-            return []  # node: re-publishes its last output
-        if key == "joints" and self.pairing == "latest":
-            if all(math.isfinite(v) for v in msg.position):
-                self.latest_joints = msg
-            return []
-        out = []
-        for step_ns, d in self.sync.add(key, ns, msg):  # (the node reuses the name ns)
-            if self.pairing == "latest":
-                if self.latest_joints is None:
-                    continue
-                d["joints"] = self.latest_joints
-            off = self.needle.offset_ref
-            v = d["cmd"].vector
-            sol = self.alloc.solve(AllocationProblem((v.y * off, v.z * off), tp.joint_positions_mm(d["joints"]),
-                                                     self.dt))
-            self.limited_steps += sol.limited
-            self.steps += 1
-            ac = self.alloc.config
-            prev = tp.joint_positions_mm(d["joints"])
-            if not all(math.isfinite(x) and ac.b_lower - 1e-9 <= x <= ac.b_upper + 1e-9
-                       and abs(x - p) <= ac.rate_max * self.dt * (1 + 1e-6) + 1e-9 for x, p in zip(sol.S, prev)):
-                self.blocked += 1
-                continue
-            self.last_ns, self.last_S = step_ns, tuple(sol.S)
-            if not self.halted:
-                out.append((step_ns, self.last_S))
-        return out
-
-
 # ------------------------------------------------------------------ the replay
 @dataclass
 class ReplayResult:
@@ -295,7 +144,9 @@ def events(bag, pairing: str) -> list[tuple[str, int, object]]:
 def recompute(bag, cfg: RunConfig, pairing: str) -> tuple[dict[str, dict[int, tuple]], dict]:
     """Run the three node mirrors on the bag's inputs; ({topic: {stamp: values}}, counters)."""
     dt = control_every(cfg) * cfg.sim.dt  # the nodes' control_period (pbn.graph.node_params)
-    hlc, llc, alloc = HLCMirror(cfg, dt), LLCMirror(cfg, dt, pairing), AllocatorMirror(cfg, dt, pairing)
+    hlc = HLCMirror(cfg, dt)
+    llc = LLCStepper(cfg.needle, cfg.llc, cfg.safety, dt, pairing)  # the nodes' own per-message logic
+    alloc = AllocatorStepper(cfg.needle, cfg.allocator, dt, pairing)
     out: dict[str, dict[int, tuple]] = {t.name: {} for t in COMPARED}
 
     def to_alloc(key: str, ns: int, msg) -> None:

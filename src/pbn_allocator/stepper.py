@@ -1,0 +1,76 @@
+"""`AllocatorStepper`: the allocator node's per-message logic, without rclpy, shared by the node
+and `pbn replay`.
+
+Inputs: /pbn/projected_offset_cmd ("cmd") and /joint_states ("joints", the previous offsets
+S_prev), paired by stamp in lockstep, or the newest finite joint state (`latest`, real time).
+`add()` returns the (stamp ns, S in mm) targets to publish: the eq. (8)-(9) solution when it is
+finite and within the offset and rate bounds (else it is blocked and counted: it never reaches
+the actuator), the last output again for a re-sent step, and nothing while halted.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+from pbn_interfaces_py import topics as tp
+from pbn_sim.plant import NeedleParams
+
+from .allocator import AllocationProblem, SegmentAllocator
+from .config import AllocatorConfig
+
+PAIRINGS = ("stamp", "latest")
+
+
+class AllocatorStepper:
+    def __init__(self, needle: NeedleParams, cfg: AllocatorConfig, dt: float, pairing: str = "stamp",
+                 error: Callable[[str], None] | None = None):
+        from pbn_interfaces_py.sync import StampSync
+
+        self.needle = needle
+        self.alloc = SegmentAllocator(cfg)
+        self.dt = dt
+        self.pairing = pairing
+        self.error = error
+        self.latest_joints = None
+        self.sync = StampSync(["cmd", "joints"] if pairing == "stamp" else ["cmd"])
+        self.last_ns: int | None = None
+        self.last_S: tuple[float, ...] | None = None
+        self.halted = False
+        self.limited_now = False
+        self.steps = self.blocked = self.limited_steps = 0
+
+    def on_halt(self, data: bool) -> None:
+        self.halted = bool(data)
+
+    def add(self, key: str, ns: int, msg) -> list[tuple[int, tuple[float, ...]]]:
+        if ns == self.last_ns and self.last_S is not None:  # the sim re-sent the step: repeat our output
+            return [] if self.halted else [(self.last_ns, self.last_S)]
+        if key == "joints" and self.pairing == "latest":
+            if all(math.isfinite(v) for v in msg.position):
+                self.latest_joints = msg
+            return []
+        out = []
+        for step_ns, d in self.sync.add(key, ns, msg):
+            if self.pairing == "latest":
+                if self.latest_joints is None:
+                    continue
+                d["joints"] = self.latest_joints
+            off = self.needle.offset_ref
+            v = d["cmd"].vector
+            prev = tp.joint_positions_mm(d["joints"])
+            sol = self.alloc.solve(AllocationProblem((v.y * off, v.z * off), prev, self.dt))
+            self.limited_steps += sol.limited
+            self.limited_now = bool(sol.limited)
+            self.steps += 1
+            ac = self.alloc.config
+            if not all(math.isfinite(x) and ac.b_lower - 1e-9 <= x <= ac.b_upper + 1e-9
+                       and abs(x - p) <= ac.rate_max * self.dt * (1 + 1e-6) + 1e-9 for x, p in zip(sol.S, prev)):
+                self.blocked += 1  # never reaches the actuator (cannot happen for a finite request)
+                if self.error is not None:
+                    self.error(f"blocked an out-of-bounds allocation {sol.S} (from {prev})")
+                continue
+            self.last_ns, self.last_S = step_ns, tuple(sol.S)
+            if not self.halted:
+                out.append((step_ns, self.last_S))
+        return out

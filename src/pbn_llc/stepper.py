@@ -1,0 +1,139 @@
+"""`LLCStepper`: the LLC node's per-message logic, without rclpy, shared by the node and `pbn replay`.
+
+Inputs arrive as messages (/pbn/command_ref "ref", /pbn/tip_pose "pose", /joint_states
+"joints"), each with the stamp of the step it belongs to. `add()` returns the
+/pbn/projected_offset_cmd messages to publish:
+- a step whose inputs are complete is stepped through the estimator and `AdaptiveLLC` (eqs. 10-12);
+- a step with a rejected input (pose gate, NaN joints) repeats the last command (zero-order hold);
+- a re-sent step repeats the last output;
+- nothing is produced while halted.
+Joint states pair by stamp (lockstep) or the newest one is used (`latest`, real time).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+from pbn_allocator import is_limited
+from pbn_interfaces_py import topics as tp
+from pbn_interfaces_py.needle import project
+from pbn_interfaces_py.sync import StampSync
+from pbn_interfaces_py.units import MM_PER_M
+from pbn_safety.config import SafetyConfig
+from pbn_safety.gate import PoseGate, RejectionLog
+from pbn_sim.plant import NeedleParams
+
+from .config import LLCConfig
+from .estimator import CommandEstimator
+from .llc import AdaptiveLLC, LLCObservation
+
+PAIRINGS = ("stamp", "latest")
+
+
+class LLCStepper:
+    def __init__(self, needle: NeedleParams, cfg: LLCConfig, safety: SafetyConfig, dt: float,
+                 pairing: str = "stamp", warn: Callable[[str], None] | None = None):
+        self.needle = needle
+        self.llc = AdaptiveLLC(cfg, needle.efm.mean, needle.v1)
+        self.dt = dt
+        self.est = CommandEstimator(cfg.estimator_tau)
+        self.gate = PoseGate(safety)
+        self.rejected_joints = 0
+        self.rejection_log = RejectionLog(1.0)
+        self.warn = warn
+        self.decided: dict[str, tuple[int, str | None]] = {}  # input -> (stamp, reason) of its last sample
+        self.last_request: tuple[float, float] | None = None
+        self.last_ns: int | None = None
+        self.last_msg = None
+        self.pairing = pairing
+        self.latest_joints = None
+        self.sync = StampSync(["ref", "pose", "joints"] if pairing == "stamp" else ["ref", "pose"])
+        self.Msg = tp.msg_class(tp.OFFSET_CMD)
+        self.halted = False
+        self.steps = self.held = self.limited_steps = 0
+
+    def on_halt(self, data: bool) -> None:
+        """While halted nothing steps (no integration, no adaptation); on resume the pose gate
+        forgets its jump reference."""
+        if self.halted and not data:
+            self.gate.reset()
+        self.halted = bool(data)
+
+    def rejected_input(self, key: str, ns: int, msg) -> str | None:
+        """Why a tip pose (pose gate) or joint state (NaN/Inf positions) is dropped, or None to keep
+        it. A re-sent sample (same input, same stamp) gets the same decision and is counted once."""
+        if key not in ("pose", "joints"):
+            return None
+        seen = self.decided.get(key)
+        if seen is not None and seen[0] == ns:
+            return seen[1]
+        if key == "pose":
+            p, q = msg.pose.position, msg.pose.orientation
+            p_mm = (p.x * MM_PER_M, p.y * MM_PER_M, p.z * MM_PER_M)
+            reason = self.gate.check(p_mm, (q.x, q.y, q.z, q.w))
+            detail = (f"tip pose ({reason}): p = ({p_mm[0]:.4g}, {p_mm[1]:.4g}, {p_mm[2]:.4g}) mm, "
+                      f"q = ({q.x:.4g}, {q.y:.4g}, {q.z:.4g}, {q.w:.4g})")
+        else:
+            reason = None if all(math.isfinite(v) for v in msg.position) else "joints"
+            self.rejected_joints += reason is not None
+            detail = f"joint state (NaN/Inf): position = {list(msg.position)} m"
+        self.decided[key] = (ns, reason)
+        if reason is not None:
+            line = self.rejection_log.note(f"rejected {detail} at t = {ns * 1e-9:.3f} s", self.rejection_counts())
+            if line and self.warn is not None:
+                self.warn(line)
+        return reason
+
+    def rejection_counts(self) -> dict:
+        return {**self.gate.rejected, "joints": self.rejected_joints}
+
+    def add(self, key: str, ns: int, msg) -> list:
+        """The messages to publish for one input of stamp ns (ns)."""
+        if self.halted:
+            return []
+        if ns == self.last_ns and self.last_msg is not None:  # the sim re-sent the step: repeat our output
+            return [self.last_msg]
+        if self.rejected_input(key, ns, msg) is not None:
+            msg = None  # the step completes without it and holds the last command
+        if key == "joints" and self.pairing == "latest":
+            self.latest_joints = msg
+            return []
+        out = []
+        for step_ns, d in self.sync.add(key, ns, msg):
+            if self.pairing == "latest":
+                d["joints"] = self.latest_joints
+            m = self.hold(step_ns) if d["pose"] is None or d["joints"] is None else self.step(step_ns, d)
+            if m is not None:
+                out.append(m)
+        return out
+
+    def _msg(self, ns: int, dy: float, dz: float):
+        msg = self.Msg()
+        tp.ns_to_stamp(ns, msg.header.stamp)
+        msg.header.frame_id = "tip"
+        msg.vector.y, msg.vector.z = dy, dz
+        self.last_ns, self.last_msg = ns, msg
+        return msg
+
+    def hold(self, ns: int):
+        """A step with a rejected input: the last command with this stamp; the core does not step."""
+        if self.last_msg is None:
+            return None
+        self.held += 1
+        return self._msg(ns, self.last_msg.vector.y, self.last_msg.vector.z)
+
+    def step(self, ns: int, d: dict):
+        vy_ref, vz_ref = tp.read_command(d["ref"])
+        _, R = tp.read_pose(d["pose"])
+        vy, vz = self.est.update(ns * 1e-9, R)
+        S = tp.joint_positions_mm(d["joints"])
+        off = self.needle.offset_ref
+        d_real = project(S, 1.0)  # mm
+        limited = self.last_request is not None and is_limited(self.last_request, d_real)
+        self.steps += 1
+        self.limited_steps += limited
+        cmd = self.llc.step(LLCObservation(vy_ref, vz_ref, vy, vz, d_real[0] / off, d_real[1] / off, limited),
+                            self.dt)
+        self.last_request = (cmd.dy * off, cmd.dz * off)
+        return self._msg(ns, cmd.dy, cmd.dz)
