@@ -198,13 +198,18 @@ def _check_eq6(h: HLCConfig) -> None:
 def load_config(path: str | Path) -> RunConfig:
     """Read and validate a run configuration YAML file."""
     p = Path(path)
-    if not p.is_file():
-        raise ConfigError("--config", str(path), "an existing YAML file (see config/)")
-    try:
-        data = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError("--config", str(path), f"valid YAML ({exc})") from exc
+    data = read_yaml(p, "--config", "an existing YAML file (see config/)")
     return parse_config(data, name=p.stem, base_dir=str(p.parent.resolve()))
+
+
+def read_yaml(path: Path, key: str, what: str) -> Any:
+    """The parsed YAML file at `path`; ConfigError(key, path, what) if it is missing or invalid."""
+    if not path.is_file():
+        raise ConfigError(key, str(path), what)
+    try:
+        return yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(key, str(path), f"valid YAML ({exc})") from exc
 
 
 def build_path(cfg: RunConfig) -> ReferencePath:

@@ -31,6 +31,20 @@ def tracking_errors(path: ReferencePath, log: dict[str, np.ndarray]) -> tuple[np
     return pos, ang
 
 
+def flatten(d: dict, prefix: str = "", skip: tuple[str, ...] = ()) -> dict[str, object]:
+    """{"a.b": value} of a nested metrics dict, leaving out the top-level keys in `skip`."""
+    out: dict[str, object] = {}
+    for k, v in d.items():
+        if k in skip and not prefix:
+            continue
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
 def _rms(a: np.ndarray) -> float:
     return float(np.sqrt(np.mean(a ** 2))) if len(a) else float("nan")
 

@@ -27,7 +27,7 @@ from pbn_interfaces_py.errors import PbnError
 
 from .config import RunConfig, build_path, parse_config
 from .loop import RunResult, control_every
-from .metrics import compute_metrics, format_table
+from .metrics import compute_metrics, flatten, format_table
 from .monitor import ROW_TOPICS, rows_to_log
 
 WALL_STAMP_NS = 86_400 * 10**9  # stamps later than one day are wall-clock (epoch) times, not sim time
@@ -323,20 +323,6 @@ PROVENANCE_KEYS = (("config_name", "config"), ("llc", "LLC"), ("clock_mode", "cl
                    ("command_line", "command line"), ("ros_distro", "ROS"), ("python", "Python"))
 
 
-def flatten(d: dict, prefix: str = "") -> dict[str, object]:
-    """{"a.b": value} of a nested metrics dict (without its "bag" entry)."""
-    out: dict[str, object] = {}
-    for k, v in d.items():
-        if k == "bag" and not prefix:
-            continue
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(flatten(v, key + "."))
-        else:
-            out[key] = v
-    return out
-
-
 def _cell(v) -> str:
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "n/a"
@@ -369,7 +355,7 @@ def write_html(runs: list[Run], labels_: list[str], figures: list[Path], dest: P
     prov = "".join(f"<tr><th>{e(title)}</th>" + "".join(f"<td>{e(_provenance_row(r, k))}</td>" for r in runs)
                    + "</tr>" for k, title in PROVENANCE_KEYS)
     prov += "<tr><th>bag</th>" + "".join(f"<td>{e(str(r.bag))}</td>" for r in runs) + "</tr>"
-    flat = [flatten(r.metrics) for r in runs]
+    flat = [flatten(r.metrics, skip=("bag",)) for r in runs]
     keys = list(dict.fromkeys(k for f in flat for k in f))
     table = "".join(f"<tr><th>{e(k)}</th>" + "".join(f"<td>{e(_cell(f.get(k)))}</td>" for f in flat) + "</tr>"
                     for k in keys)

@@ -53,7 +53,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-import yaml
 
 from pbn_interfaces_py.errors import ConfigError
 
@@ -232,14 +231,9 @@ def parse_spec(data: Any) -> SweepSpec:
 
 
 def load_spec(path: str | Path) -> SweepSpec:
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError("--spec", str(path), "an existing sweep spec YAML file (see studies/)")
-    try:
-        data = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError("--spec", str(path), f"valid YAML ({exc})") from exc
-    return parse_spec(data)
+    from .config import read_yaml
+
+    return parse_spec(read_yaml(Path(path), "--spec", "an existing sweep spec YAML file (see studies/)"))
 
 
 # --------------------------------------------------------------------------------------------- plan
@@ -402,22 +396,11 @@ def _fmt_params(params: dict) -> str:
 
 # ---------------------------------------------------------------------------------------------- run
 
-def flatten(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(flatten(v, key + "."))
-        else:
-            out[key] = v
-    return out
-
-
 def run_one(run_id: str, params: dict, config: dict) -> dict:
     """Execute one run (in a worker): a row with status ok/failed and the flattened metrics."""
     from .config import parse_config
     from .loop import run
-    from .metrics import compute_metrics
+    from .metrics import compute_metrics, flatten
 
     t0 = time.perf_counter()
     row: dict = {"run_id": run_id, **params}
@@ -440,7 +423,7 @@ def _probe_columns(runs: list[PlannedRun]) -> list[str]:
     """Metric columns (flattened metrics.json keys) from a 2-step run of a planned config."""
     from .config import parse_config
     from .loop import run
-    from .metrics import compute_metrics
+    from .metrics import compute_metrics, flatten
 
     for pr in runs[:5]:
         c = copy.deepcopy(pr.config)

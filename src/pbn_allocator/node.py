@@ -14,9 +14,8 @@ from __future__ import annotations
 import rclpy.node
 
 from pbn_interfaces_py import topics as tp
-from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.node import publisher, run_node, subscription
-from pbn_interfaces_py.ros_params import declare_config
+from pbn_interfaces_py.ros_params import declare_choice, declare_config
 from pbn_sim.plant import NeedleParams
 
 from .config import AllocatorConfig
@@ -29,9 +28,7 @@ class AllocatorNode(rclpy.node.Node):
         needle = declare_config(self, "needle", NeedleParams)
         cfg = declare_config(self, "allocator", AllocatorConfig)
         dt = float(self.declare_parameter("control_period", 0.01).value)
-        pairing = self.declare_parameter("joints_pairing", "stamp").value
-        if pairing not in PAIRINGS:
-            raise ConfigError("joints_pairing", pairing, " or ".join(PAIRINGS))
+        pairing = declare_choice(self, "joints_pairing", "stamp", PAIRINGS)
         self.core = AllocatorStepper(needle, cfg, dt, pairing, error=self.get_logger().error)
         self.pub = publisher(self, tp.SEGMENT_COMMANDS)
         self.pub_targets = publisher(self, tp.SEGMENT_TARGETS)

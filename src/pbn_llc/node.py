@@ -15,9 +15,8 @@ from __future__ import annotations
 import rclpy.node
 
 from pbn_interfaces_py import topics as tp
-from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.node import publisher, run_node, subscription
-from pbn_interfaces_py.ros_params import declare_config
+from pbn_interfaces_py.ros_params import declare_choice, declare_config
 from pbn_safety.config import SafetyConfig
 from pbn_sim.plant import NeedleParams
 
@@ -32,9 +31,7 @@ class LLCNode(rclpy.node.Node):
         cfg = declare_config(self, "llc", LLCConfig)
         safety = declare_config(self, "safety", SafetyConfig)
         dt = float(self.declare_parameter("control_period", 0.01).value)
-        pairing = self.declare_parameter("joints_pairing", "stamp").value
-        if pairing not in PAIRINGS:
-            raise ConfigError("joints_pairing", pairing, " or ".join(PAIRINGS))
+        pairing = declare_choice(self, "joints_pairing", "stamp", PAIRINGS)
         self.core = LLCStepper(needle, cfg, safety, dt, pairing, warn=self.get_logger().warning)
         self.pub = publisher(self, tp.OFFSET_CMD)
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)

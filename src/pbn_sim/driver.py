@@ -78,8 +78,10 @@ class ActuatorDriver(ABC):
         return None
 
 
-def load_driver(spec: str, params: dict) -> ActuatorDriver:
-    """Instantiate `module:Class` (or `module.Class`) with params; ConfigError names what is wrong."""
+def load_driver(spec: str, params: dict, context: dict | None = None) -> ActuatorDriver:
+    """Instantiate `module:Class` (or `module.Class`) with params; ConfigError names what is wrong.
+    With the node's `context` (config sections), a class with a `from_graph(context, **params)`
+    classmethod (a simulated driver) is built from it."""
     mod_name, sep, cls_name = spec.partition(":")
     if not sep:
         mod_name, _, cls_name = spec.rpartition(".")
@@ -91,6 +93,8 @@ def load_driver(spec: str, params: dict) -> ActuatorDriver:
     if not (isinstance(cls, type) and issubclass(cls, ActuatorDriver)):
         raise ConfigError("driver", spec, f"a subclass of pbn_sim.driver.ActuatorDriver in {mod_name}")
     try:
+        if context is not None and hasattr(cls, "from_graph"):
+            return cls.from_graph(context, **params)
         return cls(**params)
     except TypeError as exc:
         raise ConfigError("driver.*", params, f"the parameters {cls_name} accepts ({exc})") from None

@@ -22,7 +22,6 @@ import rclpy.node
 from pbn.config import SimConfig
 from pbn_allocator.config import AllocatorConfig
 from pbn_interfaces_py import topics as tp
-from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.needle import JOINT_NAMES
 from pbn_interfaces_py.node import publisher, run_node, subscription
 from pbn_interfaces_py.ros_params import declare_config
@@ -55,22 +54,10 @@ class DriverNode(rclpy.node.Node):
         context = {"needle": self.needle, "sim": self.sim, "allocator": alloc,
                    "disturbance": declare_config(self, "disturbance", Disturbance),
                    "initial_state": tuple(self._param("initial_state", [0.0] * 6))}
-        from .driver import ActuatorDriver
-
-        mod, _, name = spec.partition(":")
-        import importlib
-
-        try:
-            cls = getattr(importlib.import_module(mod), name)
-        except (ImportError, AttributeError) as exc:
-            raise ConfigError("driver", spec, f"an importable module:Class ({exc})") from None
-        if not (isinstance(cls, type) and issubclass(cls, ActuatorDriver)):
-            raise ConfigError("driver", spec, "a subclass of pbn_sim.driver.ActuatorDriver")
-        drv = cls.from_graph(context, **params) if hasattr(cls, "from_graph") else load_driver(spec, params)
-        self.driver = drv
+        self.driver = load_driver(spec, params, context)
         self.driver.connect()
         self.driver.enable()
-        self.S = self.S_ref = tuple(self.driver.read_positions())
+        self.S = tuple(self.driver.read_positions())
         self.k, self.n = 0, int(round(self.sim.duration / self.period))
         self.started = self.done = self.halted = False
         self.stale = True
@@ -81,6 +68,7 @@ class DriverNode(rclpy.node.Node):
         self.pub_true = publisher(self, tp.TIP_POSE_TRUE)
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
         self.JS = tp.msg_class(tp.JOINT_STATES)
+        self.Pose = tp.msg_class(tp.TIP_POSE_TRUE)
         subscription(self, tp.SEGMENT_COMMANDS, self.on_command)
         subscription(self, tp.START, self.on_start)
         subscription(self, tp.HALT, self.on_halt)
@@ -109,7 +97,7 @@ class DriverNode(rclpy.node.Node):
             S_cmd = (float("nan"),) * 4
         # the rate budget is per period from the offsets measured at its start, so that several
         # commands within one period (a second publisher) cannot add up
-        S, clamped = self.limits.apply(S_cmd, self.S_ref, self.period)
+        S, clamped = self.limits.apply(S_cmd, self.S, self.period)
         if S is None:
             self.counts["rejected"] += 1
             return
@@ -141,7 +129,7 @@ class DriverNode(rclpy.node.Node):
             self._apply_speed()
         try:
             self.driver.update(self.period)
-            self.S = self.S_ref = tuple(self.driver.read_positions())
+            self.S = tuple(self.driver.read_positions())
         except DriverError as exc:
             self.get_logger().error(f"driver fault: {exc}")
             self.exit_code, self.done = 1, True
@@ -163,7 +151,7 @@ class DriverNode(rclpy.node.Node):
         js.position = [s / 1000.0 for s in self.S]
         pose = self.driver.tip_pose()
         if pose is not None:
-            self.pub_true.publish(tp.fill_pose(tp.msg_class(tp.TIP_POSE_TRUE)(), pose[0], pose[1], ns))
+            self.pub_true.publish(tp.fill_pose(self.Pose(), pose[0], pose[1], ns))
         self.pub_js.publish(js)
 
     def publish_diagnostics(self) -> None:

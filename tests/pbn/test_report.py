@@ -19,6 +19,7 @@ import pytest
 
 from pbn.cli import main as cli_main
 from pbn.loop import control_every
+from pbn.metrics import flatten as flat
 from pbn.report import count_steps, labels, load_run, report
 from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.errors import PbnError
@@ -28,16 +29,6 @@ from pbn_record.writer import BagWriter
 from graph_helpers import config
 
 SKIP = ("graph", "wall_time_s", "real_time_factor")  # the run's wall clock is not in the bag
-
-
-def flat(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
 
 
 def same(a, b, rel: float = 1e-9) -> bool:
