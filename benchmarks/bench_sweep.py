@@ -26,7 +26,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src"))
 
-from pbn.sweep import TIMING_COLUMNS, sweep  # noqa: E402
+from pbn.sweep import TIMING_COLUMNS, sweep
 
 
 def _spec(n: int, duration: float) -> dict:

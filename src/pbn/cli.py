@@ -18,11 +18,12 @@ from . import __version__
 def _simulate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from pbn_hlc import check_stability
+
     from .config import load_config
     from .loop import run
     from .metrics import compute_metrics, format_table
     from .plots import write_figures
-    from pbn_hlc import check_stability
 
     cfg = load_config(args.config).with_overrides(llc_mode=args.llc, dt=args.dt)
     h = cfg.hlc

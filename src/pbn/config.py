@@ -26,7 +26,15 @@ from typing import Any
 import yaml
 
 from pbn_allocator import AllocatorConfig
-from pbn_hlc import HLCConfig, ReferencePath, from_points, helix_path, paper_path, read_points_csv, straight_path
+from pbn_hlc import (
+    HLCConfig,
+    ReferencePath,
+    from_points,
+    helix_path,
+    paper_path,
+    read_points_csv,
+    straight_path,
+)
 from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.schema import build, spec, to_dict
 from pbn_llc import LLCConfig
@@ -93,6 +101,13 @@ class GraphConfig:
     allocator: str = field(default="pbn_allocator.node", metadata=spec())
     safety: str = field(default="pbn_safety.node", metadata=spec(doc="the safety supervisor (halts on tracker loss)"))
     external: tuple[str, ...] = field(default=(), metadata=spec(doc="roles not started by pbn run"))
+    compose: tuple[str, ...] = field(default=(), metadata=spec(
+        doc="groups of roles that share one process, e.g. [hlc+llc+allocator]: their messages to each "
+            "other take Fast DDS's intra-process path (~30 us instead of ~300 us a hop), at the price "
+            "of isolation (docs/design.md, Composition)"))
+    realtime_priority: int = field(default=0, metadata=spec(0, 99, doc=(
+        "--clock wall: SCHED_FIFO priority of the control-chain processes (sim/driver, tracker, hlc, llc, "
+        "allocator); 0 = the normal scheduler. Needs root or an rtprio limit (README 'Real-time priority')")))
     domain_id: int = field(default=-1, metadata=spec(-1, 101, doc="ROS_DOMAIN_ID (0-101 on Linux); -1 = pick one per run"))
     discovery: str = field(default="localhost", metadata=spec(choices=("localhost", "subnet"),
                            doc="ROS_AUTOMATIC_DISCOVERY_RANGE: localhost (default, nothing leaves the machine) "
@@ -107,6 +122,35 @@ class GraphConfig:
         bad = [r for r in self.external if r not in ROLES]
         if bad:
             raise ConfigError("graph.external", list(self.external), f"a list of roles among {', '.join(ROLES)}")
+        seen: set[str] = set()
+        for group in self.compose:
+            roles = self.group_roles(group)
+            if len(roles) < 2 or any(r not in ROLES for r in roles):
+                raise ConfigError("graph.compose", list(self.compose),
+                                  f"groups of 2 or more roles joined by '+' (e.g. hlc+llc+allocator), among {', '.join(ROLES)}")
+            twice = [r for r in roles if r in seen or roles.count(r) > 1]
+            if twice:
+                raise ConfigError("graph.compose", list(self.compose), f"each role in at most one group ('{twice[0]}' is in two)")
+            ext = [r for r in roles if r in self.external]
+            if ext:
+                raise ConfigError("graph.compose", list(self.compose),
+                                  f"roles pbn run starts ('{ext[0]}' is in graph.external)")
+            seen.update(roles)
+
+    @staticmethod
+    def group_roles(group: str) -> tuple[str, ...]:
+        return tuple(r.strip() for r in group.split("+"))
+
+    def processes(self) -> list[tuple[str, ...]]:
+        """The roles pbn run starts, grouped by process, in start order (ROLES order; a group
+        starts where its first role would)."""
+        groups = [self.group_roles(g) for g in self.compose]
+        out: list[tuple[str, ...]] = []
+        for role in ROLES:
+            if role in self.external or any(role in g for g in out):
+                continue
+            out.append(next((tuple(r for r in ROLES if r in g) for g in groups if role in g), (role,)))
+        return out
 
 
 @dataclass(frozen=True)
@@ -130,7 +174,7 @@ class RunConfig:
     description: str = field(default="", metadata=spec())
     base_dir: str = field(default=".", metadata=spec(doc="set by the loader: directory of the file"))
 
-    def with_overrides(self, *, llc_mode: str | None = None, dt: float | None = None) -> "RunConfig":
+    def with_overrides(self, *, llc_mode: str | None = None, dt: float | None = None) -> RunConfig:
         """A copy with the CLI's overrides applied (re-validated)."""
         cfg = self
         if llc_mode is not None:

@@ -23,9 +23,23 @@ from .loop import control_every, initial_state
 
 @dataclass(frozen=True)
 class NodeSpec:
+    """One process of the graph: `role` names it (`hlc+llc+allocator` for a composed one), `roles`
+    are the roles it plays, `params` the ROS parameters of each role."""
+
     role: str
     argv: tuple[str, ...]
     params: dict
+    roles: tuple[str, ...] = ()
+
+    def plays(self, role: str) -> bool:
+        return role in (self.roles or (self.role,))
+
+
+def _is_module(name: str) -> bool:
+    try:
+        return importlib.util.find_spec(name) is not None
+    except (ImportError, ValueError):
+        return False
 
 
 def command_for(role: str, value: str) -> list[str]:
@@ -34,11 +48,8 @@ def command_for(role: str, value: str) -> list[str]:
     words = shlex.split(value)
     first = words[0] if words else ""
     if first and "/" not in first:
-        try:
-            if importlib.util.find_spec(first) is not None:
-                return [sys.executable, "-u", "-m", first, *words[1:]]
-        except (ImportError, ValueError):
-            pass
+        if _is_module(first):
+            return [sys.executable, "-u", "-m", first, *words[1:]]
         if shutil.which(first) is not None:  # a console script or program on PATH
             return words
     elif first and Path(first).is_file():
@@ -102,12 +113,25 @@ def node_specs(cfg: RunConfig, param_dir: Path, clock: str = "sim") -> list[Node
     if cfg.llc.mode == "ideal":
         raise ConfigError("llc.mode", "ideal", "adaptive or pd for `pbn run` (ideal bypasses the segments)")
     specs = []
-    for role in ROLES:
-        if role in cfg.graph.external:
+    for roles in cfg.graph.processes():
+        files = {}
+        for role in roles:
+            f = param_dir / f"{role}.yaml"
+            f.write_text(yaml.safe_dump({"/**": {"ros__parameters": node_params(cfg, role, clock)}}, sort_keys=False))
+            files[role] = f
+        params = {role: node_params(cfg, role, clock) for role in roles}
+        if len(roles) == 1:
+            role = roles[0]
+            argv = command_for(role, getattr(cfg.graph, role)) + ["--ros-args", "--params-file", str(files[role])]
+            specs.append(NodeSpec(role, tuple(argv), params[role], roles))
             continue
-        params = node_params(cfg, role, clock)
-        f = param_dir / f"{role}.yaml"
-        f.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}, sort_keys=False))
-        argv = command_for(role, getattr(cfg.graph, role)) + ["--ros-args", "--params-file", str(f)]
-        specs.append(NodeSpec(role, tuple(argv), params))
+        name = "+".join(roles)
+        args = []
+        for role in roles:
+            module = getattr(cfg.graph, role)
+            if len(shlex.split(module)) != 1 or "/" in module or not _is_module(module):
+                raise ConfigError("graph.compose", name, f"roles run by a Python node module; graph.{role} is "
+                                  f"'{module}' (a command line or arguments cannot be composed: run it as its own process)")
+            args.append(f"{module}={files[role]}")
+        specs.append(NodeSpec(name, (sys.executable, "-u", "-m", "pbn_interfaces_py.container", *args), params, roles))
     return specs

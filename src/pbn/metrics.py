@@ -120,7 +120,7 @@ def format_table(metrics: dict | list[dict]) -> str:
     head = ["metric"] + [f"{m['config']}/{m['llc']}" for m in runs]
     body = [[name] + [_fmt(f(m)) for m in runs] for name, f in rows]
     widths = [max(len(r[i]) for r in [head] + body) for i in range(len(head))]
-    line = lambda r: "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths)))  # noqa: E731
+    line = lambda r: "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths)))
     sep = "  ".join("-" * w for w in widths)
     return "\n".join([line(head), sep] + [line(r) for r in body])
 

@@ -47,7 +47,7 @@ def provenance(cfg, *, clock: str, argv: list[str] | None = None) -> dict[str, s
         "git_revision": git_revision(),
         "command_line": json.dumps(list(sys.argv if argv is None else argv)),
         "clock_mode": clock,
-        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "python": platform.python_version(),
         "platform": platform.platform(),
         "ros_distro": "jazzy",

@@ -32,12 +32,12 @@ from pathlib import Path
 
 import numpy as np
 
-from pbn_hlc import PathFollowingHLC, TipPose
 from pbn_allocator.stepper import AllocatorStepper
+from pbn_hlc import PathFollowingHLC, TipPose
 from pbn_interfaces_py import topics as tp
-from pbn_llc.stepper import LLCStepper
 from pbn_interfaces_py.errors import PbnError
 from pbn_interfaces_py.units import MM_PER_M
+from pbn_llc.stepper import LLCStepper
 from pbn_safety.gate import PoseGate
 
 from .config import RunConfig, build_path

@@ -1,6 +1,7 @@
 """`pbn run`: start the node graph, wait until it is connected, run the insertion, stop in order.
 
-Every role is its own OS process (pbn.graph.node_specs); their output is prefixed with the role.
+Every role is its own OS process (pbn.graph.node_specs), unless graph.compose groups some into
+one; their output is prefixed with the role (`hlc+llc+allocator` for a group).
 Isolation: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID of its own unless
 graph.domain_id says otherwise. Shutdown (end, Ctrl-C or a failure): the sim/driver first, then
 the others in reverse start order, each SIGINT -> SIGTERM -> SIGKILL after timeouts.
@@ -35,10 +36,12 @@ class GraphError(PbnError):
 
 
 class Proc:
-    def __init__(self, spec: NodeSpec, env: dict):
+    def __init__(self, spec: NodeSpec, env: dict, rt_priority: int = 0):
         self.spec = spec
+        # SCHED_FIFO is set in the child before exec, so every thread it starts (DDS's too) inherits it
+        pre = (lambda: os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))) if rt_priority else None
         self.p = subprocess.Popen(spec.argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                  text=True, bufsize=1)
+                                  text=True, bufsize=1, preexec_fn=pre)
         self.thread = threading.Thread(target=self._pump, daemon=True)
         self.thread.start()
 
@@ -68,7 +71,7 @@ def stop_all(procs: list[Proc], grace: float = 1.0) -> None:
         p.thread.join(1.0)
 
 
-def _from_bag(bag: Path, rec: "Proc | None", wall: float):
+def _from_bag(bag: Path, rec: Proc | None, wall: float):
     """(metrics, RunResult, report.Run) of a recorded run, from its bag; Nones if unreadable."""
     from .report import load_run
 
@@ -101,7 +104,7 @@ def inject_faults(cfg: RunConfig, procs: list[Proc], t: float, done: set[str]) -
         if role and at >= 0 and t >= at and kind not in done:
             done.add(kind)
             for p in procs:
-                if p.spec.role == role:
+                if p.spec.plays(role):
                     print(f"[pbn] injecting fault: {kind} of '{role}' at t = {t:.2f} s", file=sys.stderr, flush=True)
                     p.p.send_signal(sig)
 
@@ -119,6 +122,23 @@ class _StopRequest:
     def check(self) -> None:
         if self.requested:
             raise KeyboardInterrupt
+
+
+CHAIN_ROLES = ("sim", "tracker", "hlc", "llc", "allocator")  # the pose -> command path
+
+
+def check_realtime(priority: int) -> None:
+    """Fail before any process starts if SCHED_FIFO at `priority` is not permitted (probed on
+    this process, which then returns to the normal scheduler)."""
+    from pbn_interfaces_py.errors import ConfigError
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as exc:
+        raise ConfigError("graph.realtime_priority", priority, (
+            f"0, or a priority this user may take ({exc.strerror}): run as root, or grant it with "
+            "`ulimit -r 99` / '@realtime - rtprio 99' in /etc/security/limits.conf (README 'Real-time priority')")) from exc
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
 def environment(cfg: RunConfig) -> dict:
@@ -176,6 +196,8 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
         from pbn_interfaces_py.errors import ConfigError
 
         raise ConfigError("--record", str(record), "a file name ending in .mcap")
+    if clock == "wall" and cfg.graph.realtime_priority:
+        check_realtime(cfg.graph.realtime_priority)
     env = environment(cfg)
     os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_STATIC_PEERS")
                        if k in env})
@@ -193,7 +215,9 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
         specs = specs + [recorder_spec(cfg, record, Path(tmp.name), clock, argv)]
     print(f"[pbn] {cfg.name}: {len(specs)} nodes, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, "
           f"discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}, clock "
-          + ("sim (lockstep)" if clock == "sim" else "wall (real time)"), flush=True)
+          + ("sim (lockstep)" if clock == "sim" else "wall (real time)")
+          + (f", SCHED_FIFO {cfg.graph.realtime_priority} on the control chain"
+             if clock == "wall" and cfg.graph.realtime_priority else ""), flush=True)
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
@@ -213,9 +237,10 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
     loop_wall = float("nan")
     t_wall = time.perf_counter()
     try:
-        procs = [Proc(s, env) for s in specs]
+        rt = cfg.graph.realtime_priority if clock == "wall" else 0
+        procs = [Proc(s, env, rt if any(s.plays(r) for r in CHAIN_ROLES) else 0) for s in specs]
         print("[pbn] started " + ", ".join(f"{p.spec.role} (pid {p.p.pid})" for p in procs), flush=True)
-        sim_proc = next((p for p in procs if p.spec.role == "sim"), None)
+        sim_proc = next((p for p in procs if p.spec.plays("sim")), None)
         # 1. wait until every expected publisher and subscriber is there
         deadline = time.monotonic() + cfg.graph.connect_timeout
         while mon.missing():
@@ -268,7 +293,7 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
                 silent = now - mon.heard.get(name, now)
                 if silent > cfg.safety.heartbeat_timeout:
                     role = ROLE_OF_STATUS[name]
-                    hung.extend(p for p in procs if p.spec.role == role)
+                    hung.extend(p for p in procs if p.spec.plays(role))
                     raise GraphError(f"node '{role}' hung: no heartbeat on /diagnostics for {silent:.1f} s "
                                      f"(safety.heartbeat_timeout = {cfg.safety.heartbeat_timeout:g} s) "
                                      f"at t = {max(last_t, 0):.2f} s")
@@ -306,7 +331,7 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
         # the sim/driver first (no more actuation), then the others in reverse start order; the
         # recorder last, once nothing else publishes
         graph = [p for p in procs if p.spec.role != "recorder"]
-        sim_first = [p for p in graph if p.spec.role == "sim"] + [p for p in reversed(graph) if p.spec.role != "sim"]
+        sim_first = [p for p in graph if p.spec.plays("sim")] + [p for p in reversed(graph) if not p.spec.plays("sim")]
         stop_all(sim_first)  # (our handler only sets a flag: a second Ctrl-C cannot orphan nodes)
         stop_all([p for p in procs if p.spec.role == "recorder"], grace=3.0)
         wall = time.perf_counter() - t_wall
@@ -329,7 +354,7 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
         result = RunResult(cfg, path, log, wall, count_steps(cfg, float(log["t"][-1])))
         metrics = compute_metrics(result)
     if metrics is not None:
-        metrics["graph"] = {"clock": clock, "control_steps": int(len(result.log["t"])), "interrupted": interrupted,
+        metrics["graph"] = {"clock": clock, "control_steps": len(result.log["t"]), "interrupted": interrupted,
                             "failure": failure, "diagnostics": diagnostics,
                             "insertion_wall_s": loop_wall}
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")

@@ -23,8 +23,8 @@ from .stepper import PAIRINGS, AllocatorStepper
 
 
 class AllocatorNode(rclpy.node.Node):
-    def __init__(self):
-        super().__init__("allocator")
+    def __init__(self, **kwargs):
+        super().__init__("allocator", **kwargs)
         needle = declare_config(self, "needle", NeedleParams)
         cfg = declare_config(self, "allocator", AllocatorConfig)
         dt = float(self.declare_parameter("control_period", 0.01).value)
@@ -56,6 +56,9 @@ class AllocatorNode(rclpy.node.Node):
                 tp.segment_command(msg_out, S)
                 self.pub.publish(msg_out)
 
+
+# the node class `pbn_interfaces_py.container` (graph.compose) instantiates
+NODE = AllocatorNode
 
 def main(args=None) -> None:
     run_node(AllocatorNode, args)

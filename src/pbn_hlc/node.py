@@ -25,8 +25,8 @@ from .hlc import PathFollowingHLC, TipPose
 
 
 class HLCNode(rclpy.node.Node):
-    def __init__(self):
-        super().__init__("hlc")
+    def __init__(self, **kwargs):
+        super().__init__("hlc", **kwargs)
         needle = declare_config(self, "needle", NeedleParams)
         path_cfg = declare_config(self, "path", PathConfig)
         base_dir = self.declare_parameter("base_dir", ".").value
@@ -142,6 +142,9 @@ class HLCNode(rclpy.node.Node):
                 self.last_out.append((pub, make()))
                 pub.publish(self.last_out[-1][1])
 
+
+# the node class `pbn_interfaces_py.container` (graph.compose) instantiates
+NODE = HLCNode
 
 def main(args=None) -> None:
     run_node(HLCNode, args)

@@ -2,22 +2,30 @@
 
 Nodes are thin adapters: parameters in (`ros_params.declare_config`), topics in/out, the math in
 a core. `run_node(cls)` spins one node until it sets `done` or the process gets SIGINT/SIGTERM,
-and exits 2 on a configuration error (the message names the key) or 1 on any other failure.
+and exits 2 on a configuration error (the message names the key) or 1 on any other failure;
+`run_nodes` does the same for several nodes sharing one process (`container.py`).
 """
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
+import time
 import traceback
 
 from .errors import ConfigError, PbnError
 from .topics import Topic, msg_class, qos
 
-
 # messages published per topic by this process; written at exit to $PBN_PUBLISH_COUNTS_DIR/<node>.json
-# when that is set (the recording tests compare them with the bag)
+# (<node1>+<node2>.json for a composed process) when that is set (the recording tests compare
+# them with the bag)
 PUBLISHED: dict[str, int] = {}
+
+# with $PBN_TRACE_DIR set, every publish and subscription callback of pbn's nodes is timed
+# (time.perf_counter_ns, CLOCK_MONOTONIC: comparable across processes) and written at exit to
+# $PBN_TRACE_DIR/<node>.json as [kind, node, topic, start_ns, end_ns] rows (benchmarks/trace_step.py)
+TRACE: list | None = [] if os.environ.get("PBN_TRACE_DIR") else None
 
 
 class _Publisher:
@@ -27,16 +35,20 @@ class _Publisher:
         self._pub = node.create_publisher(msg_class(topic), topic.name, qos(topic))
         self._context = node.context
         self._name = topic.name
+        self._node = node.get_name()
         PUBLISHED.setdefault(topic.name, 0)
 
     def publish(self, msg) -> None:
+        t0 = time.perf_counter_ns() if TRACE is not None else 0
         try:
             self._pub.publish(msg)
-        except Exception:  # noqa: BLE001
+        except Exception:
             if self._context.ok():
                 raise
             return
         PUBLISHED[self._name] += 1
+        if TRACE is not None:
+            TRACE.append(("pub", self._node, self._name, t0, time.perf_counter_ns()))
 
     def get_subscription_count(self) -> int:
         return self._pub.get_subscription_count()
@@ -56,6 +68,8 @@ def publisher(node, topic: Topic) -> _Publisher:
 
 
 def subscription(node, topic: Topic, callback):
+    if TRACE is not None:
+        callback = _traced(callback, node.get_name(), topic.name)
     return node.create_subscription(msg_class(topic), topic.name, callback, qos(topic))
 
 
@@ -64,7 +78,6 @@ def make_executor():
     cheaper per callback) unless PBN_EXECUTOR=single asks for the SingleThreadedExecutor. pbn's
     nodes use no sim-time timers (their timers run on the wall clock), so the EventsExecutor's
     sim-time limitations do not apply; docs/design.md has the measurements."""
-    import os
 
     if os.environ.get("PBN_EXECUTOR", "events") == "single":
         from rclpy.executors import SingleThreadedExecutor
@@ -75,11 +88,30 @@ def make_executor():
     return EventsExecutor()
 
 
+def _traced(callback, node: str, topic: str):
+    def traced(msg):
+        t0 = time.perf_counter_ns()
+        callback(msg)
+        TRACE.append(("sub", node, topic, t0, time.perf_counter_ns()))
+
+    return traced
+
+
 def _ignore(signum, frame) -> None:
     pass
 
 
 def run_node(node_cls, args=None) -> None:
+    """main() of a node process: spin `node_cls()` (see run_nodes)."""
+    run_nodes([node_cls], args)
+
+
+def run_nodes(factories, args=None, name: str | None = None) -> None:
+    """Spin the nodes made by `factories` (callables returning an rclpy Node) on one executor
+    until one of them sets `done` or the process gets SIGINT/SIGTERM, then exit with the highest
+    `exit_code` of the nodes: 2 on a configuration error (the message names the key), 1 on any
+    other failure. Several factories make a composed process (`pbn_interfaces_py.container`):
+    its nodes' messages to each other take Fast DDS's intra-process path."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
@@ -88,23 +120,24 @@ def run_node(node_cls, args=None) -> None:
     signal.signal(signal.SIGINT, _ignore)
     signal.signal(signal.SIGTERM, _ignore)
     rclpy.init(args=args)
-    node = None
+    nodes: list = []
     code = 0
     try:
-        node = node_cls()
+        for make in factories:
+            nodes.append(make())
+        name = name or "+".join(n.get_name() for n in nodes)
         executor = make_executor()
-        executor.add_node(node)
+        for node in nodes:
+            executor.add_node(node)
         profiler = _profiler()
         try:
-            while rclpy.ok() and not getattr(node, "done", False):
+            while rclpy.ok() and not any(getattr(n, "done", False) for n in nodes):
                 executor.spin_once(timeout_sec=0.1)
         finally:
             if profiler is not None:
-                import os
-
                 profiler.disable()
-                profiler.dump_stats(os.path.join(os.environ["PBN_PROFILE_DIR"], f"{node.get_name()}.prof"))
-        code = getattr(node, "exit_code", 0)
+                profiler.dump_stats(os.path.join(os.environ["PBN_PROFILE_DIR"], f"{name}.prof"))
+        code = max(getattr(n, "exit_code", 0) for n in nodes)
         if rclpy.ok():  # finished by itself: stay a moment so reliable writers deliver the last messages
             import time
 
@@ -125,8 +158,9 @@ def run_node(node_cls, args=None) -> None:
             code = 1
         # else: a callback raced the shutdown (publishing on a context SIGINT just invalidated)
     finally:
-        if node is not None:
-            _write_counts(node.get_name())
+        if nodes:
+            _write_counts(name or "+".join(n.get_name() for n in nodes))
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
     sys.exit(code)
@@ -134,8 +168,6 @@ def run_node(node_cls, args=None) -> None:
 
 def _profiler():
     """cProfile of the spin loop when $PBN_PROFILE_DIR is set (written there as <node>.prof)."""
-    import os
-
     if not os.environ.get("PBN_PROFILE_DIR"):
         return None
     import cProfile
@@ -147,9 +179,11 @@ def _profiler():
 
 def _write_counts(node_name: str) -> None:
     import json
-    import os
 
     d = os.environ.get("PBN_PUBLISH_COUNTS_DIR")
     if d:
         with open(os.path.join(d, f"{node_name}.json"), "w") as f:
             json.dump(PUBLISHED, f)
+    if TRACE:
+        with open(os.path.join(os.environ["PBN_TRACE_DIR"], f"{node_name}.json"), "w") as f:
+            json.dump(TRACE, f)

@@ -10,7 +10,7 @@ added to an executor (which would take the samples itself).
 from __future__ import annotations
 
 import time
-from typing import Callable
+from collections.abc import Callable
 
 Sink = Callable[[str, bytes, dict], None]  # (topic, CDR bytes, sample info: source/received timestamps in ns)
 

@@ -25,8 +25,8 @@ from .stepper import PAIRINGS, LLCStepper
 
 
 class LLCNode(rclpy.node.Node):
-    def __init__(self):
-        super().__init__("llc")
+    def __init__(self, **kwargs):
+        super().__init__("llc", **kwargs)
         needle = declare_config(self, "needle", NeedleParams)
         cfg = declare_config(self, "llc", LLCConfig)
         safety = declare_config(self, "safety", SafetyConfig)
@@ -61,6 +61,9 @@ class LLCNode(rclpy.node.Node):
             "e_z": lg.get("e_z", 0.0), "adapting": lg.get("adapting", False),
             "rejected_poses": rejected - c.rejected_joints, **g, "rejected_joints": c.rejected_joints})
 
+
+# the node class `pbn_interfaces_py.container` (graph.compose) instantiates
+NODE = LLCNode
 
 def main(args=None) -> None:
     run_node(LLCNode, args)

@@ -24,8 +24,8 @@ from .supervisor import SafetySupervisor
 
 
 class SafetyNode(rclpy.node.Node):
-    def __init__(self):
-        super().__init__("safety")
+    def __init__(self, **kwargs):
+        super().__init__("safety", **kwargs)
         self.cfg = declare_config(self, "safety", SafetyConfig)
         self.mode = self.declare_parameter("clock_mode", "sim").value
         self.duration = float(self.declare_parameter("insertion_duration", float("inf")).value)
@@ -73,6 +73,9 @@ class SafetyNode(rclpy.node.Node):
         tp.publish_diagnostics(self.pub_diag, self, "safety", 2 if lg["state"] == "halted" else 0,
                                lg["reason"] or lg["state"], {k: v for k, v in lg.items() if k != "reason"})
 
+
+# the node class `pbn_interfaces_py.container` (graph.compose) instantiates
+NODE = SafetyNode
 
 def main(args=None) -> None:
     run_node(SafetyNode, args)

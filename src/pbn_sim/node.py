@@ -3,6 +3,7 @@
 Parameter clock_mode: "sim" (lockstep, below) or "wall" (real time: a timer at the control
 period advances the plant with the newest targets held; a period whose targets did not arrive
 in time is counted as late; pose -> targets latency is measured and reported on /diagnostics).
+In lockstep it reports the wall time per control step (step_wall_p50/p99/mean_ms) instead.
 
 Lockstep (sim time): on /pbn/start it publishes step 0; then, for the segment targets of the
 current step (/pbn/segment_targets, the stamped twin of /segment_controller/commands), it
@@ -12,6 +13,8 @@ plus /pbn/realised_command for the period just simulated. It exits after sim.dur
 """
 
 from __future__ import annotations
+
+import time
 
 import rclpy.node
 
@@ -27,8 +30,8 @@ from .plant import NeedleParams, NeedlePlant, rotation
 
 
 class NeedleSimNode(rclpy.node.Node):
-    def __init__(self):
-        super().__init__("needle_sim")
+    def __init__(self, **kwargs):
+        super().__init__("needle_sim", **kwargs)
         self.needle = declare_config(self, "needle", NeedleParams)
         self.sim = declare_config(self, "sim", SimConfig)
         self.plant = NeedlePlant(self.needle, declare_config(self, "disturbance", Disturbance))
@@ -41,6 +44,8 @@ class NeedleSimNode(rclpy.node.Node):
         self.sent_at: dict[int, int] = {}   # stamp -> wall ns when the state was published
         self.latencies: list[int] = []      # pose -> targets, ns
         self.late = 0
+        self.step_walls: list[int] = []     # lockstep: wall ns from one step's targets to the next's
+        self.last_advance_ns: int | None = None
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
         self.pub_markers = publisher(self, tp.NEEDLE_MARKERS)
         self.trail: list = []
@@ -88,13 +93,17 @@ class NeedleSimNode(rclpy.node.Node):
             self.pub_markers.publish(tp.line_marker_array(self.trail, "needle", (0.0, 0.45, 0.85, 1.0)))
         lat = sorted(self.latencies)
         pct = (lambda q: lat[min(len(lat) - 1, int(q * len(lat)))] * 1e-6) if lat else (lambda q: float("nan"))
+        sw = sorted(self.step_walls)
+        spct = (lambda q: sw[min(len(sw) - 1, int(q * len(sw)))] * 1e-6) if sw else (lambda q: float("nan"))
         tp.publish_diagnostics(self.pub_diag, self, "needle_sim", 2 if self.halted else 0 if self.late == 0 else 1,
                                ("HALTED, " if self.halted else "") + f"step {self.k}/{self.n}, {self.mode} clock", {
                                    "step": self.k, "steps": self.n, "clock_mode": self.mode,
                                    "halted": int(self.halted), "halted_steps": self.halted_steps,
                                    "late_periods": self.late, "latency_samples": len(lat),
                                    "latency_p50_ms": pct(0.5), "latency_p99_ms": pct(0.99),
-                                   "latency_max_ms": lat[-1] * 1e-6 if lat else float("nan")})
+                                   "latency_max_ms": lat[-1] * 1e-6 if lat else float("nan"),
+                                   "step_wall_p50_ms": spct(0.5), "step_wall_p99_ms": spct(0.99),
+                                   "step_wall_mean_ms": sum(sw) / len(sw) * 1e-6 if sw else float("nan")})
 
     def check_resend(self) -> None:
         """Lockstep: if the command for the current step does not come, publish the step again.
@@ -144,6 +153,10 @@ class NeedleSimNode(rclpy.node.Node):
             return
         if ns != self.t_ns() or self.halted:
             return
+        now = time.perf_counter_ns()
+        if self.last_advance_ns is not None:
+            self.step_walls.append(now - self.last_advance_ns)
+        self.last_advance_ns = now
         self.advance(tp.joint_positions_mm(msg))
 
     def tick(self) -> None:
@@ -188,6 +201,9 @@ class NeedleSimNode(rclpy.node.Node):
             self.publish_diagnostics()
             self.done = True
 
+
+# the node class `pbn_interfaces_py.container` (graph.compose) instantiates
+NODE = NeedleSimNode
 
 def main(args=None) -> None:
     run_node(NeedleSimNode, args)

@@ -29,8 +29,8 @@ from .plant import euler_zyx, rotation
 
 
 class TrackerNode(rclpy.node.Node):
-    def __init__(self):
-        super().__init__("em_tracker")
+    def __init__(self, **kwargs):
+        super().__init__("em_tracker", **kwargs)
         self.sim = declare_config(self, "sim", SimConfig)
         self.rng = random.Random(self.sim.seed)
         self.faults = declare_config(self, "faults", FaultConfig)
@@ -104,6 +104,9 @@ class TrackerNode(rclpy.node.Node):
         self.get_logger().info(f"injecting fault: {what} at t = {t:.3f} s")
         return bad
 
+
+# the node class `pbn_interfaces_py.container` (graph.compose) instantiates
+NODE = TrackerNode
 
 def main(args=None) -> None:
     run_node(TrackerNode, args)

@@ -33,8 +33,8 @@ def _pyigtl():
 
 
 class IGTLTrackerNode(PollingSourceNode):
-    def __init__(self):
-        super().__init__("em_tracker")
+    def __init__(self, **kwargs):
+        super().__init__("em_tracker", **kwargs)
         self.cfg = declare_config(self, "tracking", TrackerSourceConfig)
         self.icfg = declare_config(self, "igtl", IGTLConfig)
         pyigtl = _pyigtl()
@@ -60,6 +60,9 @@ class IGTLTrackerNode(PollingSourceNode):
             pass
         return super().destroy_node()
 
+
+# the node class `pbn_interfaces_py.container` (graph.compose) instantiates
+NODE = IGTLTrackerNode
 
 def main(args=None) -> None:
     run_node(IGTLTrackerNode, args)

@@ -27,8 +27,8 @@ from .source_node import PollingSourceNode
 
 
 class NDITrackerNode(PollingSourceNode):
-    def __init__(self, adapter=None):
-        super().__init__("em_tracker")
+    def __init__(self, adapter=None, **kwargs):
+        super().__init__("em_tracker", **kwargs)
         self.cfg = declare_config(self, "tracking", TrackerSourceConfig)
         self.ncfg = declare_config(self, "ndi", NDIConfig)
         if adapter is None:
@@ -54,6 +54,9 @@ class NDITrackerNode(PollingSourceNode):
             pass
         return super().destroy_node()
 
+
+# the node class `pbn_interfaces_py.container` (graph.compose) instantiates
+NODE = NDITrackerNode
 
 def main(args=None) -> None:
     run_node(NDITrackerNode, args)
