@@ -7,7 +7,9 @@ driver and speaks the graph's topic contract: it reads `/segment_controller/comm
 insertion and holds the segments on `/pbn/halt` or when commands go stale. So a driver only
 talks to its hardware and never sees ROS.
 
-Calls, all from one thread, in this order:
+Calls, all from one thread (the node's driver thread, `DriverWorker`, never its ROS executor:
+a call may block on the device without delaying halts or diagnostics; one that lasts beyond the
+node's `driver_timeout`, 1 s by default, ends the run), in this order:
 
     connect() -> enable() -> { write_targets(S) | set_insertion_speed(v) | read_positions() | update(dt) }*
               -> stop() -> disable() -> close()

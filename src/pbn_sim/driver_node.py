@@ -2,15 +2,20 @@
 
 Parameters: `driver` (`module:Class`, default the simulation `pbn_sim.sim_driver:SimDriver`),
 `driver.*` (passed to the driver's constructor), the `needle`, `sim`, `disturbance` and
-`allocator` sections (insertion speed, period, limits), `command_timeout` (s).
+`allocator` sections (insertion speed, period, limits), `command_timeout` (s), `driver_timeout`
+(s: a driver call lasting longer is a fault).
 
-Every control period (sim.dt x control_every, on the wall clock) it calls driver.update(dt),
-reads the measured offsets and publishes /joint_states (and, for a simulated driver,
-/pbn/tip_pose_true). Stamps are the time since /pbn/start, the time base of the simulation, so
-bags from the rig and from the sim line up. Targets from /segment_controller/commands pass the
-last-line limits (pbn_sim.limits) before driver.write_targets. The insertion runs at needle.v1
-from /pbn/start until sim.duration, and stops (segments held) while /pbn/halt is true or when no
-command came for `command_timeout` (stale); fresh commands resume it.
+Every driver call runs on the driver's own thread (`DriverWorker`), never on the executor, so
+a slow device cannot delay a halt, the stale-command stop or /diagnostics. Every control period
+(sim.dt x control_every, on the wall clock) that thread writes the newest targets, calls
+driver.update(dt), reads the measured offsets and publishes /joint_states (and, for a simulated
+driver, /pbn/tip_pose_true). Stamps are the time since /pbn/start, the time base of the
+simulation, so bags from the rig and from the sim line up. Targets from
+/segment_controller/commands pass the last-line limits (pbn_sim.limits) before they are posted.
+The insertion runs at needle.v1 from /pbn/start until sim.duration, and stops (segments held)
+while /pbn/halt is true or when no command came for `command_timeout` (stale); fresh commands
+resume it. A driver call stuck beyond `driver_timeout` or a DriverError ends the process with
+exit code 1, and `pbn run` then halts and stops the graph.
 """
 
 from __future__ import annotations
@@ -27,7 +32,8 @@ from pbn_interfaces_py.node import publisher, run_node, subscription
 from pbn_interfaces_py.ros_params import declare_config
 
 from .disturbance import Disturbance
-from .driver import DriverError, load_driver
+from .driver import load_driver
+from .driver_worker import DriverWorker
 from .limits import LastLineLimits
 from .plant import NeedleParams
 
@@ -35,8 +41,8 @@ DEFAULT_DRIVER = "pbn_sim.sim_driver:SimDriver"
 
 
 class DriverNode(rclpy.node.Node):
-    def __init__(self):
-        super().__init__("needle_sim")
+    def __init__(self, **kwargs):
+        super().__init__("needle_sim", **kwargs)
         self.needle = declare_config(self, "needle", NeedleParams)
         self.sim = declare_config(self, "sim", SimConfig)
         alloc = declare_config(self, "allocator", AllocatorConfig)
@@ -55,9 +61,7 @@ class DriverNode(rclpy.node.Node):
                    "disturbance": declare_config(self, "disturbance", Disturbance),
                    "initial_state": tuple(self._param("initial_state", [0.0] * 6))}
         self.driver = load_driver(spec, params, context)
-        self.driver.connect()
-        self.driver.enable()
-        self.S = tuple(self.driver.read_positions())
+        self.driver_timeout = float(self._param("driver_timeout", 1.0))
         self.k, self.n = 0, int(round(self.sim.duration / self.period))
         self.started = self.done = self.halted = False
         self.stale = True
@@ -69,22 +73,30 @@ class DriverNode(rclpy.node.Node):
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
         self.JS = tp.msg_class(tp.JOINT_STATES)
         self.Pose = tp.msg_class(tp.TIP_POSE_TRUE)
+        # every driver call happens on the worker's thread (connect and enable too), never here
+        self.worker = DriverWorker(self.driver, self.period, self.needle.v1, self.on_state, self.on_fault)
+        self.S = self.worker.start()
         subscription(self, tp.SEGMENT_COMMANDS, self.on_command)
         subscription(self, tp.START, self.on_start)
         subscription(self, tp.HALT, self.on_halt)
         self.create_timer(1.0, self.publish_diagnostics)
+        self.create_timer(0.05, self.watchdog)
 
     def _param(self, name: str, default):
         if not self.has_parameter(name):
             self.declare_parameter(name, default)
         return self.get_parameter(name).value
 
-    # ------------------------------------------------------------------ inputs
+    # ------------------------------------------------------------------ inputs (executor thread)
     def on_start(self, _msg) -> None:
         if not self.started:
             self.started = True
-            self.publish_state()
-            self.create_timer(self.period, self.tick)
+            self.publish_state(0, self.S, self.driver_pose0)
+            self.worker.begin_periods()
+
+    @property
+    def driver_pose0(self):
+        return self.driver.tip_pose()  # (a simulated driver's model, before its first period)
 
     def on_halt(self, msg) -> None:
         self.halted = bool(msg.data)
@@ -108,68 +120,74 @@ class DriverNode(rclpy.node.Node):
             self.stale = False
             self._apply_speed()
         if not self.halted:
-            self.driver.write_targets(S)
+            self.worker.post_targets(S)
 
     def _apply_speed(self) -> None:
-        run = self.started and not self.halted and not self.stale and not self.done
-        if run:
-            self.driver.set_insertion_speed(self.needle.v1)
-        else:
-            self.driver.stop()
+        self.worker.set_running(self.started and not self.halted and not self.stale and not self.done)
 
-    # ------------------------------------------------------------------ the period
-    def tick(self) -> None:
+    def watchdog(self) -> None:
+        """Stale commands stop the insertion; a driver call that lasts beyond driver_timeout ends
+        the run (exit 1: pbn run then commands the safe stop and names this node)."""
         if self.done:
             return
-        if not self.stale and (self.last_cmd_k is None or (self.k - self.last_cmd_k) * self.period > self.command_timeout):
+        if (self.started and not self.stale
+                and (self.last_cmd_k is None or (self.k - self.last_cmd_k) * self.period > self.command_timeout)):
             self.stale = True
             self.counts["stale_events"] += 1
             self.get_logger().warning(f"no segment command for {self.command_timeout:g} s: insertion stopped, "
                                       "segments held")
             self._apply_speed()
-        try:
-            self.driver.update(self.period)
-            self.S = tuple(self.driver.read_positions())
-        except DriverError as exc:
-            self.get_logger().error(f"driver fault: {exc}")
+        busy = self.worker.busy_for()
+        if busy > self.driver_timeout:
+            self.get_logger().error(f"driver fault: a driver call has not returned for {busy:.2f} s "
+                                    f"(driver_timeout = {self.driver_timeout:g} s): check the device and its link")
             self.exit_code, self.done = 1, True
-            self.driver.stop()
-            return
-        self.k += 1
-        self.publish_state()
-        if self.k >= self.n:
+
+    # ------------------------------------------------------------------ the period (worker thread)
+    def on_state(self, k: int, S, pose) -> None:
+        self.S = S
+        self.k = k
+        self.publish_state(k, S, pose)
+        if k >= self.n:
             self.done = True
-            self.driver.stop()
-            self.driver.disable()
+            self.worker.set_running(False)
             self.publish_diagnostics()
 
-    def publish_state(self) -> None:
-        ns = int(round(self.k * self.period * 1e9))
+    def on_fault(self, exc: Exception) -> None:
+        self.get_logger().error(f"driver fault: {exc}")
+        self.exit_code, self.done = 1, True
+
+    def publish_state(self, k: int, S, pose) -> None:
+        ns = int(round(k * self.period * 1e9))
         js = self.JS()
         tp.ns_to_stamp(ns, js.header.stamp)
         js.name = list(JOINT_NAMES)
-        js.position = [s / 1000.0 for s in self.S]
-        pose = self.driver.tip_pose()
+        js.position = [s / 1000.0 for s in S]
         if pose is not None:
             self.pub_true.publish(tp.fill_pose(self.Pose(), pose[0], pose[1], ns))
         self.pub_js.publish(js)
 
     def publish_diagnostics(self) -> None:
         level = 2 if self.exit_code else 1 if (self.halted or (self.stale and self.started)) else 0
+        w = self.worker
         tp.publish_diagnostics(self.pub_diag, self, "needle_sim", level,
                                f"driver {type(self.driver).__name__}, step {self.k}/{self.n}"
                                + (", HALTED" if self.halted else ", stale" if self.stale and self.started else ""),
                                {"step": self.k, "steps": self.n, "clock_mode": "wall", "halted": int(self.halted),
-                                **self.counts})
+                                **self.counts, "driver_writes": w.writes, "driver_overruns": w.overruns,
+                                "driver_busy_s": w.busy_for()})
 
     def destroy_node(self) -> None:
         try:
-            self.driver.stop()
-            self.driver.disable()
-            self.driver.close()
+            if not self.worker.close():
+                self.get_logger().error("the driver did not stop within 2 s (a call is stuck); the process exit "
+                                        "releases the device")
         finally:
             super().destroy_node()
 
+
+# the node class `pbn_interfaces_py.container` (graph.compose) instantiates
+NODE = DriverNode
 
 def main(args=None) -> None:
     run_node(DriverNode, args)

@@ -118,3 +118,42 @@ def test_a_driver_written_outside_the_package_replaces_the_sim_by_config_only(tm
     b = open_bag(tmp_path / "r.mcap")
     js = [tp.joint_positions_mm(msg) for _t, msg in b.decoded(tp.JOINT_STATES.name)]
     assert len(js) > 500 and all(0.0 <= s <= 35.0 for S in js for s in S)
+
+
+STUCK_RIG = '''
+"""TinyRig whose link dies after 1 s: write_targets never returns (a serial read with no timeout)."""
+import time
+
+from tiny_rig import TinyRig
+
+
+class StuckRig(TinyRig):
+    def write_targets(self, S):
+        if self.t > 1.0:
+            time.sleep(60)
+        super().write_targets(S)
+'''
+
+
+def test_a_driver_that_stops_answering_ends_the_run_safely_and_is_named(tmp_path, monkeypatch):
+    from graph_helpers import config
+    from pbn.run import GraphError, run_graph
+    from pbn_interfaces_py import topics as tp
+    from pbn_record.reader import open_bag
+
+    (tmp_path / "tiny_rig.py").write_text(textwrap.dedent(TINY_RIG))
+    (tmp_path / "stuck_rig.py").write_text(textwrap.dedent(STUCK_RIG))
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    cfg = config(6.0)
+    cfg = dataclasses.replace(cfg, graph=dataclasses.replace(
+        cfg.graph, sim="pbn_sim.driver_node --ros-args -p driver:=stuck_rig:StuckRig -p driver_timeout:=0.3"))
+    with pytest.raises(GraphError, match="node 'sim' died with exit code 1") as e:
+        run_graph(cfg, out=tmp_path / "out", quiet=True, figures=False, clock="wall", record=tmp_path / "r.mcap")
+    b = open_bag(tmp_path / "r.mcap")
+    halts = [msg.data for _t, msg in b.decoded(tp.HALT.name)]
+    assert halts and halts[-1] is True  # pbn run commanded the safe stop
+    logs = " ".join(msg.msg for _t, msg in b.decoded(tp.ROSOUT.name))
+    assert "a driver call has not returned" in logs and "driver_timeout = 0.3 s" in logs
+    stamps = [tp.stamp_to_ns(msg.header.stamp) for _t, msg in b.decoded(tp.JOINT_STATES.name)]
+    assert 0.9e9 < max(stamps) < 1.6e9  # the periods stopped with the stuck call (at t ~ 1 s)
+    assert "t = " in str(e.value)

@@ -1,0 +1,177 @@
+"""`DriverWorker`: the driver's own thread, so that slow hardware never blocks the ROS executor.
+
+A serial driver may wait for its device for up to timeout x retries (0.6 s with the example's
+defaults). If the node called it from its executor, a halt or a stale-command stop would wait
+behind it, and so would /diagnostics. The worker makes every driver call on one thread of its
+own, as the driver API promises (connect ... close, in order, from one thread), and runs the
+control period there:
+
+    each period: [speed change] -> [newest targets] -> update(dt) -> read_positions() -> on_state(...)
+
+The node only posts requests (`post_targets`, `set_running`) and returns at once. The newest
+targets win: a period writes at most one set, and a `stop` is made before any targets still
+waiting. `busy_for()` tells the node how long the current driver call has lasted, so a driver
+that stops answering is reported and ends the run instead of hanging it silently.
+
+Pure Python (threading, no rclpy); times in s, offsets in mm.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+
+from .driver import ActuatorDriver, DriverError, Offsets
+
+
+class DriverWorker:
+    def __init__(self, driver: ActuatorDriver, period: float, v_insert: float,
+                 on_state: Callable[[int, Offsets, object], None],
+                 on_fault: Callable[[Exception], None], clock: Callable[[], float] = time.monotonic):
+        self.driver = driver
+        self.period = period
+        self.v_insert = v_insert
+        self.on_state = on_state
+        self.on_fault = on_fault
+        self.clock = clock
+        self._cv = threading.Condition()
+        self._targets: Offsets | None = None
+        self._running: bool | None = None   # a pending speed change (True: v_insert, False: stop)
+        self._ticking = False
+        self._quit = False
+        self._call_started: float | None = None
+        self._thread: threading.Thread | None = None
+        self.k = 0
+        self.failed: Exception | None = None
+        self.writes = 0
+        self.overruns = 0   # periods that took longer than the period (the driver was slow)
+
+    # ------------------------------------------------------------------ node side (any thread)
+    def start(self, timeout: float = 30.0) -> Offsets:
+        """Start the thread: connect() and enable() run on it. Returns the measured offsets;
+        re-raises what connect/enable raised (DriverError, ConfigError...)."""
+        ready = threading.Event()
+        out: dict = {}
+
+        def boot() -> None:
+            try:
+                self._call(self.driver.connect)
+                self._call(self.driver.enable)
+                out["S"] = tuple(self._call(self.driver.read_positions))
+            except Exception as exc:  # noqa: BLE001 - handed to the caller
+                out["error"] = exc
+                ready.set()
+                return
+            ready.set()
+            self._loop()
+
+        self._thread = threading.Thread(target=boot, name="pbn-driver", daemon=True)
+        self._thread.start()
+        if not ready.wait(timeout):
+            raise DriverError(f"the driver did not connect within {timeout:g} s (check the device and its cable)")
+        if "error" in out:
+            raise out["error"]
+        return out["S"]
+
+    def begin_periods(self) -> None:
+        """Start the periodic cycle (at /pbn/start)."""
+        with self._cv:
+            self._ticking = True
+            self._cv.notify()
+
+    def post_targets(self, S: Offsets) -> None:
+        """Targets (mm, already limited) for the next period; replaces any not yet written."""
+        with self._cv:
+            self._targets = tuple(S)
+            self._cv.notify()
+
+    def set_running(self, running: bool) -> None:
+        """Insert at v_insert (True) or stop and hold (False), at the start of the next driver
+        call; a stop also drops targets not yet written."""
+        with self._cv:
+            self._running = running
+            if not running:
+                self._targets = None
+            self._cv.notify()
+
+    def busy_for(self) -> float:
+        """How long the driver call in progress has lasted (s); 0 when idle."""
+        t = self._call_started
+        return 0.0 if t is None else max(0.0, self.clock() - t)
+
+    def close(self, timeout: float = 2.0) -> bool:
+        """stop(), disable(), close() on the worker thread; False if it did not finish in time
+        (a driver stuck in a call: the process exit then releases the device)."""
+        with self._cv:
+            self._quit = True
+            self._cv.notify()
+        if self._thread is None:
+            return True
+        self._thread.join(timeout)
+        return not self._thread.is_alive()
+
+    # ------------------------------------------------------------------ worker thread
+    def _call(self, fn, *args):
+        self._call_started = self.clock()
+        try:
+            return fn(*args)
+        finally:
+            self._call_started = None
+
+    def _loop(self) -> None:
+        try:
+            next_t = None
+            while True:
+                with self._cv:
+                    while not self._quit and not self._ticking and self._running is None:
+                        self._cv.wait(0.1)
+                    if self._quit:
+                        break
+                    running, self._running = self._running, None
+                if running:  # speed changes first: a stop must not wait for targets
+                    self._call(self.driver.set_insertion_speed, self.v_insert)
+                elif running is not None:
+                    self._call(self.driver.stop)
+                if not self._ticking:
+                    continue
+                now = self.clock()
+                if next_t is None:
+                    next_t = now + self.period
+                with self._cv:  # wait for the period's end, waking early only for a speed change
+                    while not self._quit and self._running is None and self.clock() < next_t:
+                        self._cv.wait(max(0.0, next_t - self.clock()))
+                    if self._quit:
+                        break
+                    if self._running is not None:
+                        continue
+                    targets, self._targets = self._targets, None
+                if targets is not None:
+                    self._call(self.driver.write_targets, targets)
+                    self.writes += 1
+                self._call(self.driver.update, self.period)
+                S = tuple(self._call(self.driver.read_positions))
+                pose = self.driver.tip_pose()
+                self.k += 1
+                self.on_state(self.k, S, pose)
+                next_t += self.period
+                late = self.clock() - next_t
+                if late > 0:  # the driver took longer than a period: skip the missed ones
+                    self.overruns += 1
+                    next_t += self.period * (1 + int(late // self.period))
+        except Exception as exc:  # noqa: BLE001 - DriverError or a bug in the driver: the node ends the run
+            self.failed = exc
+            try:
+                self.driver.stop()
+            except Exception:  # noqa: BLE001, S110 - already failing; the process exit releases the device
+                pass
+            self.on_fault(exc)
+            return
+        for fn in (self.driver.stop, self.driver.disable, self.driver.close):
+            try:
+                self._call(fn)
+            except Exception as exc:  # noqa: BLE001 - keep shutting down
+                self.failed = self.failed or exc
+
+
+__all__ = ["DriverError", "DriverWorker"]
