@@ -20,8 +20,8 @@ same operations in the same order give the same doubles. Wall-clock bags pair jo
 the newest one received (`joints_pairing: latest`), which depends on arrival order; the replay
 uses the bag's log (reception) order, so agreement there is close but not guaranteed.
 
-The per-step logic below is a re-implementation of the thin node layers (rclpy-free); each
-method names the node code it mirrors. Units: as the nodes (cores in mm, messages in m).
+The per-message logic is the nodes' own: `HLCStepper`, `LLCStepper` and `AllocatorStepper`
+(rclpy-free), which the nodes only adapt to topics. Units: as the nodes (cores in mm, messages in m).
 """
 
 from __future__ import annotations
@@ -33,12 +33,11 @@ from pathlib import Path
 import numpy as np
 
 from pbn_allocator.stepper import AllocatorStepper
-from pbn_hlc import PathFollowingHLC, TipPose
+from pbn_hlc.stepper import HLCStepper
 from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.errors import PbnError
 from pbn_interfaces_py.units import MM_PER_M
 from pbn_llc.stepper import LLCStepper
-from pbn_safety.gate import PoseGate
 
 from .config import RunConfig, build_path
 from .loop import control_every
@@ -48,60 +47,6 @@ COMPARED = (tp.COMMAND_REF, tp.OFFSET_CMD, tp.SEGMENT_TARGETS)
 OPEN_LOOP_NOTE = ("open loop: the recorded poses and joint states are replayed unchanged; replayed commands "
                   "never act on the needle, so a changed config shows what the controllers would have "
                   "commanded on the same measurements, not how the needle would have moved")
-
-
-# ------------------------------------------------------------------ node mirrors
-class HLCMirror:
-    """pbn_hlc/node.py HLCNode: on_pose (stamp dedupe, rejected re-send, gate, hold, step), hold,
-    on_halt. Outputs (stamp ns, v_y, v_z) of /pbn/command_ref, re-publications left out."""
-
-    def __init__(self, cfg: RunConfig, dt: float):
-        needle = cfg.needle
-        self.path = build_path(cfg)  # node: make_path(path_cfg, needle.kmax, base_dir)
-        self.hlc = PathFollowingHLC(cfg.hlc, self.path, needle.v1, needle.kmax)
-        self.v1 = needle.v1
-        self.dt = dt
-        self.gate = PoseGate(cfg.safety)
-        self.Cmd = tp.msg_class(tp.COMMAND_REF)
-        self.last_rejected_ns: int | None = None
-        self.last_ns: int | None = None
-        self.last_cmd = None  # node: last_out[0][1]
-        self.halted = False
-        self.steps = self.held = 0
-
-    def on_halt(self, data: bool) -> None:
-        if self.halted and not data:
-            self.gate.reset()
-        self.halted = bool(data)
-
-    def hold(self, ns: int):
-        if self.last_cmd is None:
-            return None
-        vy, vz = tp.read_command(self.last_cmd)
-        self.last_cmd = tp.fill_command(self.Cmd(), vy, vz, self.v1, ns)
-        self.last_ns = ns
-        self.held += 1
-        return self.last_cmd
-
-    def on_pose(self, ns: int, msg):
-        """The new /pbn/command_ref message this pose produces (None: nothing new)."""
-        if self.halted:
-            return None
-        if self.last_ns is not None and ns <= self.last_ns:
-            return None  # node: a re-sent step repeats its outputs (no new command), an older one is dropped
-        if ns == self.last_rejected_ns:
-            return None
-        q = msg.pose.orientation
-        p_mm = tuple(v * MM_PER_M for v in (msg.pose.position.x, msg.pose.position.y, msg.pose.position.z))
-        if self.gate.check(p_mm, (q.x, q.y, q.z, q.w)) is not None:
-            self.last_rejected_ns = ns
-            return self.hold(ns)
-        self.last_ns = ns
-        p, R = tp.read_pose(msg)
-        cmd = self.hlc.step(TipPose(p, R), self.dt)
-        self.steps += 1
-        self.last_cmd = tp.fill_command(self.Cmd(), cmd.vy, cmd.vz, self.v1, ns)
-        return self.last_cmd
 
 
 # ------------------------------------------------------------------ the replay
@@ -142,9 +87,9 @@ def events(bag, pairing: str) -> list[tuple[str, int, object]]:
 
 
 def recompute(bag, cfg: RunConfig, pairing: str) -> tuple[dict[str, dict[int, tuple]], dict]:
-    """Run the three node mirrors on the bag's inputs; ({topic: {stamp: values}}, counters)."""
+    """Run the three nodes' steppers on the bag's inputs; ({topic: {stamp: values}}, counters)."""
     dt = control_every(cfg) * cfg.sim.dt  # the nodes' control_period (pbn.graph.node_params)
-    hlc = HLCMirror(cfg, dt)
+    hlc = HLCStepper(cfg.hlc, build_path(cfg), cfg.needle.v1, cfg.needle.kmax, cfg.safety, dt)
     llc = LLCStepper(cfg.needle, cfg.llc, cfg.safety, dt, pairing)  # the nodes' own per-message logic
     alloc = AllocatorStepper(cfg.needle, cfg.allocator, dt, pairing)
     out: dict[str, dict[int, tuple]] = {t.name: {} for t in COMPARED}
@@ -164,8 +109,7 @@ def recompute(bag, cfg: RunConfig, pairing: str) -> tuple[dict[str, dict[int, tu
             for node in (hlc, llc, alloc):
                 node.on_halt(msg.data)
         elif key == "pose":
-            ref = hlc.on_pose(ns, msg)
-            if ref is not None:
+            for _topic, ref in hlc.on_pose(ns, msg):  # (the command only: no views wanted)
                 out[tp.COMMAND_REF.name].setdefault(ns, _values(tp.COMMAND_REF.name, ref))
                 to_llc("ref", ns, ref)
             to_llc("pose", ns, msg)
