@@ -10,6 +10,7 @@
     safety:      pbn_safety.SafetyConfig (pose gate, tracker-loss and heartbeat timeouts, resume)
     faults:      pbn_sim.faults.FaultConfig (fault injection for tests and drills; off by default)
     tracking, igtl, ndi: pbn_tracking configs of the real EM-tracker sources (used when graph.tracker is one)
+    slicer:      the 3D Slicer sink (pbn_tracking.slicer_node), started when graph.slicer is true
     graph:       GraphConfig (which process plays each role)
 
 `load_config(path)` validates everything (unknown keys, types, ranges) into frozen dataclasses;
@@ -42,6 +43,7 @@ from pbn_safety.config import SafetyConfig
 from pbn_sim import Disturbance, NeedleParams
 from pbn_sim.faults import FaultConfig
 from pbn_tracking.config import IGTLConfig, NDIConfig, TrackerSourceConfig
+from pbn_tracking.slicer_config import SlicerSinkConfig
 
 
 @dataclass(frozen=True)
@@ -105,6 +107,9 @@ class GraphConfig:
         doc="groups of roles that share one process, e.g. [hlc+llc+allocator]: their messages to each "
             "other take Fast DDS's intra-process path (~30 us instead of ~300 us a hop), at the price "
             "of isolation (docs/design.md, Composition)"))
+    slicer: bool = field(default=False, metadata=spec(
+        doc="also start pbn_tracking.slicer_node: the tip pose and the path to 3D Slicer over OpenIGTLink "
+            "(section slicer; README 'Showing the run in 3D Slicer')"))
     realtime_priority: int = field(default=0, metadata=spec(0, 99, doc=(
         "--clock wall: SCHED_FIFO priority of the control-chain processes (sim/driver, tracker, hlc, llc, "
         "allocator); 0 = the normal scheduler. Needs root or an rtprio limit (README 'Real-time priority')")))
@@ -169,6 +174,7 @@ class RunConfig:
     tracking: TrackerSourceConfig = field(default_factory=TrackerSourceConfig)
     igtl: IGTLConfig = field(default_factory=IGTLConfig)
     ndi: NDIConfig = field(default_factory=NDIConfig)
+    slicer: SlicerSinkConfig = field(default_factory=SlicerSinkConfig)
     graph: GraphConfig = field(default_factory=GraphConfig)
     name: str = field(default="run", metadata=spec())
     description: str = field(default="", metadata=spec())

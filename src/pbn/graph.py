@@ -134,4 +134,10 @@ def node_specs(cfg: RunConfig, param_dir: Path, clock: str = "sim") -> list[Node
                                   f"'{module}' (a command line or arguments cannot be composed: run it as its own process)")
             args.append(f"{module}={files[role]}")
         specs.append(NodeSpec(name, (sys.executable, "-u", "-m", "pbn_interfaces_py.container", *args), params, roles))
+    if cfg.graph.slicer:  # a viewer beside the graph: not a role, nothing waits for it
+        params = params_for("slicer", cfg.slicer)
+        f = param_dir / "slicer.yaml"
+        f.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}, sort_keys=False))
+        specs.append(NodeSpec("slicer", (sys.executable, "-u", "-m", "pbn_tracking.slicer_node", "--ros-args",
+                                         "--params-file", str(f)), params))
     return specs
