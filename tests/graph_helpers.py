@@ -19,6 +19,15 @@ ROOT = Path(__file__).resolve().parents[1]
 _DOMAIN = [10 + os.getpid() % 60]  # <= 101 on Linux (higher ids collide with ephemeral ports)
 
 
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nobody listens on now (for OpenIGTLink tests)."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def next_domain() -> int:
     _DOMAIN[0] = 10 + (_DOMAIN[0] - 9) % 90
     return _DOMAIN[0]

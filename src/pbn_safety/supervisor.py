@@ -39,8 +39,10 @@ class SafetySupervisor:
         self.started_at: float | None = None
         self.ends_at = float("inf")
         self.last_pose: float | None = None
+        self.last_tick: float | None = None
         self.halts = 0
         self.resumes = 0
+        self.deferred = 0
 
     def start(self, t: float, duration: float = float("inf")) -> None:
         """The insertion starts at t (s) and lasts `duration` (s): the pose timeout is watched in
@@ -56,7 +58,16 @@ class SafetySupervisor:
         return self._same()
 
     def tick(self, t: float) -> Decision:
-        """Check the timeouts at time t (s)."""
+        """Check the timeouts at time t (s).
+
+        If the previous tick was more than pose_timeout / 2 ago, the supervisor itself was not
+        running (its process descheduled). Poses that arrived meanwhile may still be queued behind
+        this tick, so the decision is deferred to the next tick (one tick period later) instead of
+        halting on stale knowledge."""
+        prev, self.last_tick = self.last_tick, t
+        if prev is not None and t - prev > self.cfg.pose_timeout / 2:
+            self.deferred += 1
+            return self._same()
         if self.state == RUNNING and self.started_at is not None and t < self.ends_at:
             since = t - (self.last_pose if self.last_pose is not None and self.last_pose >= self.started_at
                          else self.started_at)
@@ -93,4 +104,5 @@ class SafetySupervisor:
 
     def log(self) -> dict:
         return {"state": self.state, "reason": self.reason, "halts": self.halts, "resumes": self.resumes,
+                "deferred_ticks": self.deferred,
                 "final": self.final}

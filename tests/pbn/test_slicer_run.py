@@ -4,24 +4,16 @@ client here) receives the tip transforms of the run in mm."""
 from __future__ import annotations
 
 import dataclasses
-import socket
 import threading
 import time
 
 import numpy as np
 import pytest
+from graph_helpers import config, free_port
 
 from pbn.run import run_graph
 
-from graph_helpers import config
-
 pyigtl = pytest.importorskip("pyigtl")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def test_pbn_run_streams_the_tip_to_slicer(tmp_path):

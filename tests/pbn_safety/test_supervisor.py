@@ -76,3 +76,21 @@ def test_the_end_of_the_insertion_is_not_a_tracker_loss():
     s.start(0.0, duration=1.0)
     s.pose(0.99)
     assert not s.tick(1.2).halted
+
+
+def test_a_stalled_supervisor_defers_its_verdict_by_one_tick():
+    """The supervisor's process was descheduled for 0.2 s: its timer and the poses that arrived
+    meanwhile become due together. The first tick back must not halt on stale knowledge."""
+    s = SafetySupervisor(CFG)  # pose_timeout 0.05 s: a gap > 0.025 s between ticks is a stall
+    s.start(0.0)
+    for k in range(10):
+        s.pose(k * 0.01)
+        s.tick(k * 0.01 + 0.005)
+    d = s.tick(0.3)  # back after the stall; the queued poses are handled after this tick
+    assert not d.halted and s.deferred == 1
+    s.pose(0.3)
+    assert not s.tick(0.31).halted  # the poses were there: no tracker loss
+    # a real loss during a stall is still caught, one tick later
+    assert not s.tick(0.6).halted and s.deferred == 2
+    d = s.tick(0.61)
+    assert d.halted and "tracker loss" in d.reason

@@ -6,7 +6,6 @@ no NaN pose; a new server on the same port is reconnected to."""
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -14,7 +13,7 @@ import time
 
 import numpy as np
 import pytest
-from graph_helpers import next_domain
+from graph_helpers import free_port
 
 pyigtl = pytest.importorskip("pyigtl")
 
@@ -36,12 +35,6 @@ def expected_m(k):
     return (REG @ T @ TIP)[:3, 3] / 1000.0
 
 
-def free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def start_server(port):
     """A pyigtl server; its constructor replaces SIGINT/SIGTERM handlers: put pytest's back."""
     old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -55,14 +48,6 @@ def stream(srv, ks, rate=50.0):
     for k in ks:
         srv.send_message(pyigtl.TransformMessage(sensor_T(k), device_name="Needle"), wait=True)
         time.sleep(1.0 / rate)
-
-
-@pytest.fixture
-def ros_domain(monkeypatch):
-    d = next_domain()
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(d))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return d
 
 
 def test_igtl_source_end_to_end(ros_domain, tmp_path):

@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 import pytest
-from graph_helpers import next_domain
+from graph_helpers import free_port
 
 from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.schema import build
@@ -216,12 +216,6 @@ def wait_for(cond, timeout):
     return cond()
 
 
-def free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def tm(x, name="NeedleTip"):
     T = np.eye(4)
     T[0, 3] = x
@@ -295,14 +289,6 @@ def test_sink_client_notices_a_closed_server_and_reconnects():
 
 
 # ---------------------------------------------------------------------- end to end
-@pytest.fixture
-def ros_domain(monkeypatch):
-    d = next_domain()
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(d))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return d
-
-
 def test_slicer_sink_end_to_end(ros_domain, tmp_path, monkeypatch):
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
