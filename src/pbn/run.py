@@ -213,7 +213,7 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
     if record is not None:
         record.parent.mkdir(parents=True, exist_ok=True)
         specs = specs + [recorder_spec(cfg, record, Path(tmp.name), clock, argv)]
-    print(f"[pbn] {cfg.name}: {len(specs)} nodes, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, "
+    print(f"[pbn] {cfg.name}: {len(specs)} processes, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, "
           f"discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}, clock "
           + ("sim (lockstep)" if clock == "sim" else "wall (real time)")
           + (f", SCHED_FIFO {cfg.graph.realtime_priority} on the control chain"

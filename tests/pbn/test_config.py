@@ -289,7 +289,7 @@ def test_pbn_run_with_a_bad_config_exits_2_before_any_node_starts(tmp_path, caps
     msg = lines[0]
     assert f"'{named}'" in msg and allowed in msg, msg
     assert repr(value) in msg or str(value) in msg, msg
-    assert "started" not in out and "nodes, ROS_DOMAIN_ID" not in out, out
+    assert "started" not in out and "processes, ROS_DOMAIN_ID" not in out, out
     assert not (tmp_path / "out").exists()
 
 
