@@ -246,10 +246,42 @@ def _check_eq6(h: HLCConfig) -> None:
 
 
 def load_config(path: str | Path) -> RunConfig:
-    """Read and validate a run configuration YAML file."""
+    """Read and validate a run configuration YAML file (with its `extends` chain resolved)."""
     p = Path(path)
-    data = read_yaml(p, "--config", "an existing YAML file (see config/)")
-    return parse_config(data, name=p.stem, base_dir=str(p.parent.resolve()))
+    return parse_config(resolve_extends(p), name=p.stem, base_dir=str(p.parent.resolve()))
+
+
+def resolve_extends(path: Path, _seen: tuple[Path, ...] = ()) -> dict:
+    """The YAML mapping at `path`, merged onto the file its `extends:` names (relative to it).
+
+    Sections merge key by key, the extending file winning; lists and values are replaced whole.
+    A csv path (`path.file`) of the extended file stays relative to that file. The result has no
+    `extends` key: the resolved config is what runs, and what a bag's provenance records."""
+    data = read_yaml(path, "--config" if not _seen else "extends", "an existing YAML file (see config/)")
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        return data  # parse_config names the problem
+    parent = data.pop("extends", None)
+    if parent is None:
+        return data
+    if not isinstance(parent, str) or not parent:
+        raise ConfigError("extends", parent, "the file name of the config this one changes, e.g. case1.yaml")
+    ppath = (path.parent / parent).resolve()
+    chain = (*_seen, path.resolve())
+    if ppath in chain:
+        raise ConfigError("extends", parent, "a file not already in the chain "
+                          + " -> ".join(q.name for q in (*chain, ppath)))
+    base = resolve_extends(ppath, chain)
+    pfile = (base.get("path") or {}).get("file") if isinstance(base.get("path"), dict) else None
+    if pfile and not Path(pfile).is_absolute():
+        base["path"] = {**base["path"], "file": str((ppath.parent / pfile).resolve())}
+    for key, value in data.items():
+        if isinstance(value, dict) and isinstance(base.get(key), dict):
+            base[key] = {**base[key], **value}
+        else:
+            base[key] = value
+    return base
 
 
 def read_yaml(path: Path, key: str, what: str) -> Any:

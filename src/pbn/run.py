@@ -38,8 +38,17 @@ class GraphError(PbnError):
 class Proc:
     def __init__(self, spec: NodeSpec, env: dict, rt_priority: int = 0):
         self.spec = spec
-        # SCHED_FIFO is set in the child before exec, so every thread it starts (DDS's too) inherits it
-        pre = (lambda: os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))) if rt_priority else None
+        python = spec.argv[0] == sys.executable
+
+        def pre() -> None:  # in the child, before exec
+            if rt_priority:  # so that every thread it starts (DDS's too) inherits it
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
+            if python:
+                # a pbn node sets its SIGINT handler first thing in run_node; until then (imports,
+                # ~0.5 s) a SIGINT from a stop would print a KeyboardInterrupt traceback per node,
+                # burying the one error that matters. Ignored there, SIGTERM ends it 1 s later.
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+
         self.p = subprocess.Popen(spec.argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                   text=True, bufsize=1, preexec_fn=pre)
         self.thread = threading.Thread(target=self._pump, daemon=True)

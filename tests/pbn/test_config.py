@@ -318,3 +318,58 @@ def test_tracker_source_sections_reach_the_tracker_role():
     assert p["igtl.host"] == "10.0.0.2" and p["igtl.device"] == "NeedleTip"
     assert p["tracking.rate_hz"] == 40.0 and p["tracking.stale_after"] == 0.2
     assert len(p["tracking.registration"]) == 16
+
+
+# ---------------------------------------------------------------------- extends
+def _write(tmp_path, name, text):
+    f = tmp_path / name
+    f.write_text(text)
+    return f
+
+
+def test_extends_merges_sections_key_by_key_and_the_extending_file_wins(tmp_path):
+    from pbn.config import load_config
+
+    _write(tmp_path, "base.yaml", "hlc: {c1: 2.0, ka: 0.5}\nllc: {mode: pd}\ndescription: base\n")
+    cfg = load_config(_write(tmp_path, "child.yaml", "extends: base.yaml\nhlc: {ka: 0.7}\n"))
+    assert (cfg.hlc.c1, cfg.hlc.ka, cfg.llc.mode, cfg.description, cfg.name) == (2.0, 0.7, "pd", "base", "child")
+
+
+def test_extends_keeps_the_extended_file_s_csv_path_relative_to_it(tmp_path):
+    from pbn.config import resolve_extends
+
+    (tmp_path / "paths").mkdir()
+    _write(tmp_path / "paths", "base.yaml", "path: {kind: csv, file: plan.csv}\n")
+    data = resolve_extends(_write(tmp_path, "child.yaml", "extends: paths/base.yaml\npath: {smoothing: 0.1}\n"))
+    assert data["path"] == {"kind": "csv", "file": str((tmp_path / "paths" / "plan.csv").resolve()), "smoothing": 0.1}
+
+
+@pytest.mark.parametrize(("files", "key", "text"), [
+    ({"a.yaml": "extends: b.yaml\n", "b.yaml": "extends: a.yaml\n"}, "extends", "a.yaml -> b.yaml -> a.yaml"),
+    ({"a.yaml": "extends: missing.yaml\n"}, "extends", "an existing YAML file"),
+    ({"a.yaml": "extends: [b.yaml]\n"}, "extends", "the file name of the config"),
+])
+def test_extends_errors_name_the_key(tmp_path, files, key, text):
+    from pbn.config import load_config
+
+    for name, body in files.items():
+        _write(tmp_path, name, body)
+    with pytest.raises(ConfigError, match=f"'{key}'") as e:
+        load_config(tmp_path / "a.yaml")
+    assert text in str(e.value)
+
+
+def test_the_rig_template_is_valid_and_starts_what_it_says(tmp_path):
+    from pbn.config import load_config
+    from pbn.graph import node_specs
+
+    from graph_helpers import ROOT
+
+    cfg = load_config(ROOT / "config/rig_example.yaml")
+    case1 = load_config(ROOT / "config/case1.yaml")
+    assert cfg.hlc == case1.hlc and cfg.llc == case1.llc and cfg.allocator == case1.allocator
+    specs = {s.role: s for s in node_specs(cfg, tmp_path, clock="wall")}
+    assert set(specs) == {"sim", "tracker", "hlc+llc+allocator", "safety", "slicer"}
+    assert "driver:=pbn_sim.serial_driver:SerialLineDriver" in specs["sim"].argv
+    assert specs["tracker"].argv[1:4] == ("-u", "-m", "pbn_tracking.igtl_node")
+    assert cfg.graph.realtime_priority == 20 and cfg.igtl.device == "NeedleToTracker"

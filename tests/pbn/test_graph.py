@@ -119,3 +119,28 @@ def test_wall_clock_mode_runs_in_real_time_and_reports_latency(tmp_path):
     assert d["latency_samples"] + d["late_periods"] >= 400 - 1
     assert d["latency_samples"] > 0 and d["latency_p50_ms"] > 0
     assert m["bound_violations"] == 0
+
+
+def test_the_rig_template_without_hardware_stops_at_once_naming_the_missing_port(tmp_path):
+    import subprocess
+
+    from graph_helpers import ROOT, free_port, next_domain
+
+    cfg = tmp_path / "my_rig.yaml"
+    cfg.write_text(f"""extends: {ROOT / 'config/rig_example.yaml'}
+graph:
+  sim: "pbn_sim.driver_node --ros-args -p driver:=pbn_sim.serial_driver:SerialLineDriver -p driver.port:=/dev/pbn-no-such-port"
+  realtime_priority: 0
+  domain_id: {next_domain()}
+slicer: {{port: {free_port()}}}
+""")
+    t0 = time.monotonic()
+    p = subprocess.run([sys.executable, "-m", "pbn.cli", "run", "--config", str(cfg), "--clock", "wall",
+                        "--out", str(tmp_path / "out"), "--quiet", "--no-figures"],
+                       capture_output=True, text=True, timeout=120)
+    out = p.stdout + p.stderr
+    assert p.returncode == 1, out
+    assert "cannot open serial port '/dev/pbn-no-such-port'" in out and "dialout" in out
+    assert "node 'sim' exited with code 1 before the graph was connected" in out
+    assert "Traceback" not in out, out  # the other nodes, stopped while starting, stay quiet
+    assert time.monotonic() - t0 < 30

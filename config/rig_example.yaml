@@ -1,0 +1,29 @@
+# A template for the real rig: Case 1's tuned controllers, a serial segment actuator, an EM tracker
+# streamed by PLUS Server (or 3D Slicer) over OpenIGTLink, and the surgeon's view in 3D Slicer.
+# Copy it, change the marked lines, and run in real time:
+#     .venv/bin/pbn run --config config/my_rig.yaml --clock wall --record runs/rig.mcap
+# Without the hardware it stops at once, naming what is missing (the serial port).
+# README "Running on a real rig" explains every part; units: mm, s, rad.
+extends: case1.yaml
+description: "Rig template: serial actuator, OpenIGTLink tracker, 3D Slicer view"
+graph:
+  # CHANGE: your driver (module:Class) and its driver.* parameters; driver_timeout [s]
+  sim: "pbn_sim.driver_node --ros-args -p driver:=pbn_sim.serial_driver:SerialLineDriver -p driver.port:=/dev/ttyUSB0 -p driver.baud:=115200 -p driver_timeout:=1.0"
+  tracker: pbn_tracking.igtl_node
+  compose: [hlc+llc+allocator]   # the controllers in one process: ~30 us hops (docs/design.md, Performance)
+  realtime_priority: 20          # SCHED_FIFO for the pose -> command chain; needs rtprio (README)
+  slicer: true                   # tip pose and path to 3D Slicer (port 18945)
+igtl:
+  host: 127.0.0.1                # CHANGE: the PLUS Server / Slicer computer
+  port: 18944
+  device: NeedleToTracker        # CHANGE: the TRANSFORM's device name in your PLUS config
+tracking:
+  rate_hz: 100.0                 # [Hz] poll >= the tracker's rate
+  # CHANGE: from your calibration; 16 numbers, row-major, mm
+  registration: [1.0, 0.0, 0.0, 0.0,  0.0, 1.0, 0.0, 0.0,  0.0, 0.0, 1.0, 0.0,  0.0, 0.0, 0.0, 1.0]
+  tip_offset:   [1.0, 0.0, 0.0, 0.0,  0.0, 1.0, 0.0, 0.0,  0.0, 0.0, 1.0, 0.0,  0.0, 0.0, 0.0, 1.0]
+safety:
+  pose_timeout: 0.15             # [s] no accepted tip pose for this long halts the insertion
+  resume: manual                 # `pbn resume` continues once poses are fresh
+slicer:
+  port: 18945
