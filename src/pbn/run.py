@@ -104,6 +104,21 @@ def _from_bag(bag: Path, rec: Proc | None, wall: float):
 ROLE_OF_STATUS = {v: k for k, v in STATUS_NAMES.items()}
 
 
+def timing_line(clock: str, sim: dict) -> str:
+    """One line of the graph's timing from the sim's (or driver's) last diagnostics, '' if absent:
+    lockstep wall time per step, or real-time late periods and pose -> targets latency."""
+    def ms(k: str) -> str:
+        v = sim.get(k)
+        return f"{v:.2f}" if isinstance(v, (int, float)) and v == v else "n/a"
+
+    if clock == "sim" and "step_wall_p50_ms" in sim:
+        return f"[pbn] lockstep: {ms('step_wall_p50_ms')} / {ms('step_wall_p99_ms')} ms per control step (p50 / p99)"
+    if clock == "wall" and "late_periods" in sim:
+        return (f"[pbn] real time: {sim['late_periods']} late periods; pose -> targets latency p50 / p99 / max "
+                f"{ms('latency_p50_ms')} / {ms('latency_p99_ms')} / {ms('latency_max_ms')} ms")
+    return ""
+
+
 def inject_faults(cfg: RunConfig, procs: list[Proc], t: float, done: set[str]) -> None:
     """faults.hang_role / crash_role: freeze (SIGSTOP: alive, silent, deaf) or abort (SIGABRT) that
     node's process once the insertion reaches hang_at / crash_at (s of sim time)."""
@@ -378,6 +393,9 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
                 wrote.append(write_html([bag_run], [bag_run.label], figs, out / "report.html"))
             wrote.append(f"{len(figs)} figures")
         print(format_table(metrics))
+        timing = timing_line(clock, diagnostics.get("needle_sim", {}))
+        if timing:
+            print(timing)
         print(f"[pbn] wrote {', '.join(map(str, wrote))} in {out}" if figures else f"[pbn] wrote {wrote[0]}", flush=True)
     if failure:
         raise GraphError(failure)

@@ -137,3 +137,14 @@ def test_realtime_priority_puts_the_control_chain_under_sched_fifo(tmp_path):
         assert policies[role] == os.SCHED_FIFO and prio[role] == 10, (role, policies, prio)
     assert policies["safety"] == os.SCHED_OTHER  # off the pose -> command path
     assert threads == {os.SCHED_FIFO}  # DDS's threads too
+
+
+def test_the_timing_line_reports_lockstep_steps_or_real_time_lateness():
+    from pbn.run import timing_line
+
+    assert timing_line("sim", {"step_wall_p50_ms": 1.5, "step_wall_p99_ms": 3.25}) == \
+        "[pbn] lockstep: 1.50 / 3.25 ms per control step (p50 / p99)"
+    line = timing_line("wall", {"late_periods": 2, "latency_p50_ms": 1.0, "latency_p99_ms": 2.0,
+                                "latency_max_ms": float("nan")})
+    assert "2 late periods" in line and "1.00 / 2.00 / n/a ms" in line
+    assert timing_line("wall", {}) == ""  # a lab's driver without pbn's diagnostics
