@@ -133,7 +133,8 @@ def test_pbn_resume_leaves_a_manual_halt_once_poses_are_back(tmp_path):
 
     from graph_helpers import read_until, start_pbn_run
 
-    p = start_pbn_run(tmp_path, "--clock", "wall", duration=14.0,  # (room for pbn resume to start up)
+    bag = tmp_path / "r.mcap"
+    p = start_pbn_run(tmp_path, "--clock", "wall", "--record", str(bag), duration=14.0,  # (room for pbn resume)
                       sections={"faults": {"tracker_dropout_at": 2.0, "tracker_dropout_for": 0.3}})
     head = read_until(p, "HALT: tracker loss")
     assert "HALT: tracker loss" in head, head
@@ -145,7 +146,19 @@ def test_pbn_resume_leaves_a_manual_halt_once_poses_are_back(tmp_path):
     out, _ = p.communicate(timeout=60)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "RESUME: resumed by the user" in out, out
-    assert p.returncode == 0, out  # the insertion went on to its end
+    if p.returncode == 0:
+        return  # the insertion went on to its end
+    # The only other correct outcome: a second tracker loss that really happened. On a loaded
+    # 2-core machine a process of the graph can stall for longer than pose_timeout (0.15 s)
+    # (seen twice in ~6 full suites, never alone); then halting again is right. The bag tells.
+    assert "ended HALTED" in out and "tracker loss" in out, out
+    b = open_bag(bag)
+    seq = halts(b)
+    t_resume = next(t for t, h in seq[1:] if not h)
+    t_halt2 = next(t for t, h in seq if h and t > t_resume)
+    last = max(m.publish_time for m in b.raw(tp.TIP_POSE.name) if m.publish_time < t_halt2)
+    assert t_halt2 - last >= 0.15e9, (f"halted again {(t_halt2 - t_resume) / 1e6:.0f} ms after the resume, but a "
+                                      f"tip pose was published {(t_halt2 - last) / 1e6:.0f} ms before: a false halt")
 
 
 def test_pbn_resume_without_a_graph_says_so():
