@@ -85,12 +85,18 @@ def _record(args: argparse.Namespace) -> int:
 
 
 def _resume(args: argparse.Namespace) -> int:
-    """Ask the safety supervisor of a running graph to leave a halt (/pbn/resume)."""
+    """Ask the safety supervisor of a running graph to leave a halt (/pbn/resume), and say whether
+    it did. The request is repeated every 0.3 s until the supervisor answers: /pbn/halt (latched)
+    reads false, or it logs a refusal ("resume request: ..."). A writer that has just joined may
+    lose its first samples before the reader has matched it (docs/design.md), and a lost request
+    must not look granted. Exit 0 when resumed (or not halted), 1 when refused or unanswered
+    within --timeout."""
     import os
     import time
 
     if args.domain is not None:
         os.environ["ROS_DOMAIN_ID"] = str(args.domain)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # as pbn run's graph
     import rclpy
 
     from pbn_interfaces_py import topics as tp
@@ -99,18 +105,55 @@ def _resume(args: argparse.Namespace) -> int:
     try:
         node = rclpy.create_node("pbn_resume")
         pub = node.create_publisher(tp.msg_class(tp.RESUME), tp.RESUME.name, tp.qos(tp.RESUME))
+        state: dict = {}
+        node.create_subscription(tp.msg_class(tp.HALT), tp.HALT.name, lambda m: state.update(halted=m.data),
+                                 tp.qos(tp.HALT))
+
+        def on_diag(arr) -> None:
+            for st in arr.status:
+                if st.name == "safety":
+                    state["message"] = st.message
+
+        node.create_subscription(tp.msg_class(tp.DIAGNOSTICS), tp.DIAGNOSTICS.name, on_diag, tp.qos(tp.DIAGNOSTICS))
+
+        def on_log(m) -> None:  # the supervisor's answer to a request it did not grant
+            if (m.name == "safety" and m.msg.startswith("resume request:") and "sent_at" in state
+                    and m.stamp.sec + m.stamp.nanosec * 1e-9 >= state["sent_at"] - 0.05):  # (latched: not older ones)
+                state["refused"] = m.msg[len("resume request:"):].strip()
+
+        node.create_subscription(tp.msg_class(tp.ROSOUT), tp.ROSOUT.name, on_log, tp.qos(tp.ROSOUT))
         deadline = time.monotonic() + args.timeout
+        where = f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}"
         while pub.get_subscription_count() == 0:
             if time.monotonic() > deadline:
-                print(f"pbn: error: no safety supervisor subscribes {tp.RESUME.name} on ROS_DOMAIN_ID="
-                      f"{os.environ.get('ROS_DOMAIN_ID', '0')} (is the graph running? pass --domain)", file=sys.stderr)
+                print(f"pbn: error: no safety supervisor subscribes {tp.RESUME.name} on {where} "
+                      "(is the graph running? pass --domain)", file=sys.stderr)
                 return 1
-            time.sleep(0.05)
-        time.sleep(0.2)  # let the writer match the reader (see docs/design.md)
-        pub.publish(tp.msg_class(tp.RESUME)())
-        time.sleep(0.2)
-        print("[pbn] resume requested; the supervisor grants it only if tip poses are fresh (see /diagnostics)")
-        return 0
+            rclpy.spin_once(node, timeout_sec=0.05)
+        # settle: the writer matches the reader (see above), and the latched /pbn/halt history
+        # (false at start, true at the halt) is all delivered before its last value is read
+        settle = time.monotonic() + 0.3
+        while time.monotonic() < settle:
+            rclpy.spin_once(node, timeout_sec=0.02)
+        next_send = 0.0
+        sent = 0
+        while time.monotonic() < deadline:
+            if state.get("halted") is False:
+                print("[pbn] resumed: the insertion goes on" if sent else "[pbn] not halted: nothing to resume")
+                return 0
+            if "refused" in state:
+                print(f"pbn: error: not resumed: {state['refused']}", file=sys.stderr)
+                return 1
+            if time.monotonic() >= next_send and "halted" in state:  # (once the latched state is known)
+                state.setdefault("sent_at", time.time())  # (ROS time of the log stamps: the system clock)
+                pub.publish(tp.msg_class(tp.RESUME)())
+                sent += 1
+                next_send = time.monotonic() + 0.3
+            rclpy.spin_once(node, timeout_sec=0.02)
+        why = state.get("message") or "no answer"
+        print(f"pbn: error: not resumed within {args.timeout:g} s on {where}: the supervisor says '{why}' "
+              "(it resumes only with fresh tip poses)", file=sys.stderr)
+        return 1
     finally:
         rclpy.try_shutdown()
 

@@ -144,7 +144,7 @@ def test_pbn_resume_leaves_a_manual_halt_once_poses_are_back(tmp_path):
     r = subprocess.run([sys.executable, "-m", "pbn.cli", "resume", "--domain", str(p.domain_id)],
                        capture_output=True, text=True, timeout=60)
     out, _ = p.communicate(timeout=60)
-    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.returncode == 0 and "resumed: the insertion goes on" in r.stdout, r.stdout + r.stderr
     assert "RESUME: resumed by the user" in out, out
     if p.returncode == 0:
         return  # the insertion went on to its end
@@ -159,6 +159,28 @@ def test_pbn_resume_leaves_a_manual_halt_once_poses_are_back(tmp_path):
     last = max(m.publish_time for m in b.raw(tp.TIP_POSE.name) if m.publish_time < t_halt2)
     assert t_halt2 - last >= 0.15e9, (f"halted again {(t_halt2 - t_resume) / 1e6:.0f} ms after the resume, but a "
                                       f"tip pose was published {(t_halt2 - last) / 1e6:.0f} ms before: a false halt")
+
+
+def test_pbn_resume_says_when_the_supervisor_refuses(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from graph_helpers import read_until, start_pbn_run
+
+    p = start_pbn_run(tmp_path, "--clock", "wall", duration=30.0,
+                      sections={"faults": {"tracker_dropout_at": 1.0, "tracker_dropout_for": 100.0}})
+    try:
+        head = read_until(p, "HALT: tracker loss")
+        assert "HALT: tracker loss" in head, head
+        r = subprocess.run([sys.executable, "-m", "pbn.cli", "resume", "--domain", str(p.domain_id), "--timeout", "5"],
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 1, r.stdout + r.stderr
+        assert "not resumed" in r.stderr and "no fresh tip pose" in r.stderr, r.stderr
+    finally:
+        os.killpg(p.pid, signal.SIGINT)
+        p.communicate(timeout=60)
 
 
 def test_pbn_resume_without_a_graph_says_so():
