@@ -86,11 +86,12 @@ def _record(args: argparse.Namespace) -> int:
 
 def _resume(args: argparse.Namespace) -> int:
     """Ask the safety supervisor of a running graph to leave a halt (/pbn/resume), and say whether
-    it did. The request is repeated every 0.3 s until the supervisor answers: /pbn/halt (latched)
-    reads false, or it logs a refusal ("resume request: ..."). A writer that has just joined may
-    lose its first samples before the reader has matched it (docs/design.md), and a lost request
-    must not look granted. Exit 0 when resumed (or not halted), 1 when refused or unanswered
-    within --timeout."""
+    it did. The request is repeated every 0.3 s until the supervisor answers in its log (/rosout):
+    "RESUME: ..." (granted) or "resume request: ..." (refused, or not halted). A writer that has
+    just joined may lose its first samples before the reader has matched it (docs/design.md), so
+    a single request could vanish; and the latched /pbn/halt history cannot be the answer, since
+    its old samples may arrive late. Exit 0 when resumed (or not halted), 1 when refused or
+    unanswered within --timeout."""
     import os
     import time
 
@@ -106,20 +107,17 @@ def _resume(args: argparse.Namespace) -> int:
         node = rclpy.create_node("pbn_resume")
         pub = node.create_publisher(tp.msg_class(tp.RESUME), tp.RESUME.name, tp.qos(tp.RESUME))
         state: dict = {}
-        node.create_subscription(tp.msg_class(tp.HALT), tp.HALT.name, lambda m: state.update(halted=m.data),
-                                 tp.qos(tp.HALT))
 
-        def on_diag(arr) -> None:
-            for st in arr.status:
-                if st.name == "safety":
-                    state["message"] = st.message
-
-        node.create_subscription(tp.msg_class(tp.DIAGNOSTICS), tp.DIAGNOSTICS.name, on_diag, tp.qos(tp.DIAGNOSTICS))
-
-        def on_log(m) -> None:  # the supervisor's answer to a request it did not grant
-            if (m.name == "safety" and m.msg.startswith("resume request:") and "sent_at" in state
-                    and m.stamp.sec + m.stamp.nanosec * 1e-9 >= state["sent_at"] - 0.05):  # (latched: not older ones)
-                state["refused"] = m.msg[len("resume request:"):].strip()
+        def on_log(m) -> None:  # the supervisor's answer: a line logged after our first request
+            if (m.name != "safety" or "sent_at" not in state or "answer" in state
+                    or m.stamp.sec + m.stamp.nanosec * 1e-9 < state["sent_at"] - 1.0):  # (latched: old lines)
+                return
+            if m.msg.startswith("RESUME:"):
+                state["answer"] = (0, "[pbn] resumed: the insertion goes on")
+            elif m.msg.startswith("resume request: not halted"):
+                state["answer"] = (0, "[pbn] not halted: nothing to resume")
+            elif m.msg.startswith("resume request:"):
+                state["answer"] = (1, "pbn: error: not resumed: " + m.msg[len("resume request:"):].strip())
 
         node.create_subscription(tp.msg_class(tp.ROSOUT), tp.ROSOUT.name, on_log, tp.qos(tp.ROSOUT))
         deadline = time.monotonic() + args.timeout
@@ -130,29 +128,22 @@ def _resume(args: argparse.Namespace) -> int:
                       "(is the graph running? pass --domain)", file=sys.stderr)
                 return 1
             rclpy.spin_once(node, timeout_sec=0.05)
-        # settle: the writer matches the reader (see above), and the latched /pbn/halt history
-        # (false at start, true at the halt) is all delivered before its last value is read
-        settle = time.monotonic() + 0.3
+        settle = time.monotonic() + 0.2  # the writer matching the reader (see above)
         while time.monotonic() < settle:
             rclpy.spin_once(node, timeout_sec=0.02)
         next_send = 0.0
-        sent = 0
         while time.monotonic() < deadline:
-            if state.get("halted") is False:
-                print("[pbn] resumed: the insertion goes on" if sent else "[pbn] not halted: nothing to resume")
-                return 0
-            if "refused" in state:
-                print(f"pbn: error: not resumed: {state['refused']}", file=sys.stderr)
-                return 1
-            if time.monotonic() >= next_send and "halted" in state:  # (once the latched state is known)
+            if "answer" in state:
+                code, text = state["answer"]
+                print(text, file=sys.stderr if code else sys.stdout)
+                return code
+            if time.monotonic() >= next_send:
                 state.setdefault("sent_at", time.time())  # (ROS time of the log stamps: the system clock)
                 pub.publish(tp.msg_class(tp.RESUME)())
-                sent += 1
                 next_send = time.monotonic() + 0.3
             rclpy.spin_once(node, timeout_sec=0.02)
-        why = state.get("message") or "no answer"
-        print(f"pbn: error: not resumed within {args.timeout:g} s on {where}: the supervisor says '{why}' "
-              "(it resumes only with fresh tip poses)", file=sys.stderr)
+        print(f"pbn: error: no answer from the safety supervisor within {args.timeout:g} s on {where} "
+              "(see its /diagnostics and log)", file=sys.stderr)
         return 1
     finally:
         rclpy.try_shutdown()
