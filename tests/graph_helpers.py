@@ -19,6 +19,18 @@ ROOT = Path(__file__).resolve().parents[1]
 _DOMAIN = [10 + os.getpid() % 60]  # <= 101 on Linux (higher ids collide with ephemeral ports)
 
 
+def interrupt(p: subprocess.Popen, timeout: float = 10.0) -> int:
+    """Ctrl-C one node process (SIGINT), SIGKILL it after `timeout` s; its exit code."""
+    import signal
+
+    p.send_signal(signal.SIGINT)
+    try:
+        return p.wait(timeout)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        return p.wait()
+
+
 def free_port() -> int:
     """A TCP port on 127.0.0.1 that nobody listens on now (for OpenIGTLink tests)."""
     import socket

@@ -108,18 +108,21 @@ def pbn_statuses(cfg: RunConfig) -> tuple[str, ...]:
                  if r not in cfg.graph.external and getattr(cfg.graph, r) == getattr(default, r))
 
 
+def write_params(param_dir: Path, name: str, params: dict) -> Path:
+    """param_dir/NAME.yaml, a ROS params file giving `params` to whatever node reads it."""
+    f = param_dir / f"{name}.yaml"
+    f.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}, sort_keys=False))
+    return f
+
+
 def node_specs(cfg: RunConfig, param_dir: Path, clock: str = "sim") -> list[NodeSpec]:
     """Specs of the roles pbn run starts, writing each role's params YAML into param_dir."""
     if cfg.llc.mode == "ideal":
         raise ConfigError("llc.mode", "ideal", "adaptive or pd for `pbn run` (ideal bypasses the segments)")
     specs = []
     for roles in cfg.graph.processes():
-        files = {}
-        for role in roles:
-            f = param_dir / f"{role}.yaml"
-            f.write_text(yaml.safe_dump({"/**": {"ros__parameters": node_params(cfg, role, clock)}}, sort_keys=False))
-            files[role] = f
         params = {role: node_params(cfg, role, clock) for role in roles}
+        files = {role: write_params(param_dir, role, params[role]) for role in roles}
         if len(roles) == 1:
             role = roles[0]
             argv = command_for(role, getattr(cfg.graph, role)) + ["--ros-args", "--params-file", str(files[role])]
@@ -136,8 +139,7 @@ def node_specs(cfg: RunConfig, param_dir: Path, clock: str = "sim") -> list[Node
         specs.append(NodeSpec(name, (sys.executable, "-u", "-m", "pbn_interfaces_py.container", *args), params, roles))
     if cfg.graph.slicer:  # a viewer beside the graph: not a role, nothing waits for it
         params = params_for("slicer", cfg.slicer)
-        f = param_dir / "slicer.yaml"
-        f.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}, sort_keys=False))
+        f = write_params(param_dir, "slicer", params)
         specs.append(NodeSpec("slicer", (sys.executable, "-u", "-m", "pbn_tracking.slicer_node", "--ros-args",
                                          "--params-file", str(f)), params))
     return specs

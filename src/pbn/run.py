@@ -12,6 +12,7 @@ node), 2 on invalid configuration.
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -26,7 +27,7 @@ from pbn_interfaces_py.errors import PbnError
 from pbn_interfaces_py.schema import build, to_dict
 
 from .config import RunConfig, SimConfig, build_path
-from .graph import STATUS_NAMES, NodeSpec, node_specs, pbn_statuses
+from .graph import STATUS_NAMES, NodeSpec, node_specs, pbn_statuses, write_params
 from .loop import RunResult
 from .metrics import compute_metrics, format_table
 
@@ -50,7 +51,9 @@ class Proc:
                 signal.signal(signal.SIGINT, signal.SIG_IGN)
 
         self.p = subprocess.Popen(spec.argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                  text=True, bufsize=1, preexec_fn=pre)
+                                  text=True, bufsize=1, preexec_fn=pre)  # noqa: PLW1509 - pre() only
+        # makes two lock-free system calls (sched_setscheduler, signal), nothing that could wait on a
+        # lock another thread held at fork
         self.thread = threading.Thread(target=self._pump, daemon=True)
         self.thread.start()
 
@@ -109,7 +112,7 @@ def timing_line(clock: str, sim: dict) -> str:
     lockstep wall time per step, or real-time late periods and pose -> targets latency."""
     def ms(k: str) -> str:
         v = sim.get(k)
-        return f"{v:.2f}" if isinstance(v, (int, float)) and v == v else "n/a"
+        return f"{v:.2f}" if isinstance(v, (int, float)) and math.isfinite(v) else "n/a"
 
     if clock == "sim" and "step_wall_p50_ms" in sim:
         return f"[pbn] lockstep: {ms('step_wall_p50_ms')} / {ms('step_wall_p99_ms')} ms per control step (p50 / p99)"
@@ -188,8 +191,6 @@ class GraphRun:
 def recorder_spec(cfg: RunConfig, bag: Path, param_dir: Path, clock: str, argv: list[str] | None) -> NodeSpec:
     """The recorder process of `pbn run --record`: every topic of the contract (plus /rosout),
     the run's provenance as the bag's `pbn` metadata."""
-    import yaml
-
     from pbn_interfaces_py.topics import RECORDED
 
     from .provenance import provenance
@@ -197,8 +198,7 @@ def recorder_spec(cfg: RunConfig, bag: Path, param_dir: Path, clock: str, argv: 
     params = {"output": str(bag), "clock_mode": clock, "flush_period": 0.5,
               "topics": [f"{t.name}:{t.type}" for t in RECORDED],
               "metadata_json": json.dumps(provenance(cfg, clock=clock, argv=argv))}
-    f = param_dir / "recorder.yaml"
-    f.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}, sort_keys=False))
+    f = write_params(param_dir, "recorder", params)
     return NodeSpec("recorder", (sys.executable, "-u", "-m", "pbn_record.node", "--ros-args", "--params-file", str(f)),
                     params)
 

@@ -60,6 +60,7 @@ class AllocatorNode(rclpy.node.Node):
 # the node class `pbn_interfaces_py.container` (graph.compose) instantiates
 NODE = AllocatorNode
 
+
 def main(args=None) -> None:
     run_node(AllocatorNode, args)
 

@@ -82,6 +82,7 @@ class HLCNode(rclpy.node.Node):
 # the node class `pbn_interfaces_py.container` (graph.compose) instantiates
 NODE = HLCNode
 
+
 def main(args=None) -> None:
     run_node(HLCNode, args)
 

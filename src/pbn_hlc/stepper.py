@@ -15,7 +15,6 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from pbn_interfaces_py import topics as tp
-from pbn_interfaces_py.units import MM_PER_M
 from pbn_safety.config import SafetyConfig
 from pbn_safety.gate import PoseGate, RejectionLog
 from pbn_sim.plant import rotation
@@ -38,7 +37,7 @@ class HLCStepper:
         self.last_rejected_ns: int | None = None
         self.last_ns: int | None = None
         self.last_out: list = []
-        self.types = {t.name: tp.msg_class(t) for t in (tp.COMMAND_REF, tp.VIRTUAL_TARGET)}
+        self.Cmd, self.Pose = tp.msg_class(tp.COMMAND_REF), tp.msg_class(tp.VIRTUAL_TARGET)
         self.halted = False
         self.steps = self.saturated = self.held = 0
 
@@ -50,7 +49,7 @@ class HLCStepper:
         self.halted = bool(data)
 
     def _command(self, vy: float, vz: float, ns: int):
-        return tp.fill_command(self.types[tp.COMMAND_REF.name](), vy, vz, self.v1, ns)
+        return tp.fill_command(self.Cmd(), vy, vz, self.v1, ns)
 
     def hold(self, ns: int) -> list:
         if not self.last_out:
@@ -68,14 +67,13 @@ class HLCStepper:
             return list(self.last_out) if ns == self.last_ns else []  # re-sent step: repeat; older: drop
         if ns == self.last_rejected_ns:  # a re-sent rejected sample: dropped again, counted once
             return []
-        q = msg.pose.orientation
-        p_mm = tuple(v * MM_PER_M for v in (msg.pose.position.x, msg.pose.position.y, msg.pose.position.z))
-        reason = self.gate.check(p_mm, (q.x, q.y, q.z, q.w))
+        p_mm, q = tp.read_pose_quaternion(msg)
+        reason = self.gate.check(p_mm, q)
         if reason is not None:
             self.last_rejected_ns = ns
             line = self.rejection_log.note(f"rejected tip pose at t = {ns * 1e-9:.3f} s ({reason}): p = "
                                            f"({p_mm[0]:.4g}, {p_mm[1]:.4g}, {p_mm[2]:.4g}) mm, q = "
-                                           f"({q.x:.4g}, {q.y:.4g}, {q.z:.4g}, {q.w:.4g})", self.gate.rejected)
+                                           f"({q[0]:.4g}, {q[1]:.4g}, {q[2]:.4g}, {q[3]:.4g})", self.gate.rejected)
             if line and self.warn is not None:
                 self.warn(line)
             return self.hold(ns)
@@ -86,14 +84,13 @@ class HLCStepper:
         self.steps += 1
         self.saturated += cmd.saturated
         out = [(tp.COMMAND_REF, self._command(cmd.vy, cmd.vz, ns))]
-        Pose = self.types[tp.VIRTUAL_TARGET.name]
         if wanted(tp.VIRTUAL_TARGET):
             p_p, R_p, _, _ = self.path.lookup(s_before)
-            out.append((tp.VIRTUAL_TARGET, tp.fill_pose(Pose(), p_p, R_p, ns)))
+            out.append((tp.VIRTUAL_TARGET, tp.fill_pose(self.Pose(), p_p, R_p, ns)))
         if wanted(tp.TRACKING_ERROR):
             lg = self.hlc.log()
             Re = rotation(lg["phi_e"], lg["theta_e"], lg["psi_e"])
-            out.append((tp.TRACKING_ERROR, tp.fill_pose(Pose(), (lg["xe"], lg["ye"], lg["ze"]), Re, ns,
+            out.append((tp.TRACKING_ERROR, tp.fill_pose(self.Pose(), (lg["xe"], lg["ye"], lg["ze"]), Re, ns,
                                                         tp.TARGET_FRAME)))
         self.last_out = out
         return out

@@ -78,7 +78,6 @@ def make_executor():
     cheaper per callback) unless PBN_EXECUTOR=single asks for the SingleThreadedExecutor. pbn's
     nodes use no sim-time timers (their timers run on the wall clock), so the EventsExecutor's
     sim-time limitations do not apply; docs/design.md has the measurements."""
-
     if os.environ.get("PBN_EXECUTOR", "events") == "single":
         from rclpy.executors import SingleThreadedExecutor
 
@@ -106,7 +105,7 @@ def run_node(node_cls, args=None) -> None:
     run_nodes([node_cls], args)
 
 
-def run_nodes(factories, args=None, name: str | None = None) -> None:
+def run_nodes(factories, args=None) -> None:
     """Spin the nodes made by `factories` (callables returning an rclpy Node) on one executor
     until one of them sets `done` or the process gets SIGINT/SIGTERM, then exit with the highest
     `exit_code` of the nodes: 2 on a configuration error (the message names the key), 1 on any
@@ -125,7 +124,6 @@ def run_nodes(factories, args=None, name: str | None = None) -> None:
     try:
         for make in factories:
             nodes.append(make())
-        name = name or "+".join(n.get_name() for n in nodes)
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
@@ -136,11 +134,9 @@ def run_nodes(factories, args=None, name: str | None = None) -> None:
         finally:
             if profiler is not None:
                 profiler.disable()
-                profiler.dump_stats(os.path.join(os.environ["PBN_PROFILE_DIR"], f"{name}.prof"))
+                profiler.dump_stats(os.path.join(os.environ["PBN_PROFILE_DIR"], f"{_process_name(nodes)}.prof"))
         code = max(getattr(n, "exit_code", 0) for n in nodes)
         if rclpy.ok():  # finished by itself: stay a moment so reliable writers deliver the last messages
-            import time
-
             end = time.monotonic() + 0.5
             while rclpy.ok() and time.monotonic() < end:
                 executor.spin_once(timeout_sec=0.05)
@@ -159,11 +155,16 @@ def run_nodes(factories, args=None, name: str | None = None) -> None:
         # else: a callback raced the shutdown (publishing on a context SIGINT just invalidated)
     finally:
         if nodes:
-            _write_counts(name or "+".join(n.get_name() for n in nodes))
+            _write_counts(_process_name(nodes))
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
     sys.exit(code)
+
+
+def _process_name(nodes) -> str:
+    """`llc`, or `hlc+llc+allocator` for a composed process (the files it writes are named so)."""
+    return "+".join(n.get_name() for n in nodes)
 
 
 def _profiler():

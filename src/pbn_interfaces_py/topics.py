@@ -143,6 +143,12 @@ def read_pose(msg) -> tuple[tuple[float, float, float], tuple[float, ...]]:
     return (p.x * MM_PER_M, p.y * MM_PER_M, p.z * MM_PER_M), quaternion_to_rotation(q.x, q.y, q.z, q.w)
 
 
+def read_pose_quaternion(msg) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
+    """(position in mm, quaternion x, y, z, w as sent) of a PoseStamped: what the pose gate checks."""
+    p, q = msg.pose.position, msg.pose.orientation
+    return (p.x * MM_PER_M, p.y * MM_PER_M, p.z * MM_PER_M), (q.x, q.y, q.z, q.w)
+
+
 def fill_command(msg, vy: float, vz: float, v1_mm_s: float, stamp_ns: int, frame: str = "tip"):
     """TwistStamped of commands: angular.z = v_y, angular.y = v_z (rad/s), linear.x = v1 (m/s)."""
     ns_to_stamp(stamp_ns, msg.header.stamp)

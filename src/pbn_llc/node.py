@@ -65,6 +65,7 @@ class LLCNode(rclpy.node.Node):
 # the node class `pbn_interfaces_py.container` (graph.compose) instantiates
 NODE = LLCNode
 
+
 def main(args=None) -> None:
     run_node(LLCNode, args)
 

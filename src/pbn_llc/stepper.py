@@ -19,7 +19,6 @@ from pbn_allocator import is_limited
 from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.needle import project
 from pbn_interfaces_py.sync import StampSync
-from pbn_interfaces_py.units import MM_PER_M
 from pbn_safety.config import SafetyConfig
 from pbn_safety.gate import PoseGate, RejectionLog
 from pbn_sim.plant import NeedleParams
@@ -69,11 +68,10 @@ class LLCStepper:
         if seen is not None and seen[0] == ns:
             return seen[1]
         if key == "pose":
-            p, q = msg.pose.position, msg.pose.orientation
-            p_mm = (p.x * MM_PER_M, p.y * MM_PER_M, p.z * MM_PER_M)
-            reason = self.gate.check(p_mm, (q.x, q.y, q.z, q.w))
+            p_mm, q = tp.read_pose_quaternion(msg)
+            reason = self.gate.check(p_mm, q)
             detail = (f"tip pose ({reason}): p = ({p_mm[0]:.4g}, {p_mm[1]:.4g}, {p_mm[2]:.4g}) mm, "
-                      f"q = ({q.x:.4g}, {q.y:.4g}, {q.z:.4g}, {q.w:.4g})")
+                      f"q = ({q[0]:.4g}, {q[1]:.4g}, {q[2]:.4g}, {q[3]:.4g})")
         else:
             reason = None if all(math.isfinite(v) for v in msg.position) else "joints"
             self.rejected_joints += reason is not None

@@ -47,8 +47,7 @@ class SafetyNode(rclpy.node.Node):
             self.sup.start(time.monotonic(), self.duration)
 
     def on_pose(self, msg) -> None:
-        q, p = msg.pose.orientation, msg.pose.position
-        if self.gate.check((p.x * 1000.0, p.y * 1000.0, p.z * 1000.0), (q.x, q.y, q.z, q.w)) is None:
+        if self.gate.check(*tp.read_pose_quaternion(msg)) is None:
             self.apply(self.sup.pose(time.monotonic()))
 
     def on_resume(self, _msg) -> None:
@@ -76,6 +75,7 @@ class SafetyNode(rclpy.node.Node):
 
 # the node class `pbn_interfaces_py.container` (graph.compose) instantiates
 NODE = SafetyNode
+
 
 def main(args=None) -> None:
     run_node(SafetyNode, args)

@@ -91,12 +91,8 @@ class DriverNode(rclpy.node.Node):
     def on_start(self, _msg) -> None:
         if not self.started:
             self.started = True
-            self.publish_state(0, self.S, self.driver_pose0)
+            self.publish_state(0, self.S, self.worker.pose)  # (read on the driver's thread in start())
             self.worker.begin_periods()
-
-    @property
-    def driver_pose0(self):
-        return self.driver.tip_pose()  # (a simulated driver's model, before its first period)
 
     def on_halt(self, msg) -> None:
         self.halted = bool(msg.data)
@@ -188,6 +184,7 @@ class DriverNode(rclpy.node.Node):
 
 # the node class `pbn_interfaces_py.container` (graph.compose) instantiates
 NODE = DriverNode
+
 
 def main(args=None) -> None:
     run_node(DriverNode, args)

@@ -43,14 +43,15 @@ class DriverWorker:
         self._call_started: float | None = None
         self._thread: threading.Thread | None = None
         self.k = 0
+        self.pose = None    # the driver's tip_pose() at the last read (a simulated driver's ground truth)
         self.failed: Exception | None = None
         self.writes = 0
         self.overruns = 0   # periods that took longer than the period (the driver was slow)
 
     # ------------------------------------------------------------------ node side (any thread)
     def start(self, timeout: float = 30.0) -> Offsets:
-        """Start the thread: connect() and enable() run on it. Returns the measured offsets;
-        re-raises what connect/enable raised (DriverError, ConfigError...)."""
+        """Start the thread: connect() and enable() run on it. Returns the measured offsets (and
+        sets `pose`); re-raises what connect/enable raised (DriverError, ConfigError...)."""
         ready = threading.Event()
         out: dict = {}
 
@@ -59,6 +60,7 @@ class DriverWorker:
                 self._call(self.driver.connect)
                 self._call(self.driver.enable)
                 out["S"] = tuple(self._call(self.driver.read_positions))
+                self.pose = self.driver.tip_pose()
             except Exception as exc:  # noqa: BLE001 - handed to the caller
                 out["error"] = exc
                 ready.set()
@@ -151,9 +153,9 @@ class DriverWorker:
                     self.writes += 1
                 self._call(self.driver.update, self.period)
                 S = tuple(self._call(self.driver.read_positions))
-                pose = self.driver.tip_pose()
+                self.pose = self.driver.tip_pose()
                 self.k += 1
-                self.on_state(self.k, S, pose)
+                self.on_state(self.k, S, self.pose)
                 next_t += self.period
                 late = self.clock() - next_t
                 if late > 0:  # the driver took longer than a period: skip the missed ones

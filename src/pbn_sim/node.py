@@ -29,6 +29,18 @@ from .disturbance import Disturbance
 from .plant import NeedleParams, NeedlePlant, rotation
 
 
+def summary_ms(samples_ns: list[int]) -> dict[str, float]:
+    """p50, p99, max and mean (ms) of durations in ns; NaN for no samples."""
+    if not samples_ns:
+        return dict.fromkeys(("p50", "p99", "max", "mean"), float("nan"))
+    v = sorted(samples_ns)
+
+    def at(q: float) -> float:
+        return v[min(len(v) - 1, int(q * len(v)))] * 1e-6
+
+    return {"p50": at(0.5), "p99": at(0.99), "max": v[-1] * 1e-6, "mean": sum(v) / len(v) * 1e-6}
+
+
 class NeedleSimNode(rclpy.node.Node):
     def __init__(self, **kwargs):
         super().__init__("needle_sim", **kwargs)
@@ -91,19 +103,15 @@ class NeedleSimNode(rclpy.node.Node):
     def publish_diagnostics(self) -> None:
         if self.trail:
             self.pub_markers.publish(tp.line_marker_array(self.trail, "needle", (0.0, 0.45, 0.85, 1.0)))
-        lat = sorted(self.latencies)
-        pct = (lambda q: lat[min(len(lat) - 1, int(q * len(lat)))] * 1e-6) if lat else (lambda q: float("nan"))
-        sw = sorted(self.step_walls)
-        spct = (lambda q: sw[min(len(sw) - 1, int(q * len(sw)))] * 1e-6) if sw else (lambda q: float("nan"))
+        lat, sw = summary_ms(self.latencies), summary_ms(self.step_walls)
         tp.publish_diagnostics(self.pub_diag, self, "needle_sim", 2 if self.halted else 0 if self.late == 0 else 1,
                                ("HALTED, " if self.halted else "") + f"step {self.k}/{self.n}, {self.mode} clock", {
                                    "step": self.k, "steps": self.n, "clock_mode": self.mode,
                                    "halted": int(self.halted), "halted_steps": self.halted_steps,
-                                   "late_periods": self.late, "latency_samples": len(lat),
-                                   "latency_p50_ms": pct(0.5), "latency_p99_ms": pct(0.99),
-                                   "latency_max_ms": lat[-1] * 1e-6 if lat else float("nan"),
-                                   "step_wall_p50_ms": spct(0.5), "step_wall_p99_ms": spct(0.99),
-                                   "step_wall_mean_ms": sum(sw) / len(sw) * 1e-6 if sw else float("nan")})
+                                   "late_periods": self.late, "latency_samples": len(self.latencies),
+                                   "latency_p50_ms": lat["p50"], "latency_p99_ms": lat["p99"],
+                                   "latency_max_ms": lat["max"], "step_wall_p50_ms": sw["p50"],
+                                   "step_wall_p99_ms": sw["p99"], "step_wall_mean_ms": sw["mean"]})
 
     def check_resend(self) -> None:
         """Lockstep: if the command for the current step does not come, publish the step again.
@@ -204,6 +212,7 @@ class NeedleSimNode(rclpy.node.Node):
 
 # the node class `pbn_interfaces_py.container` (graph.compose) instantiates
 NODE = NeedleSimNode
+
 
 def main(args=None) -> None:
     run_node(NeedleSimNode, args)

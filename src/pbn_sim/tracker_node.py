@@ -108,6 +108,7 @@ class TrackerNode(rclpy.node.Node):
 # the node class `pbn_interfaces_py.container` (graph.compose) instantiates
 NODE = TrackerNode
 
+
 def main(args=None) -> None:
     run_node(TrackerNode, args)
 

@@ -64,6 +64,7 @@ class IGTLTrackerNode(PollingSourceNode):
 # the node class `pbn_interfaces_py.container` (graph.compose) instantiates
 NODE = IGTLTrackerNode
 
+
 def main(args=None) -> None:
     run_node(IGTLTrackerNode, args)
 

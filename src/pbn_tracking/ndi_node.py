@@ -58,6 +58,7 @@ class NDITrackerNode(PollingSourceNode):
 # the node class `pbn_interfaces_py.container` (graph.compose) instantiates
 NODE = NDITrackerNode
 
+
 def main(args=None) -> None:
     run_node(NDITrackerNode, args)
 

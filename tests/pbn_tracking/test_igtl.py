@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 import pytest
-from graph_helpers import free_port
+from graph_helpers import free_port, interrupt
 
 pyigtl = pytest.importorskip("pyigtl")
 
@@ -137,12 +137,7 @@ def test_igtl_source_end_to_end(ros_domain, tmp_path):
         assert all(math.isfinite(m.pose.position.x) for m in poses)
     finally:
         stop.set()
-        node.send_signal(signal.SIGINT)
-        try:
-            rc = node.wait(10)
-        except subprocess.TimeoutExpired:
-            node.kill()
-            rc = node.wait()
+        rc = interrupt(node)
         srv.stop()
         ctx_node.destroy_node()
         rclpy.shutdown()

@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 import pytest
-from graph_helpers import free_port
+from graph_helpers import free_port, interrupt
 
 from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.schema import build
@@ -385,12 +385,7 @@ def test_slicer_sink_end_to_end(ros_domain, tmp_path, monkeypatch):
         assert v["connected"] == "True" and int(v["connections"]) == 2 and int(v["sent_tip"]) >= 6, v
         assert int(v["not_connected"]) >= 1 and v["sent_true_tip"] == "0", v
     finally:
-        node.send_signal(signal.SIGINT)
-        try:
-            rc = node.wait(10)
-        except subprocess.TimeoutExpired:
-            node.kill()
-            rc = node.wait()
+        rc = interrupt(node)
         for c in clients:
             c.stop()
         ros.destroy_node()

@@ -1,0 +1,70 @@
+"""`pbn resume`: ask the safety supervisor of a running graph to leave a halt, and report its answer."""
+
+from __future__ import annotations
+
+import sys
+
+
+def request_resume(domain: int | None, timeout: float) -> int:
+    """Ask the safety supervisor of a running graph to leave a halt (/pbn/resume), and say whether
+    it did. The request is repeated every 0.3 s until the supervisor answers in its log (/rosout):
+    "RESUME: ..." (granted) or "resume request: ..." (refused, or not halted). A writer that has
+    just joined may lose its first samples before the reader has matched it (docs/design.md), so
+    a single request could vanish; and the latched /pbn/halt history cannot be the answer, since
+    its old samples may arrive late. Returns the exit code: 0 when resumed (or not halted), 1 when refused or
+    unanswered within `timeout` s."""
+    import os
+    import time
+
+    if domain is not None:
+        os.environ["ROS_DOMAIN_ID"] = str(domain)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # as pbn run's graph
+    import rclpy
+
+    from pbn_interfaces_py import topics as tp
+
+    rclpy.init()
+    try:
+        node = rclpy.create_node("pbn_resume")
+        pub = node.create_publisher(tp.msg_class(tp.RESUME), tp.RESUME.name, tp.qos(tp.RESUME))
+        state: dict = {}
+
+        def on_log(m) -> None:  # the supervisor's answer: a line logged after our first request
+            if (m.name != "safety" or "sent_at" not in state or "answer" in state
+                    or m.stamp.sec + m.stamp.nanosec * 1e-9 < state["sent_at"] - 1.0):  # (latched: old lines)
+                return
+            if m.msg.startswith("RESUME:"):
+                state["answer"] = (0, "[pbn] resumed: the insertion goes on")
+            elif m.msg.startswith("resume request: not halted"):
+                state["answer"] = (0, "[pbn] not halted: nothing to resume")
+            elif m.msg.startswith("resume request:"):
+                state["answer"] = (1, "pbn: error: not resumed: " + m.msg[len("resume request:"):].strip())
+
+        node.create_subscription(tp.msg_class(tp.ROSOUT), tp.ROSOUT.name, on_log, tp.qos(tp.ROSOUT))
+        deadline = time.monotonic() + timeout
+        where = f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}"
+        while pub.get_subscription_count() == 0:
+            if time.monotonic() > deadline:
+                print(f"pbn: error: no safety supervisor subscribes {tp.RESUME.name} on {where} "
+                      "(is the graph running? pass --domain)", file=sys.stderr)
+                return 1
+            rclpy.spin_once(node, timeout_sec=0.05)
+        settle = time.monotonic() + 0.2  # the writer matching the reader (see above)
+        while time.monotonic() < settle:
+            rclpy.spin_once(node, timeout_sec=0.02)
+        next_send = 0.0
+        while time.monotonic() < deadline:
+            if "answer" in state:
+                code, text = state["answer"]
+                print(text, file=sys.stderr if code else sys.stdout)
+                return code
+            if time.monotonic() >= next_send:
+                state.setdefault("sent_at", time.time())  # (ROS time of the log stamps: the system clock)
+                pub.publish(tp.msg_class(tp.RESUME)())
+                next_send = time.monotonic() + 0.3
+            rclpy.spin_once(node, timeout_sec=0.02)
+        print(f"pbn: error: no answer from the safety supervisor within {timeout:g} s on {where} "
+              "(see its /diagnostics and log)", file=sys.stderr)
+        return 1
+    finally:
+        rclpy.try_shutdown()
