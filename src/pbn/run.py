@@ -109,7 +109,8 @@ ROLE_OF_STATUS = {v: k for k, v in STATUS_NAMES.items()}
 
 def timing_line(clock: str, sim: dict) -> str:
     """One line of the graph's timing from the sim's (or driver's) last diagnostics, '' if absent:
-    lockstep wall time per step, or real-time late periods and pose -> targets latency."""
+    lockstep wall time per step, or real-time late periods and the sim's round trip (its state
+    publish -> the targets answering it, five hops through tracker, HLC, LLC and allocator)."""
     def ms(k: str) -> str:
         v = sim.get(k)
         return f"{v:.2f}" if isinstance(v, (int, float)) and math.isfinite(v) else "n/a"
@@ -117,7 +118,7 @@ def timing_line(clock: str, sim: dict) -> str:
     if clock == "sim" and "step_wall_p50_ms" in sim:
         return f"[pbn] lockstep: {ms('step_wall_p50_ms')} / {ms('step_wall_p99_ms')} ms per control step (p50 / p99)"
     if clock == "wall" and "late_periods" in sim:
-        return (f"[pbn] real time: {sim['late_periods']} late periods; pose -> targets latency p50 / p99 / max "
+        return (f"[pbn] real time: {sim['late_periods']} late periods; state -> targets round trip p50 / p99 / max "
                 f"{ms('latency_p50_ms')} / {ms('latency_p99_ms')} / {ms('latency_max_ms')} ms")
     return ""
 

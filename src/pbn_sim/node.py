@@ -2,7 +2,8 @@
 
 Parameter clock_mode: "sim" (lockstep, below) or "wall" (real time: a timer at the control
 period advances the plant with the newest targets held; a period whose targets did not arrive
-in time is counted as late; pose -> targets latency is measured and reported on /diagnostics).
+in time is counted as late; the round trip from its state publish to the targets answering it
+is measured and reported on /diagnostics as latency_p50/p99/max_ms).
 In lockstep it reports the wall time per control step (step_wall_p50/p99/mean_ms) instead.
 
 Lockstep (sim time): on /pbn/start it publishes step 0; then, for the segment targets of the
