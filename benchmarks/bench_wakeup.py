@@ -76,14 +76,14 @@ def main() -> None:
         return loop(a.child, a.periods, 0.005)
     if a.spin_child is not None:
         return spin(a.spin_child, a.spin)
+    def child(tag: str, *args: str) -> None:  # each measurement in a fresh process, its policy its own
+        p = subprocess.run([sys.executable, __file__, *args], capture_output=True, text=True, check=False)
+        print(p.stdout.strip() or f"{tag}: not permitted ({p.stderr.strip().splitlines()[-1]})")
+
     for prio in (0, a.rt):
-        p = subprocess.run([sys.executable, __file__, "--child", str(prio), "--periods", str(a.periods)],
-                           capture_output=True, text=True, check=False)
-        print(p.stdout.strip() or f"SCHED_FIFO {prio}: not permitted ({p.stderr.strip().splitlines()[-1]})")
+        child(f"SCHED_FIFO {prio}", "--child", str(prio), "--periods", str(a.periods))
     if a.spin > 0:
-        p = subprocess.run([sys.executable, __file__, "--spin-child", str(a.rt), "--spin", str(a.spin)],
-                           capture_output=True, text=True, check=False)
-        print(p.stdout.strip() or f"SCHED_FIFO spin: not permitted ({p.stderr.strip().splitlines()[-1]})")
+        child("SCHED_FIFO spin", "--spin-child", str(a.rt), "--spin", str(a.spin))
     print(f"(kernel {os.uname().release}, {os.cpu_count()} cores)")
 
 

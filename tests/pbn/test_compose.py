@@ -126,15 +126,19 @@ def test_realtime_priority_puts_the_control_chain_under_sched_fifo(tmp_path):
     p = start_pbn_run(tmp_path, "--clock", "wall", duration=3.0,
                       sections={"graph": {"realtime_priority": 10, "compose": ["hlc+llc+allocator"]}})
     head = read_until(p, "insertion starts")
-    if "insertion starts" not in head:  # the run ended before the insertion: show why
+
+    def ended_early():  # the run ended before, or just after, the insertion started: show why
         pytest.fail(head + p.communicate(timeout=60)[0])
+
+    if "insertion starts" not in head:
+        ended_early()
     pid = pids(head.replace("hlc+llc+allocator", "controllers"))
     try:
         policies = {role: os.sched_getscheduler(q) for role, q in pid.items()}
         prio = {role: os.sched_getparam(q).sched_priority for role, q in pid.items()}
         threads = {os.sched_getscheduler(int(t)) for t in os.listdir(f"/proc/{pid['controllers']}/task")}
-    except (ProcessLookupError, FileNotFoundError):  # a node is gone 3 s early: show why
-        pytest.fail(head + p.communicate(timeout=60)[0])
+    except (ProcessLookupError, FileNotFoundError):
+        ended_early()
     out, _ = p.communicate(timeout=60)
     assert p.returncode == 0, head + out
     assert "SCHED_FIFO 10 on the control chain" in head
