@@ -8,7 +8,7 @@ extends: case1.yaml
 description: "Rig template: serial actuator, OpenIGTLink tracker, 3D Slicer view"
 graph:
   # CHANGE: your driver (module:Class) and its driver.* parameters; driver_timeout [s]
-  sim: "pbn_sim.driver_node --ros-args -p driver:=pbn_sim.serial_driver:SerialLineDriver -p driver.port:=/dev/ttyUSB0 -p driver.baud:=115200 -p driver_timeout:=1.0"
+  sim: "pbn_drivers.driver_node --ros-args -p driver:=pbn_drivers.serial_driver:SerialLineDriver -p driver.port:=/dev/ttyUSB0 -p driver.baud:=115200 -p driver_timeout:=1.0"
   tracker: pbn_tracking.igtl_node
   compose: [hlc+llc+allocator]   # the controllers in one process: ~30 us hops (docs/design.md, Performance)
   realtime_priority: 20          # SCHED_FIFO for the pose -> command chain; needs rtprio (README)

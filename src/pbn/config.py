@@ -1,12 +1,12 @@
 """The run configuration: one YAML file with a section per component.
 
-    path:        which reference path (paper, straight, helix, csv)
-    needle:      pbn_sim.NeedleParams
+    path:        pbn_hlc.path_config.PathConfig (paper, straight, helix, csv)
+    needle:      pbn_interfaces_py.needle.NeedleParams
     disturbance: pbn_sim.Disturbance (terms of f(omega))
     hlc:         pbn_hlc.HLCConfig
     llc:         pbn_llc.LLCConfig
     allocator:   pbn_allocator.AllocatorConfig
-    sim:         SimConfig (time step, duration, tracker sampling, initial error)
+    sim:         pbn_sim.config.SimConfig (time step, duration, tracker sampling, initial error)
     safety:      pbn_safety.SafetyConfig (pose gate, tracker-loss and heartbeat timeouts, resume)
     faults:      pbn_sim.faults.FaultConfig (fault injection for tests and drills; off by default)
     tracking, igtl, ndi: pbn_tracking configs of the real EM-tracker sources (used when graph.tracker is one)
@@ -19,7 +19,6 @@ cores never read files.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -27,64 +26,20 @@ from typing import Any
 import yaml
 
 from pbn_allocator import AllocatorConfig
-from pbn_hlc import (
-    HLCConfig,
-    ReferencePath,
-    from_points,
-    helix_path,
-    paper_path,
-    read_points_csv,
-    straight_path,
-)
+from pbn_hlc import HLCConfig, ReferencePath
+from pbn_hlc.path_config import PathConfig, make_path
+from pbn_hlc.stability import check_eq6
 from pbn_interfaces_py.errors import ConfigError
+from pbn_interfaces_py.needle import NeedleParams
 from pbn_interfaces_py.schema import build, spec, to_dict
+from pbn_interfaces_py.topics import ROLES
 from pbn_llc import LLCConfig
 from pbn_safety.config import SafetyConfig
-from pbn_sim import Disturbance, NeedleParams
+from pbn_sim import Disturbance
+from pbn_sim.config import SimConfig
 from pbn_sim.faults import FaultConfig
 from pbn_tracking.config import IGTLConfig, NDIConfig, TrackerSourceConfig
 from pbn_tracking.slicer_config import SlicerSinkConfig
-
-
-@dataclass(frozen=True)
-class PathConfig:
-    """Reference path. kind: paper | straight | helix | csv."""
-
-    kind: str = field(default="paper", metadata=spec(choices=("paper", "straight", "helix", "csv")))
-    length: float = field(default=120.0, metadata=spec(0.0, 10000.0, lo_open=True, unit="mm"))
-    curvature: float = field(default=0.01, metadata=spec(0.0, 1.0, unit="1/mm", doc="helix"))
-    torsion: float = field(default=0.01, metadata=spec(-1.0, 1.0, unit="1/mm", doc="helix"))
-    file: str = field(default="", metadata=spec(doc="csv: x, y, z in mm, relative to the config file"))
-    smoothing: float = field(default=0.05, metadata=spec(0.0, None, unit="mm^2", doc="csv"))
-    ds: float = field(default=0.1, metadata=spec(0.001, 10.0, unit="mm", doc="table step"))
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """In-process simulation: time step, duration, tracker model, initial state."""
-
-    dt: float = field(default=0.001, metadata=spec(1e-5, 0.1, unit="s", doc="plant and control period"))
-    duration: float = field(default=120.0, metadata=spec(0.0, 1e5, lo_open=True, unit="s"))
-    tracker_rate: float = field(default=0.0, metadata=spec(0.0, 1e5, unit="Hz",
-                                doc="EM tracker sample rate; 0 = every control step"))
-    tracker_noise_mm: float = field(default=0.0, metadata=spec(0.0, 10.0, unit="mm", doc="1-sigma"))
-    tracker_noise_rad: float = field(default=0.0, metadata=spec(0.0, 1.0, unit="rad", doc="1-sigma"))
-    seed: int = field(default=0, metadata=spec(0, 2**32 - 1))
-    initial_error: tuple[float, ...] = field(default=(-2.2, 1.1, 1.3, 0.02, 0.01, -0.03), metadata=spec(
-        -1000.0, 1000.0, length=6, unit="mm, mm, mm, rad, rad, rad",
-        doc="[x_e, y_e, z_e, phi_e, theta_e, psi_e] of {N} w.r.t. {P}(0), in {P}"))
-    initial_offsets: tuple[float, ...] = field(default=(0.0, 0.0, 0.0, 0.0), metadata=spec(
-        -100.0, 100.0, length=4, unit="mm"))
-    metrics_after: float = field(default=20.0, metadata=spec(0.0, None, unit="s",
-                                 doc="RMS/max metrics use t >= this"))
-
-    def __post_init__(self) -> None:
-        e = self.initial_error
-        if not all(abs(a) < math.pi / 2 for a in e[3:]):
-            raise ValueError("sim.initial_error angles must be within (-pi/2, pi/2) rad")
-
-
-ROLES = ("sim", "tracker", "hlc", "llc", "allocator", "safety")
 
 
 @dataclass(frozen=True)
@@ -200,49 +155,8 @@ def parse_config(data: Any, *, name: str = "run", base_dir: str = ".") -> RunCon
     data.setdefault("name", name)
     data.setdefault("base_dir", base_dir)
     cfg = build(RunConfig, data)
-    if cfg.llc.mode != "ideal" and cfg.allocator.b_upper - cfg.allocator.b_lower <= 0:
-        raise ConfigError("allocator.b_upper", cfg.allocator.b_upper, "> allocator.b_lower")
-    _check_eq6(cfg.hlc)
+    check_eq6(cfg.hlc)
     return cfg
-
-
-# the smallest c `check_stability` searches (the lower end of its bracket in pbn_hlc/stability.py)
-EQ6_C_MIN = 1e-15
-
-
-def _check_eq6(h: HLCConfig) -> None:
-    """Eq. (6) must hold for some c in (0, 1/sqrt2): its left side grows with c from 0, so it is
-    violated only when it already exceeds pi/2 - epsilon at the smallest c (huge c2, epsilon at
-    pi/2, tiny d). Not certifying the initial error is not a violation (the paper's own start is
-    not certified; `pbn simulate` prints that). The error names the one gain whose change fixes it
-    with the others as set, the smallest relative change first."""
-    from pbn_hlc.stability import lhs
-
-    cm, bound = EQ6_C_MIN, math.pi / 2 - h.epsilon
-    d, dkey = (h.d1, "hlc.d1") if h.d1 <= h.d2 else (h.d2, "hlc.d2")
-    if lhs(cm, h.c1, h.c2, d) <= bound:
-        return
-    r, t_c2 = math.sqrt(cm * h.c1), math.sqrt(cm * h.c2)
-    t_asin = math.asin(r / (r + d))
-    fixes = []  # (relative change needed, key, value, allowed)
-    if t_asin < bound:
-        lim = (bound - t_asin) ** 2 / cm
-        fixes.append((h.c2 / lim, "hlc.c2", h.c2, f"<= {lim:.6g}"))
-    if t_c2 + t_asin < math.pi / 2:
-        lim = math.pi / 2 - (t_c2 + t_asin)
-        fixes.append(((t_c2 + t_asin) / bound, "hlc.epsilon", h.epsilon, f"<= {lim:.10g} rad"))
-    if t_c2 < bound:
-        sn = math.sin(bound - t_c2)
-        lim_d, lim_c1 = r * (1 - sn) / sn, (d * sn / (1 - sn)) ** 2 / cm
-        other = "hlc.d2" if dkey == "hlc.d1" else "hlc.d1"
-        both = f" (and {other} too)" if max(h.d1, h.d2) < lim_d else ""
-        fixes.append((lim_d / d, dkey, d, f">= {lim_d:.6g} mm{both}"))
-        if lim_c1 > 0:
-            fixes.append((h.c1 / lim_c1, "hlc.c1", h.c1, f"<= {lim_c1:.6g}"))
-    _, key, value, allowed = min(fixes, default=(0, "hlc.c2", h.c2, "smaller"))
-    raise ConfigError(key, value, f"{allowed} so that eq. (6) holds for some c in (0, 1/sqrt2) (hlc.c1 = {h.c1:g}, "
-                      f"hlc.c2 = {h.c2:g}, min(hlc.d1, hlc.d2) = {d:g} mm, hlc.epsilon = {h.epsilon:.10g} rad; "
-                      "see pbn_hlc/stability.py)")
 
 
 def load_config(path: str | Path) -> RunConfig:
@@ -297,22 +211,3 @@ def read_yaml(path: Path, key: str, what: str) -> Any:
 def build_path(cfg: RunConfig) -> ReferencePath:
     """The reference path of a run, checked against the needle's Kmax."""
     return make_path(cfg.path, cfg.needle.kmax, cfg.base_dir)
-
-
-def make_path(pc: PathConfig, kmax: float, base_dir: str = ".") -> ReferencePath:
-    """A reference path from its config section (csv files relative to base_dir), checked against Kmax."""
-    if pc.kind == "paper":
-        path = paper_path(pc.length, ds=pc.ds)
-    elif pc.kind == "straight":
-        path = straight_path(pc.length, ds=pc.ds)
-    elif pc.kind == "helix":
-        path = helix_path(pc.curvature, pc.torsion, pc.length, ds=pc.ds)
-    else:
-        if not pc.file:
-            raise ConfigError("path.file", pc.file, "a CSV file of x, y, z points (mm) when path.kind is csv")
-        f = Path(pc.file) if Path(pc.file).is_absolute() else Path(base_dir) / pc.file
-        if not f.is_file():
-            raise ConfigError("path.file", pc.file, f"an existing CSV file (looked for {f})")
-        path = from_points(read_points_csv(f), smoothing=pc.smoothing, ds=pc.ds, name=f.stem)
-    path.check_curvature(kmax)
-    return path

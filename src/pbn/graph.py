@@ -14,11 +14,14 @@ from pathlib import Path
 
 import yaml
 
+from pbn_drivers.limits import LastLineLimits
 from pbn_interfaces_py.errors import ConfigError
-from pbn_interfaces_py.ros_params import params_for
+from pbn_ros.ros_params import params_for
 
-from .config import ROLES, RunConfig, build_path
-from .loop import control_every, initial_state
+from pbn_interfaces_py.topics import NODE_NAMES, ROLES
+
+from .config import RunConfig, build_path
+from .loop import initial_state
 
 
 @dataclass(frozen=True)
@@ -60,13 +63,17 @@ def command_for(role: str, value: str) -> list[str]:
 
 def node_params(cfg: RunConfig, role: str, clock: str = "sim") -> dict:
     """The ROS parameters of a role (flat `section.key` names)."""
-    dt_c = cfg.sim.dt * control_every(cfg)
+    dt_c = cfg.sim.control_period
     p: dict = {}
     if role == "sim":
         for sec in ("needle", "sim", "disturbance"):
             p.update(params_for(sec, getattr(cfg, sec)))
         p["initial_state"] = [float(v) for v in initial_state(cfg, build_path(cfg))]
-        p["control_every"] = control_every(cfg)
+        # the driver node's: the last-line limits are the allocator's bounds
+        p.update(params_for("limits", LastLineLimits(cfg.allocator.b_lower, cfg.allocator.b_upper,
+                                                     cfg.allocator.rate_max)))
+        p["control_period"] = dt_c
+        p["duration"] = cfg.sim.duration
         p["clock_mode"] = clock
     elif role == "tracker":  # (the real sources of pbn_tracking read tracking/igtl/ndi, the sim's sim/faults)
         for sec in ("sim", "faults", "tracking", "igtl", "ndi"):
@@ -93,18 +100,13 @@ def node_params(cfg: RunConfig, role: str, clock: str = "sim") -> dict:
     return p
 
 
-# the diagnostics status name of each role's pbn node
-STATUS_NAMES = {"sim": "needle_sim", "tracker": "em_tracker", "hlc": "hlc", "llc": "llc", "allocator": "allocator",
-                "safety": "safety"}
-
-
 def pbn_statuses(cfg: RunConfig) -> tuple[str, ...]:
     """Status names of the roles `pbn run` starts with pbn's own node (a lab's driver need not
     publish pbn diagnostics)."""
     from .config import GraphConfig
 
     default = GraphConfig()
-    return tuple(STATUS_NAMES[r] for r in ROLES
+    return tuple(NODE_NAMES[r] for r in ROLES
                  if r not in cfg.graph.external and getattr(cfg.graph, r) == getattr(default, r))
 
 
@@ -136,7 +138,7 @@ def node_specs(cfg: RunConfig, param_dir: Path, clock: str = "sim") -> list[Node
                 raise ConfigError("graph.compose", name, f"roles run by a Python node module; graph.{role} is "
                                   f"'{module}' (a command line or arguments cannot be composed: run it as its own process)")
             args.append(f"{module}={files[role]}")
-        specs.append(NodeSpec(name, (sys.executable, "-u", "-m", "pbn_interfaces_py.container", *args), params, roles))
+        specs.append(NodeSpec(name, (sys.executable, "-u", "-m", "pbn_ros.container", *args), params, roles))
     if cfg.graph.slicer:  # a viewer beside the graph: not a role, nothing waits for it
         params = params_for("slicer", cfg.slicer)
         f = write_params(param_dir, "slicer", params)

@@ -28,7 +28,8 @@ from pbn_allocator import AllocationProblem, SegmentAllocator, is_limited
 from pbn_hlc import PathFollowingHLC, ReferencePath, TipPose
 from pbn_interfaces_py.needle import project
 from pbn_llc import AdaptiveLLC, CommandEstimator, LLCObservation
-from pbn_sim import NeedlePlant, euler_zyx, rotation
+from pbn_interfaces_py.rotations import euler_zyx, rotation
+from pbn_sim import NeedlePlant
 from pbn_sim.plant import rk4_commands
 
 from .config import RunConfig, build_path
@@ -47,14 +48,6 @@ class RunResult:
     log: dict[str, np.ndarray]
     wall_time_s: float
     steps: int
-
-
-def control_every(cfg: RunConfig) -> int:
-    """Plant steps per control period: the controllers run once per tracker sample."""
-    sc = cfg.sim
-    if sc.tracker_rate <= 0:
-        return 1
-    return max(1, int(round(1.0 / (sc.tracker_rate * sc.dt))))
 
 
 def initial_state(cfg: RunConfig, path: ReferencePath) -> tuple[float, ...]:
@@ -84,7 +77,7 @@ def run(cfg: RunConfig, *, path: ReferencePath | None = None,
     S = tuple(float(v) for v in sc.initial_offsets)
     off_ref = nd.offset_ref
     dy, dz = project(S, off_ref)
-    every_ctrl = control_every(cfg)
+    every_ctrl = sc.control_every
     dt_c = every_ctrl * dt
     noisy = sc.tracker_noise_mm > 0 or sc.tracker_noise_rad > 0
     limited = False

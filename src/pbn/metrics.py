@@ -50,8 +50,7 @@ def _rms(a: np.ndarray) -> float:
 
 
 def compute_metrics(result) -> dict:
-    from .loop import control_every
-
+    
     """metrics.json content for a RunResult."""
     cfg, log = result.config, result.log
     t = log["t"]
@@ -62,7 +61,7 @@ def compute_metrics(result) -> dict:
     w = t >= cfg.sim.metrics_after
     S = np.stack([log[f"S{i}"] for i in range(1, 5)], axis=1)
     dt = cfg.sim.dt
-    dt_c = dt * control_every(cfg)  # S changes once per control period
+    dt_c = dt * cfg.sim.control_every  # S changes once per control period
     rate = np.abs(np.diff(S, axis=0)) / dt_c if len(S) > 1 else np.zeros((0, 4))
     ac = cfg.allocator
     ideal = cfg.llc.mode == "ideal"

@@ -13,9 +13,10 @@ import math
 import numpy as np
 
 from pbn_interfaces_py import topics as tp
+from pbn_ros import msgs
 from pbn_interfaces_py.needle import project
-from pbn_interfaces_py.node import publisher, subscription
-from pbn_sim.plant import euler_zyx
+from pbn_ros.node import publisher, subscription
+from pbn_interfaces_py.rotations import euler_zyx
 
 # (topic, minimum publishers, minimum subscribers besides this monitor) for a connected graph
 EXPECTED = ((tp.JOINT_STATES, 1, 2), (tp.TIP_POSE_TRUE, 1, 1), (tp.TIP_POSE, 1, 2), (tp.COMMAND_REF, 1, 1),
@@ -31,7 +32,7 @@ def make_monitor(cfg, recording: bool = False, statuses: tuple[str, ...] = ()):
     connected; a graph-level view of the endpoints comes earlier, and a writer publishing before
     it has matched a reader drops the sample for that reader.
 
-    The step topics are taken raw (pbn_interfaces_py.take.RawTaker, on a second node that no
+    The step topics are taken raw (pbn_ros.take.RawTaker, on a second node that no
     executor spins) whenever the orchestrator calls `collect()`, about 50 times a second, and are
     decoded only at the end: the monitor then costs the two cores the lockstep chain runs on a
     fraction of what an executor callback per message did.
@@ -42,7 +43,7 @@ def make_monitor(cfg, recording: bool = False, statuses: tuple[str, ...] = ()):
     import rclpy
     import rclpy.node
 
-    from pbn_interfaces_py.take import RawTaker
+    from pbn_ros.take import RawTaker
     from pbn_record.recorder import cdr_time_ns
 
     follow = ((tp.TRACKING_ERROR, "err"),) if recording else (
@@ -65,7 +66,7 @@ def make_monitor(cfg, recording: bool = False, statuses: tuple[str, ...] = ()):
             self.log_node = rclpy.create_node("pbn_run_log", context=self.context)
             self.taker = RawTaker(self.log_node)
             for topic, _ in follow:
-                self.taker.add(topic.name, tp.msg_class(topic), tp.qos(topic))
+                self.taker.add(topic.name, msgs.msg_class(topic), msgs.qos(topic))
 
         def collect(self) -> int:
             """Take every step message that has arrived (never blocks)."""
@@ -86,7 +87,7 @@ def make_monitor(cfg, recording: bool = False, statuses: tuple[str, ...] = ()):
                 return float("nan")
             from rclpy.serialization import deserialize_message
 
-            p = deserialize_message(self.raw["err"][-1], tp.msg_class(tp.TRACKING_ERROR)).pose.position
+            p = deserialize_message(self.raw["err"][-1], msgs.msg_class(tp.TRACKING_ERROR)).pose.position
             return 1000.0 * math.sqrt(p.x ** 2 + p.y ** 2 + p.z ** 2)
 
         def received(self) -> dict[str, int]:
@@ -99,10 +100,10 @@ def make_monitor(cfg, recording: bool = False, statuses: tuple[str, ...] = ()):
 
             rows: dict[int, dict] = {}
             for topic, key in follow:
-                cls = tp.msg_class(topic)
+                cls = msgs.msg_class(topic)
                 for data in self.raw[key]:
                     msg = deserialize_message(data, cls)
-                    rows.setdefault(tp.stamp_to_ns(msg.header.stamp), {})[key] = msg
+                    rows.setdefault(msgs.stamp_to_ns(msg.header.stamp), {})[key] = msg
             return rows
 
         def destroy_node(self) -> None:
@@ -127,10 +128,10 @@ def make_monitor(cfg, recording: bool = False, statuses: tuple[str, ...] = ()):
                     out.append(f"diagnostics of {name}")
                     continue
                 for k, v in d.items():
-                    if k.startswith(tp.MATCHED) and isinstance(v, int):
-                        need = self.count_subscribers(k[len(tp.MATCHED):])
+                    if k.startswith(msgs.MATCHED) and isinstance(v, int):
+                        need = self.count_subscribers(k[len(msgs.MATCHED):])
                         if v < need:
-                            out.append(f"{k[len(tp.MATCHED):]}: {name} has matched {v} of {need} subscribers")
+                            out.append(f"{k[len(msgs.MATCHED):]}: {name} has matched {v} of {need} subscribers")
             if recording:
                 for topic in tp.RECORDED:
                     if not any(i.node_name == RECORDER_NODE for i in self.get_subscriptions_info_by_topic(topic.name)):
@@ -145,10 +146,10 @@ def make_monitor(cfg, recording: bool = False, statuses: tuple[str, ...] = ()):
 
         def halt(self) -> None:
             """Command a safe stop: /pbn/halt = true (the driver stops inserting and holds)."""
-            self.pub_halt.publish(tp.msg_class(tp.HALT)(data=True))
+            self.pub_halt.publish(msgs.msg_class(tp.HALT)(data=True))
 
         def start(self) -> None:
-            self.pub_start.publish(tp.msg_class(tp.START)())
+            self.pub_start.publish(msgs.msg_class(tp.START)())
 
         def log(self) -> dict[str, np.ndarray]:
             return rows_to_log(self.cfg, self.rows)
@@ -207,21 +208,21 @@ def _row(cfg, ns: int, d: dict, next_joints: dict, disturbance: bool) -> dict[st
     vals["t"] = t
     pose = d.get("true", d.get("meas"))
     if pose is not None:
-        p, R = tp.read_pose(pose)
+        p, R = msgs.read_pose(pose)
         vals.update(x=p[0], y=p[1], z=p[2])
         vals["phi"], vals["theta"], vals["psi"] = euler_zyx(R)
     if "err" in d:
-        r, Re = tp.read_pose(d["err"])
+        r, Re = msgs.read_pose(d["err"])
         vals.update(pos_err=math.sqrt(sum(v * v for v in r)), ang_err=math.acos(max(-1.0, min(1.0, Re[0]))))
     if "ref" in d:
-        vy_ref, vz_ref = tp.read_command(d["ref"])
+        vy_ref, vz_ref = msgs.read_command(d["ref"])
         vals.update(vy_ref=vy_ref, vz_ref=vz_ref,
                     hlc_sat=float(math.hypot(vy_ref, vz_ref) >= nd.kmax * nd.v1 * (1 - 1e-9)))
     if "real" in d:
-        vals["vy"], vals["vz"] = tp.read_command(d["real"])
+        vals["vy"], vals["vz"] = msgs.read_command(d["real"])
     if "joints" in d:
         # S realised for this step = the joint states of the next step (what the allocator sent)
-        S = tp.joint_positions_mm(next_joints.get(ns, d["joints"]))
+        S = msgs.joint_positions_mm(next_joints.get(ns, d["joints"]))
         vals["dy"], vals["dz"] = project(S, nd.offset_ref)
         vals.update(S1=S[0], S2=S[1], S3=S[2], S4=S[3])
     if disturbance:

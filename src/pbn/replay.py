@@ -13,7 +13,7 @@ settings shows what the controllers would have commanded on the same measurement
 needle would have done.
 
 With the bag's own config and a lockstep (`--clock sim`) bag the replay is bit-for-bit: every
-input is a float64 read from the same message fields with the same conversions (tp.read_pose,
+input is a float64 read from the same message fields with the same conversions (msgs.read_pose,
 x * MM_PER_M, ns * 1e-9), every parameter is the same float64 (ROS params and the bag's
 config_yaml both carry Python reprs), and the cores are deterministic pure Python/NumPy, so the
 same operations in the same order give the same doubles. Wall-clock bags pair joint states with
@@ -35,12 +35,12 @@ import numpy as np
 from pbn_allocator.stepper import AllocatorStepper
 from pbn_hlc.stepper import HLCStepper
 from pbn_interfaces_py import topics as tp
+from pbn_ros import msgs
 from pbn_interfaces_py.errors import PbnError
 from pbn_interfaces_py.units import MM_PER_M
 from pbn_llc.stepper import LLCStepper
 
 from .config import RunConfig, build_path
-from .loop import control_every
 
 INPUTS = (tp.TIP_POSE, tp.JOINT_STATES)
 COMPARED = (tp.COMMAND_REF, tp.OFFSET_CMD, tp.SEGMENT_TARGETS)
@@ -65,7 +65,7 @@ class ReplayResult:
 def _values(topic: str, msg) -> tuple[float, ...]:
     """The compared values of a message, in the topic's SI units (as published)."""
     if topic == tp.COMMAND_REF.name:
-        return tuple(tp.read_command(msg))  # (v_y, v_z) rad/s
+        return tuple(msgs.read_command(msg))  # (v_y, v_z) rad/s
     if topic == tp.OFFSET_CMD.name:
         return (msg.vector.y, msg.vector.z)  # delta_pr, dimensionless
     return tuple(float(v) for v in msg.position)  # segment targets, m
@@ -78,7 +78,7 @@ def events(bag, pairing: str) -> list[tuple[str, int, object]]:
     ev = []
     for key, topic, prio in (("pose", tp.TIP_POSE, 0), ("joints", tp.JOINT_STATES, 1)):
         for i, (log_ns, msg) in enumerate(bag.decoded(topic.name)):
-            ns = tp.stamp_to_ns(msg.header.stamp)
+            ns = msgs.stamp_to_ns(msg.header.stamp)
             ev.append(((ns if pairing == "stamp" else log_ns), prio, log_ns, i, key, ns, msg))
     for i, (log_ns, msg) in enumerate(bag.decoded(tp.HALT.name)):
         ev.append((log_ns, 2, log_ns, i, "halt", log_ns, msg))
@@ -88,7 +88,7 @@ def events(bag, pairing: str) -> list[tuple[str, int, object]]:
 
 def recompute(bag, cfg: RunConfig, pairing: str) -> tuple[dict[str, dict[int, tuple]], dict]:
     """Run the three nodes' steppers on the bag's inputs; ({topic: {stamp: values}}, counters)."""
-    dt = control_every(cfg) * cfg.sim.dt  # the nodes' control_period (pbn.graph.node_params)
+    dt = cfg.sim.control_period  # the nodes' control_period (pbn.graph.node_params)
     hlc = HLCStepper(cfg.hlc, build_path(cfg), cfg.needle.v1, cfg.needle.kmax, cfg.safety, dt)
     llc = LLCStepper(cfg.needle, cfg.llc, cfg.safety, dt, pairing)  # the nodes' own per-message logic
     alloc = AllocatorStepper(cfg.needle, cfg.allocator, dt, pairing)
@@ -100,7 +100,7 @@ def recompute(bag, cfg: RunConfig, pairing: str) -> tuple[dict[str, dict[int, tu
 
     def to_llc(key: str, ns: int, msg) -> None:
         for m in llc.add(key, ns, msg):
-            n = tp.stamp_to_ns(m.header.stamp)
+            n = msgs.stamp_to_ns(m.header.stamp)
             out[tp.OFFSET_CMD.name].setdefault(n, _values(tp.OFFSET_CMD.name, m))
             to_alloc("cmd", n, m)
 
@@ -132,7 +132,7 @@ def recorded_series(bag) -> tuple[dict[str, dict[int, tuple]], dict[str, int]]:
         series: dict[int, tuple] = {}
         bad = 0
         for _, msg in bag.decoded(t.name):
-            ns, v = tp.stamp_to_ns(msg.header.stamp), _values(t.name, msg)
+            ns, v = msgs.stamp_to_ns(msg.header.stamp), _values(t.name, msg)
             if ns in series:
                 bad += series[ns] != v
             else:
@@ -172,7 +172,7 @@ def bag_pairing(bag) -> str:
     from .report import WALL_STAMP_NS
 
     poses = bag.decoded(tp.TIP_POSE.name)
-    return "latest" if poses and tp.stamp_to_ns(poses[0][1].header.stamp) >= WALL_STAMP_NS else "stamp"
+    return "latest" if poses and msgs.stamp_to_ns(poses[0][1].header.stamp) >= WALL_STAMP_NS else "stamp"
 
 
 def replay_bag(bag_path: Path, cfg: RunConfig | None = None, llc_mode: str | None = None) -> ReplayResult:
@@ -208,7 +208,7 @@ def replay_bag(bag_path: Path, cfg: RunConfig | None = None, llc_mode: str | Non
     per_topic = compare(recorded, replayed)
     summary = {
         "bag": str(bag_path), "config": cfg.name, "config_source": source, "llc_mode": cfg.llc.mode,
-        "joints_pairing": pairing, "control_period_s": control_every(cfg) * cfg.sim.dt,
+        "joints_pairing": pairing, "control_period_s": cfg.sim.control_period,
         "open_loop": True, "note": OPEN_LOOP_NOTE,
         "steps_compared": min(v["steps_compared"] for v in per_topic.values()),
         "topics": per_topic, "recorded_inconsistent_resends": inconsistent,

@@ -23,10 +23,11 @@ from pathlib import Path
 import numpy as np
 
 from pbn_interfaces_py import topics as tp
+from pbn_ros import msgs
 from pbn_interfaces_py.errors import PbnError
 
 from .config import RunConfig, build_path, parse_config
-from .loop import RunResult, control_every
+from .loop import RunResult
 from .metrics import compute_metrics, flatten, format_table
 from .monitor import ROW_TOPICS, rows_to_log
 
@@ -101,7 +102,7 @@ def collect_rows(bag, keys: list[str]) -> dict[int, dict]:
     rows: dict[int, dict] = {}
     for key in keys:
         for _, msg in bag.decoded(ROW_TOPICS[key].name):
-            rows.setdefault(tp.stamp_to_ns(msg.header.stamp), {})[key] = msg
+            rows.setdefault(msgs.stamp_to_ns(msg.header.stamp), {})[key] = msg
     return rows
 
 
@@ -124,7 +125,7 @@ def count_steps(cfg: RunConfig, t_last: float) -> int:
     """Plant steps of the run, as `pbn run` counts them: a finished run (last control step within
     one control period of sim.duration) counts sim.duration / dt; a stopped one up to t_last + dt."""
     dt = cfg.sim.dt
-    finished = t_last >= cfg.sim.duration - dt * control_every(cfg) * 1.5
+    finished = t_last >= cfg.sim.duration - dt * cfg.sim.control_every * 1.5
     if finished:
         return max(round(t_last / dt), round(cfg.sim.duration / dt))
     return round((t_last + dt) / dt)
@@ -135,7 +136,7 @@ def step_config(cfg: RunConfig, t: np.ndarray, missing: list[str]) -> RunConfig:
     at every step, so that rates and step counts use the bag's control period."""
     from pbn_interfaces_py.schema import build, to_dict
 
-    from .config import SimConfig
+    from pbn_sim.config import SimConfig
 
     if len(t) < 2:
         return cfg
@@ -154,7 +155,7 @@ def path_from_message(msg, name: str = "recorded /pbn/reference_path"):
     length grid of their mean spacing; curvatures are not recorded and set to 0."""
     from pbn_hlc import ReferencePath
 
-    poses = [tp.read_pose(ps) for ps in msg.poses]
+    poses = [msgs.read_pose(ps) for ps in msg.poses]
     if len(poses) < 2:
         return None
     p = np.array([q[0] for q in poses], dtype=float)
@@ -226,7 +227,7 @@ def step_gaps(cfg: RunConfig, rows: dict[int, dict], keys: tuple[str, ...], t: n
                      f"(first at t = {partial[0] * 1e-9:.3f} s; "
                      + ", ".join(f"{ROW_TOPICS[k].name} absent {n}x" for k, n in lacking.items()) + ")")
     if sim_clock:
-        dt_c = cfg.sim.dt * control_every(cfg)
+        dt_c = cfg.sim.control_period
         expected = round(float(t[-1]) / dt_c) + 1
         unseen = expected - len(t) - len(partial)
         if unseen > 0:

@@ -23,10 +23,12 @@ def request_resume(domain: int | None, timeout: float) -> int:
 
     from pbn_interfaces_py import topics as tp
 
+    from pbn_ros import msgs
+
     rclpy.init()
     try:
         node = rclpy.create_node("pbn_resume")
-        pub = node.create_publisher(tp.msg_class(tp.RESUME), tp.RESUME.name, tp.qos(tp.RESUME))
+        pub = node.create_publisher(msgs.msg_class(tp.RESUME), tp.RESUME.name, msgs.qos(tp.RESUME))
         state: dict = {}
 
         def on_log(m) -> None:  # the supervisor's answer: a line logged after our first request
@@ -40,7 +42,7 @@ def request_resume(domain: int | None, timeout: float) -> int:
             elif m.msg.startswith("resume request:"):
                 state["answer"] = (1, "pbn: error: not resumed: " + m.msg[len("resume request:"):].strip())
 
-        node.create_subscription(tp.msg_class(tp.ROSOUT), tp.ROSOUT.name, on_log, tp.qos(tp.ROSOUT))
+        node.create_subscription(msgs.msg_class(tp.ROSOUT), tp.ROSOUT.name, on_log, msgs.qos(tp.ROSOUT))
         deadline = time.monotonic() + timeout
         where = f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}"
         while pub.get_subscription_count() == 0:
@@ -60,7 +62,7 @@ def request_resume(domain: int | None, timeout: float) -> int:
                 return code
             if time.monotonic() >= next_send:
                 state.setdefault("sent_at", time.time())  # (ROS time of the log stamps: the system clock)
-                pub.publish(tp.msg_class(tp.RESUME)())
+                pub.publish(msgs.msg_class(tp.RESUME)())
                 next_send = time.monotonic() + 0.3
             rclpy.spin_once(node, timeout_sec=0.02)
         print(f"pbn: error: no answer from the safety supervisor within {timeout:g} s on {where} "

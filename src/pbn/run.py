@@ -26,8 +26,11 @@ from pathlib import Path
 from pbn_interfaces_py.errors import PbnError
 from pbn_interfaces_py.schema import build, to_dict
 
-from .config import RunConfig, SimConfig, build_path
-from .graph import STATUS_NAMES, NodeSpec, node_specs, pbn_statuses, write_params
+from pbn_interfaces_py.topics import NODE_NAMES
+from pbn_sim.config import SimConfig
+
+from .config import RunConfig, build_path
+from .graph import NodeSpec, node_specs, pbn_statuses, write_params
 from .loop import RunResult
 from .metrics import compute_metrics, format_table
 
@@ -104,7 +107,7 @@ def _from_bag(bag: Path, rec: Proc | None, wall: float):
     return metrics, result, run
 
 
-ROLE_OF_STATUS = {v: k for k, v in STATUS_NAMES.items()}
+ROLE_OF_STATUS = {v: k for k, v in NODE_NAMES.items()}
 
 
 def timing_line(clock: str, sim: dict) -> str:
@@ -229,7 +232,7 @@ def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet
     import rclpy
     from tqdm import tqdm
 
-    from pbn_interfaces_py.node import make_executor
+    from pbn_ros.node import make_executor
 
     from .monitor import make_monitor
 

@@ -14,9 +14,10 @@ from __future__ import annotations
 import rclpy.node
 
 from pbn_interfaces_py import topics as tp
-from pbn_interfaces_py.node import publisher, run_node, subscription
-from pbn_interfaces_py.ros_params import declare_choice, declare_config
-from pbn_sim.plant import NeedleParams
+from pbn_ros import msgs
+from pbn_ros.node import publisher, run_node, subscription
+from pbn_ros.ros_params import declare_choice, declare_config
+from pbn_interfaces_py.needle import NeedleParams
 
 from .config import AllocatorConfig
 from .stepper import PAIRINGS, AllocatorStepper
@@ -32,8 +33,8 @@ class AllocatorNode(rclpy.node.Node):
         self.core = AllocatorStepper(needle, cfg, dt, pairing, error=self.get_logger().error)
         self.pub = publisher(self, tp.SEGMENT_COMMANDS)
         self.pub_targets = publisher(self, tp.SEGMENT_TARGETS)
-        self.JointState = tp.msg_class(tp.SEGMENT_TARGETS)
-        self.Msg = tp.msg_class(tp.SEGMENT_COMMANDS)
+        self.JointState = msgs.msg_class(tp.SEGMENT_TARGETS)
+        self.Msg = msgs.msg_class(tp.SEGMENT_COMMANDS)
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
         self.diag_timer = self.create_timer(1.0, self.publish_diagnostics)
         self.subs = [subscription(self, tp.OFFSET_CMD, lambda m: self.add("cmd", m)),
@@ -43,21 +44,21 @@ class AllocatorNode(rclpy.node.Node):
     def publish_diagnostics(self) -> None:
         # an infeasible (saturated) request is normal while the segments slew; reported, not an error
         c = self.core
-        tp.publish_diagnostics(self.pub_diag, self, "allocator", 1 if c.blocked else 0,
+        msgs.publish_diagnostics(self.pub_diag, self, "allocator", 1 if c.blocked else 0,
                                ("halted, " if c.halted else "") + f"backend {c.alloc.config.backend}", {
             "steps": c.steps, "limited_steps": c.limited_steps, "limited_now": int(c.limited_now),
             "blocked_outputs": c.blocked, "halted": int(c.halted)})
 
     def add(self, key: str, msg) -> None:
-        for ns, S in self.core.add(key, tp.stamp_to_ns(msg.header.stamp), msg):
-            self.pub_targets.publish(tp.fill_joint_targets(self.JointState(), S, ns))  # first: the sim steps on it
+        for ns, S in self.core.add(key, msgs.stamp_to_ns(msg.header.stamp), msg):
+            self.pub_targets.publish(msgs.fill_joint_targets(self.JointState(), S, ns))  # first: the sim steps on it
             if self.pub.wanted():  # a rig's forward command controller (or a recorder) listens
                 msg_out = self.Msg()
-                tp.segment_command(msg_out, S)
+                msgs.segment_command(msg_out, S)
                 self.pub.publish(msg_out)
 
 
-# the node class `pbn_interfaces_py.container` (graph.compose) instantiates
+# the node class `pbn_ros.container` (graph.compose) instantiates
 NODE = AllocatorNode
 
 

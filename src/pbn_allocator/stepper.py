@@ -14,7 +14,8 @@ import math
 from typing import Callable
 
 from pbn_interfaces_py import topics as tp
-from pbn_sim.plant import NeedleParams
+from pbn_ros import msgs
+from pbn_interfaces_py.needle import NeedleParams
 
 from .allocator import AllocationProblem, SegmentAllocator
 from .config import AllocatorConfig
@@ -58,7 +59,7 @@ class AllocatorStepper:
                 d["joints"] = self.latest_joints
             off = self.needle.offset_ref
             v = d["cmd"].vector
-            prev = tp.joint_positions_mm(d["joints"])
+            prev = msgs.joint_positions_mm(d["joints"])
             sol = self.alloc.solve(AllocationProblem((v.y * off, v.z * off), prev, self.dt))
             self.limited_steps += sol.limited
             self.limited_now = bool(sol.limited)

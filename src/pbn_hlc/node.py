@@ -12,14 +12,15 @@ from __future__ import annotations
 
 import rclpy.node
 
-from pbn.config import PathConfig, make_path
 from pbn_interfaces_py import topics as tp
-from pbn_interfaces_py.node import publisher, run_node, subscription
-from pbn_interfaces_py.ros_params import declare_config
+from pbn_ros import msgs
+from pbn_ros.node import publisher, run_node, subscription
+from pbn_ros.ros_params import declare_config
 from pbn_safety.config import SafetyConfig
-from pbn_sim.plant import NeedleParams
+from pbn_interfaces_py.needle import NeedleParams
 
 from .config import HLCConfig
+from .path_config import PathConfig, make_path
 from .stepper import HLCStepper
 
 
@@ -47,7 +48,7 @@ class HLCNode(rclpy.node.Node):
 
     def on_pose(self, msg) -> None:
         # the command comes first in the list (the LLC waits for it); the views only if someone listens
-        for topic, out in self.core.on_pose(tp.stamp_to_ns(msg.header.stamp), msg, self.wanted):
+        for topic, out in self.core.on_pose(msgs.stamp_to_ns(msg.header.stamp), msg, self.wanted):
             self.pubs[topic.name].publish(out)
 
     def publish_diagnostics(self) -> None:
@@ -59,7 +60,7 @@ class HLCNode(rclpy.node.Node):
         g = c.gate.log()
         rejected = g.pop("rejected")
         g.pop("accepted")
-        tp.publish_diagnostics(self.pub_diag, self, "hlc", 1 if rejected else 0,
+        msgs.publish_diagnostics(self.pub_diag, self, "hlc", 1 if rejected else 0,
                                f"s = {c.hlc.s:.2f} mm" + (f", {rejected} poses rejected" if rejected else ""), {
                                    "steps": c.steps, "rejected_poses": rejected, **g,
                                    "saturated_steps": c.saturated, "s_mm": c.hlc.s,
@@ -68,18 +69,18 @@ class HLCNode(rclpy.node.Node):
                                                          + lg.get("ze", 0) ** 2) ** 0.5})
 
     def publish_path(self) -> None:
-        msg = tp.msg_class(tp.REFERENCE_PATH)()
+        msg = msgs.msg_class(tp.REFERENCE_PATH)()
         msg.header.frame_id = tp.WORLD_FRAME
-        Pose = tp.msg_class(tp.VIRTUAL_TARGET)
+        Pose = msgs.msg_class(tp.VIRTUAL_TARGET)
         for s in self.path.s[(self.path.s >= 0) & (self.path.s <= self.path.length)][::10]:
             fr = self.path.frame(float(s))
-            msg.poses.append(tp.fill_pose(Pose(), fr.p.tolist(), fr.R.reshape(-1).tolist(), 0))
+            msg.poses.append(msgs.fill_pose(Pose(), fr.p.tolist(), fr.R.reshape(-1).tolist(), 0))
         self.pub_path.publish(msg)
-        self.pub_markers.publish(tp.line_marker_array(
+        self.pub_markers.publish(msgs.line_marker_array(
             [fr.pose.position for fr in msg.poses], "reference_path", (0.1, 0.1, 0.1, 1.0)))
 
 
-# the node class `pbn_interfaces_py.container` (graph.compose) instantiates
+# the node class `pbn_ros.container` (graph.compose) instantiates
 NODE = HLCNode
 
 

@@ -15,9 +15,10 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from pbn_interfaces_py import topics as tp
+from pbn_ros import msgs
 from pbn_safety.config import SafetyConfig
 from pbn_safety.gate import PoseGate, RejectionLog
-from pbn_sim.plant import rotation
+from pbn_interfaces_py.rotations import rotation
 
 from .config import HLCConfig
 from .hlc import PathFollowingHLC, TipPose
@@ -37,7 +38,7 @@ class HLCStepper:
         self.last_rejected_ns: int | None = None
         self.last_ns: int | None = None
         self.last_out: list = []
-        self.Cmd, self.Pose = tp.msg_class(tp.COMMAND_REF), tp.msg_class(tp.VIRTUAL_TARGET)
+        self.Cmd, self.Pose = msgs.msg_class(tp.COMMAND_REF), msgs.msg_class(tp.VIRTUAL_TARGET)
         self.halted = False
         self.steps = self.saturated = self.held = 0
 
@@ -49,12 +50,12 @@ class HLCStepper:
         self.halted = bool(data)
 
     def _command(self, vy: float, vz: float, ns: int):
-        return tp.fill_command(self.Cmd(), vy, vz, self.v1, ns)
+        return msgs.fill_command(self.Cmd(), vy, vz, self.v1, ns)
 
     def hold(self, ns: int) -> list:
         if not self.last_out:
             return []
-        vy, vz = tp.read_command(self.last_out[0][1])
+        vy, vz = msgs.read_command(self.last_out[0][1])
         self.last_ns, self.last_out = ns, [(tp.COMMAND_REF, self._command(vy, vz, ns))]
         self.held += 1
         return self.last_out
@@ -67,7 +68,7 @@ class HLCStepper:
             return list(self.last_out) if ns == self.last_ns else []  # re-sent step: repeat; older: drop
         if ns == self.last_rejected_ns:  # a re-sent rejected sample: dropped again, counted once
             return []
-        p_mm, q = tp.read_pose_quaternion(msg)
+        p_mm, q = msgs.read_pose_quaternion(msg)
         reason = self.gate.check(p_mm, q)
         if reason is not None:
             self.last_rejected_ns = ns
@@ -78,7 +79,7 @@ class HLCStepper:
                 self.warn(line)
             return self.hold(ns)
         self.last_ns = ns
-        p, R = tp.read_pose(msg)
+        p, R = msgs.read_pose(msg)
         s_before = self.hlc.s
         cmd = self.hlc.step(TipPose(p, R), self.dt)
         self.steps += 1
@@ -86,11 +87,11 @@ class HLCStepper:
         out = [(tp.COMMAND_REF, self._command(cmd.vy, cmd.vz, ns))]
         if wanted(tp.VIRTUAL_TARGET):
             p_p, R_p, _, _ = self.path.lookup(s_before)
-            out.append((tp.VIRTUAL_TARGET, tp.fill_pose(self.Pose(), p_p, R_p, ns)))
+            out.append((tp.VIRTUAL_TARGET, msgs.fill_pose(self.Pose(), p_p, R_p, ns)))
         if wanted(tp.TRACKING_ERROR):
             lg = self.hlc.log()
             Re = rotation(lg["phi_e"], lg["theta_e"], lg["psi_e"])
-            out.append((tp.TRACKING_ERROR, tp.fill_pose(self.Pose(), (lg["xe"], lg["ye"], lg["ze"]), Re, ns,
+            out.append((tp.TRACKING_ERROR, msgs.fill_pose(self.Pose(), (lg["xe"], lg["ye"], lg["ze"]), Re, ns,
                                                         tp.TARGET_FRAME)))
         self.last_out = out
         return out

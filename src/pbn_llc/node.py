@@ -15,10 +15,11 @@ from __future__ import annotations
 import rclpy.node
 
 from pbn_interfaces_py import topics as tp
-from pbn_interfaces_py.node import publisher, run_node, subscription
-from pbn_interfaces_py.ros_params import declare_choice, declare_config
+from pbn_ros import msgs
+from pbn_ros.node import publisher, run_node, subscription
+from pbn_ros.ros_params import declare_choice, declare_config
 from pbn_safety.config import SafetyConfig
-from pbn_sim.plant import NeedleParams
+from pbn_interfaces_py.needle import NeedleParams
 
 from .config import LLCConfig
 from .stepper import PAIRINGS, LLCStepper
@@ -42,7 +43,7 @@ class LLCNode(rclpy.node.Node):
                      subscription(self, tp.JOINT_STATES, lambda m: self.add("joints", m))]
 
     def add(self, key: str, msg) -> None:
-        for out in self.core.add(key, tp.stamp_to_ns(msg.header.stamp), msg):
+        for out in self.core.add(key, msgs.stamp_to_ns(msg.header.stamp), msg):
             self.pub.publish(out)
 
     def publish_diagnostics(self) -> None:
@@ -54,7 +55,7 @@ class LLCNode(rclpy.node.Node):
         g = c.gate.log()
         g.pop("accepted")
         rejected = g.pop("rejected") + c.rejected_joints
-        tp.publish_diagnostics(self.pub_diag, self, "llc", 1 if rejected else 0, f"mode {c.llc.config.mode}"
+        msgs.publish_diagnostics(self.pub_diag, self, "llc", 1 if rejected else 0, f"mode {c.llc.config.mode}"
                                + (f", {rejected} inputs rejected" if rejected else ""), {
             "steps": c.steps, "limited_steps": c.limited_steps, "held_steps": c.held,
             "halted": int(c.halted), "e_y": lg.get("e_y", 0.0),
@@ -62,7 +63,7 @@ class LLCNode(rclpy.node.Node):
             "rejected_poses": rejected - c.rejected_joints, **g, "rejected_joints": c.rejected_joints})
 
 
-# the node class `pbn_interfaces_py.container` (graph.compose) instantiates
+# the node class `pbn_ros.container` (graph.compose) instantiates
 NODE = LLCNode
 
 

@@ -17,11 +17,12 @@ from typing import Callable
 
 from pbn_allocator import is_limited
 from pbn_interfaces_py import topics as tp
+from pbn_ros import msgs
 from pbn_interfaces_py.needle import project
 from pbn_interfaces_py.sync import StampSync
 from pbn_safety.config import SafetyConfig
 from pbn_safety.gate import PoseGate, RejectionLog
-from pbn_sim.plant import NeedleParams
+from pbn_interfaces_py.needle import NeedleParams
 
 from .config import LLCConfig
 from .estimator import CommandEstimator
@@ -48,7 +49,7 @@ class LLCStepper:
         self.pairing = pairing
         self.latest_joints = None
         self.sync = StampSync(["ref", "pose", "joints"] if pairing == "stamp" else ["ref", "pose"])
-        self.Msg = tp.msg_class(tp.OFFSET_CMD)
+        self.Msg = msgs.msg_class(tp.OFFSET_CMD)
         self.halted = False
         self.steps = self.held = self.limited_steps = 0
 
@@ -68,7 +69,7 @@ class LLCStepper:
         if seen is not None and seen[0] == ns:
             return seen[1]
         if key == "pose":
-            p_mm, q = tp.read_pose_quaternion(msg)
+            p_mm, q = msgs.read_pose_quaternion(msg)
             reason = self.gate.check(p_mm, q)
             detail = (f"tip pose ({reason}): p = ({p_mm[0]:.4g}, {p_mm[1]:.4g}, {p_mm[2]:.4g}) mm, "
                       f"q = ({q[0]:.4g}, {q[1]:.4g}, {q[2]:.4g}, {q[3]:.4g})")
@@ -108,7 +109,7 @@ class LLCStepper:
 
     def _msg(self, ns: int, dy: float, dz: float):
         msg = self.Msg()
-        tp.ns_to_stamp(ns, msg.header.stamp)
+        msgs.ns_to_stamp(ns, msg.header.stamp)
         msg.header.frame_id = "tip"
         msg.vector.y, msg.vector.z = dy, dz
         self.last_ns, self.last_msg = ns, msg
@@ -122,10 +123,10 @@ class LLCStepper:
         return self._msg(ns, self.last_msg.vector.y, self.last_msg.vector.z)
 
     def step(self, ns: int, d: dict):
-        vy_ref, vz_ref = tp.read_command(d["ref"])
-        _, R = tp.read_pose(d["pose"])
+        vy_ref, vz_ref = msgs.read_command(d["ref"])
+        _, R = msgs.read_pose(d["pose"])
         vy, vz = self.est.update(ns * 1e-9, R)
-        S = tp.joint_positions_mm(d["joints"])
+        S = msgs.joint_positions_mm(d["joints"])
         off = self.needle.offset_ref
         d_real = project(S, 1.0)  # mm
         limited = self.last_request is not None and is_limited(self.last_request, d_real)

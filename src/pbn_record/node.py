@@ -26,8 +26,9 @@ import sys
 import time
 
 from pbn_interfaces_py import topics as tp
+from pbn_ros import msgs
 from pbn_interfaces_py.errors import ConfigError
-from pbn_interfaces_py.take import RawTaker
+from pbn_ros.take import RawTaker
 
 from .recorder import Recorder, RecorderConfig
 
@@ -111,7 +112,7 @@ def make_recorder_node():
 
         def _qos(self, name: str):
             if name in contract:
-                return tp.qos(contract[name])
+                return msgs.qos(contract[name])
             offers = [i.qos_profile for i in self.get_publishers_info_by_topic(name)]
             reliable = bool(offers) and all(q.reliability == ReliabilityPolicy.RELIABLE for q in offers)
             latched = bool(offers) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offers)
@@ -120,7 +121,7 @@ def make_recorder_node():
                               durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
         def _subscribe(self, name: str, typ: str) -> None:
-            cls = tp.msg_class(tp.Topic(name, typ))
+            cls = msgs.msg_class(tp.Topic(name, typ))
             self.types[name] = typ
             self.taker.add(name, cls, self._qos(name))
 

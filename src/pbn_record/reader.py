@@ -157,7 +157,8 @@ class Bag:
             return []
         from rclpy.serialization import deserialize_message
 
-        from pbn_interfaces_py.topics import Topic, msg_class
+        from pbn_interfaces_py.topics import Topic
+        from pbn_ros.msgs import msg_class
 
         cls = msg_class(Topic(topic, typ))
         return [(m.log_time, deserialize_message(m.data, cls)) for m in self.raw(topic)]

@@ -15,8 +15,9 @@ import time
 import rclpy.node
 
 from pbn_interfaces_py import topics as tp
-from pbn_interfaces_py.node import publisher, run_node, subscription
-from pbn_interfaces_py.ros_params import declare_config
+from pbn_ros import msgs
+from pbn_ros.node import publisher, run_node, subscription
+from pbn_ros.ros_params import declare_config
 
 from .config import SafetyConfig
 from .gate import PoseGate
@@ -31,7 +32,7 @@ class SafetyNode(rclpy.node.Node):
         self.duration = float(self.declare_parameter("insertion_duration", float("inf")).value)
         self.sup = SafetySupervisor(self.cfg)
         self.gate = PoseGate(self.cfg)
-        self.Bool = tp.msg_class(tp.HALT)
+        self.Bool = msgs.msg_class(tp.HALT)
         self.pub_halt = publisher(self, tp.HALT)
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
         self.pub_halt.publish(self.Bool(data=False))
@@ -47,7 +48,7 @@ class SafetyNode(rclpy.node.Node):
             self.sup.start(time.monotonic(), self.duration)
 
     def on_pose(self, msg) -> None:
-        if self.gate.check(*tp.read_pose_quaternion(msg)) is None:
+        if self.gate.check(*msgs.read_pose_quaternion(msg)) is None:
             self.apply(self.sup.pose(time.monotonic()))
 
     def on_resume(self, _msg) -> None:
@@ -69,11 +70,11 @@ class SafetyNode(rclpy.node.Node):
 
     def publish_diagnostics(self) -> None:
         lg = self.sup.log()
-        tp.publish_diagnostics(self.pub_diag, self, "safety", 2 if lg["state"] == "halted" else 0,
+        msgs.publish_diagnostics(self.pub_diag, self, "safety", 2 if lg["state"] == "halted" else 0,
                                lg["reason"] or lg["state"], {k: v for k, v in lg.items() if k != "reason"})
 
 
-# the node class `pbn_interfaces_py.container` (graph.compose) instantiates
+# the node class `pbn_ros.container` (graph.compose) instantiates
 NODE = SafetyNode
 
 

@@ -19,15 +19,17 @@ import time
 
 import rclpy.node
 
-from pbn.config import SimConfig
 from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py import topics as tp
-from pbn_interfaces_py.needle import JOINT_NAMES, project
-from pbn_interfaces_py.node import publisher, run_node, subscription
-from pbn_interfaces_py.ros_params import declare_config
+from pbn_ros import msgs
+from pbn_interfaces_py.needle import JOINT_NAMES, NeedleParams, project
+from pbn_interfaces_py.rotations import rotation
+from pbn_ros.node import publisher, run_node, subscription
+from pbn_ros.ros_params import declare_config
 
 from .disturbance import Disturbance
-from .plant import NeedleParams, NeedlePlant, rotation
+from .config import SimConfig
+from .plant import NeedlePlant
 
 
 def summary_ms(samples_ns: list[int]) -> dict[str, float]:
@@ -49,7 +51,7 @@ class NeedleSimNode(rclpy.node.Node):
         self.sim = declare_config(self, "sim", SimConfig)
         self.plant = NeedlePlant(self.needle, declare_config(self, "disturbance", Disturbance))
         self.x = tuple(self.declare_parameter("initial_state", [0.0] * 6).value)
-        self.every = int(self.declare_parameter("control_every", 1).value)
+        self.every = self.sim.control_every
         self.mode = self.declare_parameter("clock_mode", "sim").value
         if self.mode not in ("sim", "wall"):
             raise ConfigError("clock_mode", self.mode, "sim or wall")
@@ -64,7 +66,7 @@ class NeedleSimNode(rclpy.node.Node):
         self.trail: list = []
         self.diag_timer = self.create_timer(1.0, self.publish_diagnostics)
         self.S = tuple(self.sim.initial_offsets)
-        self.k, self.n = 0, int(round(self.sim.duration / self.sim.dt))
+        self.k, self.n = 0, self.sim.steps
         self.started = self.done = False
         self.exit_code = 0
         self.pub_clock = publisher(self, tp.CLOCK)
@@ -77,7 +79,7 @@ class NeedleSimNode(rclpy.node.Node):
         self.sub_halt = subscription(self, tp.HALT, self.on_halt)
         self.last_publish = None
         self.timer = self.create_timer(0.25, self.check_resend)
-        self.msgs = {t.name: tp.msg_class(t) for t in (tp.CLOCK, tp.JOINT_STATES, tp.TIP_POSE_TRUE, tp.REALISED_COMMAND)}
+        self.msgs = {t.name: msgs.msg_class(t) for t in (tp.CLOCK, tp.JOINT_STATES, tp.TIP_POSE_TRUE, tp.REALISED_COMMAND)}
 
     def on_halt(self, msg) -> None:
         """/pbn/halt: while true the insertion stops (v1 = 0: the tip does not move) and the
@@ -103,9 +105,9 @@ class NeedleSimNode(rclpy.node.Node):
 
     def publish_diagnostics(self) -> None:
         if self.trail:
-            self.pub_markers.publish(tp.line_marker_array(self.trail, "needle", (0.0, 0.45, 0.85, 1.0)))
+            self.pub_markers.publish(msgs.line_marker_array(self.trail, "needle", (0.0, 0.45, 0.85, 1.0)))
         lat, sw = summary_ms(self.latencies), summary_ms(self.step_walls)
-        tp.publish_diagnostics(self.pub_diag, self, "needle_sim", 2 if self.halted else 0 if self.late == 0 else 1,
+        msgs.publish_diagnostics(self.pub_diag, self, "needle_sim", 2 if self.halted else 0 if self.late == 0 else 1,
                                ("HALTED, " if self.halted else "") + f"step {self.k}/{self.n}, {self.mode} clock", {
                                    "step": self.k, "steps": self.n, "clock_mode": self.mode,
                                    "halted": int(self.halted), "halted_steps": self.halted_steps,
@@ -133,16 +135,16 @@ class NeedleSimNode(rclpy.node.Node):
         # the pose first: the next node of the lockstep chain waits for it (each publish costs
         # ~35 us + ~33 us per reader), the joint states next (the LLC needs them later), /clock
         # only if someone listens
-        self.pub_true.publish(tp.fill_pose(self.msgs[tp.TIP_POSE_TRUE.name](), x[:3], rotation(*x[3:6]), ns))
+        self.pub_true.publish(msgs.fill_pose(self.msgs[tp.TIP_POSE_TRUE.name](), x[:3], rotation(*x[3:6]), ns))
         js = self.msgs[tp.JOINT_STATES.name]()
-        tp.ns_to_stamp(ns, js.header.stamp)
+        msgs.ns_to_stamp(ns, js.header.stamp)
         js.name = list(JOINT_NAMES)
         js.position = [s / 1000.0 for s in self.S]
         js.velocity = [r / 1000.0 for r in rates]
         self.pub_js.publish(js)
         if self.pub_clock.wanted():
             clock = self.msgs[tp.CLOCK.name]()
-            tp.ns_to_stamp(ns, clock.clock)
+            msgs.ns_to_stamp(ns, clock.clock)
             self.pub_clock.publish(clock)
         if not self.trail or (x[0] - self.trail[-1][0]) ** 2 + (x[1] - self.trail[-1][1]) ** 2 > 0.25:
             self.trail.append((x[0], x[1], x[2]))  # a point every 0.5 mm of tip travel (mm)
@@ -150,7 +152,7 @@ class NeedleSimNode(rclpy.node.Node):
     def on_targets(self, msg) -> None:
         """The allocator's stamped targets: lockstep steps on those of the current step (others are
         duplicates); wall mode keeps the newest for the next tick."""
-        ns = tp.stamp_to_ns(msg.header.stamp)
+        ns = msgs.stamp_to_ns(msg.header.stamp)
         if not self.started or self.done:
             return
         sent = self.sent_at.pop(ns, None)
@@ -158,7 +160,7 @@ class NeedleSimNode(rclpy.node.Node):
             self.latencies.append(self.get_clock().now().nanoseconds - sent)
         if self.mode == "wall":
             if self.pending is None or ns > self.pending[0]:
-                self.pending = (ns, tp.joint_positions_mm(msg))
+                self.pending = (ns, msgs.joint_positions_mm(msg))
             return
         if ns != self.t_ns() or self.halted:
             return
@@ -166,7 +168,7 @@ class NeedleSimNode(rclpy.node.Node):
         if self.last_advance_ns is not None:
             self.step_walls.append(now - self.last_advance_ns)
         self.last_advance_ns = now
-        self.advance(tp.joint_positions_mm(msg))
+        self.advance(msgs.joint_positions_mm(msg))
 
     def tick(self) -> None:
         """Wall mode: one control period of real time has passed."""
@@ -192,7 +194,7 @@ class NeedleSimNode(rclpy.node.Node):
         dt = self.sim.dt
         t0 = self.k * dt
         vy, vz = self.plant.commands(t0, dy, dz) if not halted else (0.0, 0.0)
-        real = tp.fill_command(self.msgs[tp.REALISED_COMMAND.name](), vy, vz, self.needle.v1, self.t_ns())
+        real = msgs.fill_command(self.msgs[tp.REALISED_COMMAND.name](), vy, vz, self.needle.v1, self.t_ns())
         rates = tuple((a - b) / (self.every * dt) for a, b in zip(S, self.S))
         self.S = S
         for _ in range(self.every):
@@ -211,7 +213,7 @@ class NeedleSimNode(rclpy.node.Node):
             self.done = True
 
 
-# the node class `pbn_interfaces_py.container` (graph.compose) instantiates
+# the node class `pbn_ros.container` (graph.compose) instantiates
 NODE = NeedleSimNode
 
 

@@ -22,39 +22,15 @@ it on psi'). phi' is the roll that w_x = 0 implies; eq. (1) drops it. See docs/d
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass, field
 
 from pbn_interfaces_py.errors import StateError
-from pbn_interfaces_py.schema import spec
+from pbn_interfaces_py.needle import NeedleParams
 
 from .disturbance import Disturbance
-from .efm import ExperimentalFittingModel
 
 PITCH_LIMIT = math.radians(80.0)  # rad; ZYX Euler angles are singular at +-90 deg
-
-
-@dataclass(frozen=True)
-class NeedleParams:
-    """Physical parameters of the needle in tissue."""
-
-    v1: float = field(default=1.0, metadata=spec(0.0, 20.0, lo_open=True, unit="mm/s",
-                                                  doc="insertion speed"))
-    kmin: float = field(default=0.0125, metadata=spec(0.0, 0.1, lo_open=True, unit="1/mm",
-                                                       doc="EFM curvature, two forward segments"))
-    kmax: float = field(default=0.015, metadata=spec(0.0, 0.1, lo_open=True, unit="1/mm",
-                                                      doc="EFM curvature, one forward segment"))
-    offset_ref: float = field(default=35.0, metadata=spec(0.0, 1000.0, lo_open=True, unit="mm",
-                                                           doc="projected offset giving delta_pr = 1"))
-
-    def __post_init__(self) -> None:
-        if self.kmin > self.kmax:
-            raise ValueError(f"needle.kmin ({self.kmin}) must be <= needle.kmax ({self.kmax})")
-
-    @functools.cached_property
-    def efm(self) -> ExperimentalFittingModel:
-        return ExperimentalFittingModel(self.kmin, self.kmax)
 
 
 def realised_commands(t: float, delta: tuple[float, float], params: NeedleParams,
@@ -134,19 +110,3 @@ def rk4_commands(x: tuple[float, ...], v1: float, vy: float, vz: float, h: float
     k3 = kinematics(tuple(a + 0.5 * h * b for a, b in zip(x, k2)), v1, vy, vz)
     k4 = kinematics(tuple(a + h * b for a, b in zip(x, k3)), v1, vy, vz)
     return tuple(a + h / 6.0 * (b + 2 * c + 2 * d + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4))
-
-
-def rotation(phi: float, theta: float, psi: float) -> tuple[float, ...]:
-    """Row-major 3x3 R = Rz(psi) Ry(theta) Rx(phi): columns are the tip axes in the world."""
-    cf, sf = math.cos(phi), math.sin(phi)
-    ct, st = math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
-    return (cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf,
-            sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf,
-            -st, ct * sf, ct * cf)
-
-
-def euler_zyx(R) -> tuple[float, float, float]:
-    """(phi, theta, psi) of a row-major 3x3 rotation R = Rz(psi) Ry(theta) Rx(phi)."""
-    theta = -math.asin(max(-1.0, min(1.0, R[6])))
-    return math.atan2(R[7], R[8]), theta, math.atan2(R[3], R[0])

@@ -1,5 +1,5 @@
 """`SimDriver`: the needle plant behind the actuator-driver API, so that the simulation is one
-driver among others (`pbn_sim.driver_node` with `driver: pbn_sim.sim_driver:SimDriver`).
+driver among others (`pbn_drivers.driver_node` with `driver: pbn_sim.sim_driver:SimDriver`).
 
 Ideal segment servos (a written target is the realised offset at once; the driver node already
 limits the rate), the insertion stage at the commanded speed, the plant of eq. (1) with the
@@ -16,8 +16,12 @@ import math
 from pbn_interfaces_py.needle import project
 
 from .disturbance import Disturbance
-from .driver import ActuatorDriver, Offsets
-from .plant import NeedleParams, NeedlePlant, rotation
+from pbn_drivers.driver import ActuatorDriver, Offsets
+from pbn_interfaces_py.needle import NeedleParams
+from pbn_interfaces_py.rotations import rotation
+
+from .config import SimConfig
+from .plant import NeedlePlant
 
 
 class SimDriver(ActuatorDriver):
@@ -35,11 +39,12 @@ class SimDriver(ActuatorDriver):
         self._plants: dict[float, NeedlePlant] = {}
 
     @classmethod
-    def from_graph(cls, context: dict, **params) -> "SimDriver":
-        """Built from the sim role's config sections (needle, disturbance, sim, initial_state)."""
-        sim = context["sim"]
-        return cls(context["needle"], context["disturbance"], context["initial_state"], sim.initial_offsets,
-                   sim.dt, **params)
+    def from_graph(cls, context, **params) -> "SimDriver":
+        """Built from the sim role's config sections (needle, disturbance, sim) and initial_state,
+        read through the driver node's `GraphContext`."""
+        sim = context.config("sim", SimConfig)
+        return cls(context.config("needle", NeedleParams), context.config("disturbance", Disturbance),
+                   tuple(context.param("initial_state", [0.0] * 6)), sim.initial_offsets, sim.dt, **params)
 
     def connect(self) -> None:
         pass

@@ -18,14 +18,14 @@ import random
 
 import rclpy.node
 
-from pbn.config import SimConfig
 from pbn_interfaces_py import topics as tp
-from pbn_interfaces_py.node import publisher, run_node, subscription
-from pbn_interfaces_py.ros_params import declare_config
+from pbn_ros import msgs
+from pbn_ros.node import publisher, run_node, subscription
+from pbn_ros.ros_params import declare_config
 from pbn_interfaces_py.units import MM_PER_M
 
 from .faults import FaultConfig
-from .plant import euler_zyx, rotation
+from .config import SimConfig
 
 
 class TrackerNode(rclpy.node.Node):
@@ -47,22 +47,22 @@ class TrackerNode(rclpy.node.Node):
         self.sub = subscription(self, tp.TIP_POSE_TRUE, self.on_true)
         self.samples = 0
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
-        self.diag_timer = self.create_timer(1.0, lambda: tp.publish_diagnostics(
+        self.diag_timer = self.create_timer(1.0, lambda: msgs.publish_diagnostics(
             self.pub_diag, self, "em_tracker", 0, "simulated" + (" (fault injection)" if self.faults.any else ""),
             {"samples": self.samples, **({"injected_faults": self.injected, "dropped_samples": self.dropped}
                                          if self.faults.any else {})}))
 
     def on_true(self, msg) -> None:
-        ns = tp.stamp_to_ns(msg.header.stamp)
+        ns = msgs.stamp_to_ns(msg.header.stamp)
         if self.last is not None and ns == self.last[0]:  # a re-sent step: the same sample again
             self.pub.publish(self.last[1])
             return
         sc = self.sim
         if sc.tracker_noise_mm > 0 or sc.tracker_noise_rad > 0:
-            p, R = tp.read_pose(msg)
+            p, R = msgs.read_pose(msg)
             p = tuple(v + self.rng.gauss(0.0, sc.tracker_noise_mm) for v in p)
             ph, th, ps = (a + self.rng.gauss(0.0, sc.tracker_noise_rad) for a in euler_zyx(R))
-            msg = tp.fill_pose(type(msg)(), p, rotation(ph, th, ps), ns)
+            msg = msgs.fill_pose(type(msg)(), p, rotation(ph, th, ps), ns)
         if self.pending or self.faults.tracker_dropout_at >= 0:
             msg = self.inject(ns * 1e-9, ns, msg)
             if msg is None:
@@ -85,8 +85,8 @@ class TrackerNode(rclpy.node.Node):
         if not self.pending or t < self.pending[0][0]:
             return msg
         _, name = self.pending.pop(0)
-        p, R = tp.read_pose(msg)
-        bad = tp.fill_pose(type(msg)(), p, R, ns)
+        p, R = msgs.read_pose(msg)
+        bad = msgs.fill_pose(type(msg)(), p, R, ns)
         pos, q = bad.pose.position, bad.pose.orientation
         if name == "nan":
             pos.x = pos.y = pos.z = math.nan
@@ -105,7 +105,7 @@ class TrackerNode(rclpy.node.Node):
         return bad
 
 
-# the node class `pbn_interfaces_py.container` (graph.compose) instantiates
+# the node class `pbn_ros.container` (graph.compose) instantiates
 NODE = TrackerNode
 
 

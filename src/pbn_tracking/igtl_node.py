@@ -14,8 +14,9 @@ per igtl.stamp (default: ROS clock at reception). /diagnostics at 1 Hz, status `
 from __future__ import annotations
 
 from pbn_interfaces_py import topics as tp
-from pbn_interfaces_py.node import run_node
-from pbn_interfaces_py.ros_params import declare_config
+from pbn_ros import msgs
+from pbn_ros.node import run_node
+from pbn_ros.ros_params import declare_config
 
 from .config import IGTLConfig, TrackerSourceConfig
 from .igtl_source import IGTLPoller
@@ -50,7 +51,7 @@ class IGTLTrackerNode(PollingSourceNode):
         level, message = self.poller.core.status()
         if not self.poller.connected():
             level, message = 1, f"connecting to {self.icfg.host}:{self.icfg.port}; " + message
-        tp.publish_diagnostics(self.pub_diag, self, "em_tracker", level, f"OpenIGTLink: {message}",
+        msgs.publish_diagnostics(self.pub_diag, self, "em_tracker", level, f"OpenIGTLink: {message}",
                                self.poller.values())
 
     def destroy_node(self):
@@ -61,7 +62,7 @@ class IGTLTrackerNode(PollingSourceNode):
         return super().destroy_node()
 
 
-# the node class `pbn_interfaces_py.container` (graph.compose) instantiates
+# the node class `pbn_ros.container` (graph.compose) instantiates
 NODE = IGTLTrackerNode
 
 

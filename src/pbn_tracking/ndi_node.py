@@ -17,8 +17,9 @@ published). /diagnostics at 1 Hz, status `em_tracker`.
 from __future__ import annotations
 
 from pbn_interfaces_py import topics as tp
-from pbn_interfaces_py.node import run_node
-from pbn_interfaces_py.ros_params import declare_config
+from pbn_ros import msgs
+from pbn_ros.node import run_node
+from pbn_ros.ros_params import declare_config
 
 from .config import NDIConfig, TrackerSourceConfig
 from .ndi_source import NDIAdapter, NDIPoller, import_nditracker
@@ -45,7 +46,7 @@ class NDITrackerNode(PollingSourceNode):
         level, message = self.poller.core.status()
         if not self.poller.adapter.is_open:
             level, message = 2, f"NDI {self.ncfg.tracker_type} not open ({self.poller.last_error or 'opening'})"
-        tp.publish_diagnostics(self.pub_diag, self, "em_tracker", level, f"NDI: {message}", self.poller.values())
+        msgs.publish_diagnostics(self.pub_diag, self, "em_tracker", level, f"NDI: {message}", self.poller.values())
 
     def destroy_node(self):
         try:
@@ -55,7 +56,7 @@ class NDITrackerNode(PollingSourceNode):
         return super().destroy_node()
 
 
-# the node class `pbn_interfaces_py.container` (graph.compose) instantiates
+# the node class `pbn_ros.container` (graph.compose) instantiates
 NODE = NDITrackerNode
 
 

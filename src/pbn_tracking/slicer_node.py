@@ -24,9 +24,10 @@ import signal
 import rclpy.node
 
 from pbn_interfaces_py import topics as tp
+from pbn_ros import msgs
 from pbn_interfaces_py.errors import ConfigError
-from pbn_interfaces_py.node import publisher, run_node, subscription
-from pbn_interfaces_py.ros_params import declare_config
+from pbn_ros.node import publisher, run_node, subscription
+from pbn_ros.ros_params import declare_config
 
 from .slicer_config import SlicerSinkConfig
 from .slicer_sink import SlicerSink, make_link
@@ -73,7 +74,7 @@ class SlicerSinkNode(rclpy.node.Node):
 
     def _tip(self, msg, true: bool) -> None:
         p, q = msg.pose.position, msg.pose.orientation
-        self.sink.on_tip(tp.stamp_to_ns(msg.header.stamp), (p.x, p.y, p.z), (q.x, q.y, q.z, q.w), true=true)
+        self.sink.on_tip(msgs.stamp_to_ns(msg.header.stamp), (p.x, p.y, p.z), (q.x, q.y, q.z, q.w), true=true)
 
     def on_tip(self, msg) -> None:
         self._tip(msg, False)
@@ -83,7 +84,7 @@ class SlicerSinkNode(rclpy.node.Node):
 
     def on_path(self, msg) -> None:
         pts = [(ps.pose.position.x, ps.pose.position.y, ps.pose.position.z) for ps in msg.poses]
-        self.sink.on_path(pts, tp.stamp_to_ns(msg.header.stamp))
+        self.sink.on_path(pts, msgs.stamp_to_ns(msg.header.stamp))
 
     def diagnostics(self) -> None:
         c = self.cfg
@@ -93,7 +94,7 @@ class SlicerSinkNode(rclpy.node.Node):
             level, message = 1, f"no Slicer connected: listening on {c.address}"
         else:
             level, message = 1, f"connecting to Slicer at {c.address}"
-        tp.publish_diagnostics(self.pub_diag, self, "slicer_sink", level, f"OpenIGTLink: {message}",
+        msgs.publish_diagnostics(self.pub_diag, self, "slicer_sink", level, f"OpenIGTLink: {message}",
                                self.sink.values())
 
     def destroy_node(self):
@@ -106,7 +107,7 @@ class SlicerSinkNode(rclpy.node.Node):
         return super().destroy_node()
 
 
-# the node class `pbn_interfaces_py.container` (graph.compose) instantiates
+# the node class `pbn_ros.container` (graph.compose) instantiates
 NODE = SlicerSinkNode
 
 

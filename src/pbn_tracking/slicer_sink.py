@@ -71,7 +71,7 @@ import socketserver
 
 import numpy as np
 
-from pbn_interfaces_py.topics import quaternion_to_rotation
+from pbn_interfaces_py.rotations import quaternion_to_rotation
 from pbn_interfaces_py.units import MM_PER_M
 
 from .slicer_config import SlicerSinkConfig

@@ -6,7 +6,8 @@ from __future__ import annotations
 import rclpy.node
 
 from pbn_interfaces_py import topics as tp
-from pbn_interfaces_py.node import publisher
+from pbn_ros import msgs
+from pbn_ros.node import publisher
 
 
 class PollingSourceNode(rclpy.node.Node):
@@ -29,7 +30,7 @@ class PollingSourceNode(rclpy.node.Node):
         out = self.poller.poll(self.now_ns())
         if out is not None:
             p, R, stamp = out
-            self.pub.publish(tp.fill_pose(self.Msg(), p, R, stamp))
+            self.pub.publish(msgs.fill_pose(self.Msg(), p, R, stamp))
 
     def diagnostics(self) -> None:
         raise NotImplementedError

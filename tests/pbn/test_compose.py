@@ -13,7 +13,7 @@ import pytest
 
 from pbn.config import GraphConfig
 from pbn.graph import node_specs
-from pbn.loop import control_every, run
+from pbn.loop import run
 from pbn.metrics import tracking_errors
 from pbn.run import check_realtime, run_graph
 from pbn_interfaces_py.errors import ConfigError
@@ -50,7 +50,7 @@ def test_a_composed_process_is_the_container_with_each_role_s_own_params(tmp_pat
     specs = node_specs(cfg, tmp_path)
     assert [s.role for s in specs] == ["sim", "tracker", "hlc+llc+allocator", "safety"]
     c = specs[2]
-    assert c.argv[1:4] == ("-u", "-m", "pbn_interfaces_py.container")
+    assert c.argv[1:4] == ("-u", "-m", "pbn_ros.container")
     assert c.argv[4:] == tuple(f"pbn_{r}.node={tmp_path / (r + '.yaml')}" for r in ("hlc", "llc", "allocator"))
     assert set(c.params) == {"hlc", "llc", "allocator"} and c.plays("llc") and not c.plays("sim")
     assert "path.kind" in c.params["hlc"] and "path.kind" not in c.params["llc"]
@@ -66,7 +66,7 @@ def test_a_command_line_role_cannot_be_composed(tmp_path):
 def test_the_container_rejects_a_module_without_node_and_bad_arguments():
     for args, msg in ((["pbn_hlc.config=x.yaml"], "sets NODE ="), (["pbn_hlc.node"], "MODULE=PARAMS.yaml"),
                       (["no_such_module_xyz=x.yaml"], "an importable node module")):
-        p = subprocess.run([sys.executable, "-m", "pbn_interfaces_py.container", *args], capture_output=True,
+        p = subprocess.run([sys.executable, "-m", "pbn_ros.container", *args], capture_output=True,
                            text=True, timeout=60)
         assert p.returncode == 2, p.stderr
         assert msg in p.stderr and "Traceback" not in p.stderr
@@ -81,7 +81,7 @@ def test_composed_controllers_give_the_same_trajectory_as_the_in_process_loop(tm
     assert {"needle_sim", "em_tracker", "hlc", "llc", "allocator", "safety"} <= set(d)  # every node's own status
     assert d["needle_sim"]["step_wall_p50_ms"] > 0
     r = run(cfg)
-    every = control_every(cfg)
+    every = cfg.sim.control_every
     pos, _ = tracking_errors(r.path, r.log)
     assert np.max(np.abs(pos[::every] - glog["pos_err"])) < 1e-6
     for i in range(1, 5):

@@ -8,11 +8,13 @@ from pathlib import Path
 
 import pytest
 
-from pbn.config import PathConfig, RunConfig, SimConfig, build_path, load_config, parse_config
+from pbn.config import RunConfig, build_path, load_config, parse_config
+from pbn_hlc.path_config import PathConfig
+from pbn_sim.config import SimConfig
 from pbn_hlc import HLCConfig
 from pbn_interfaces_py.errors import ConfigError, PathError
 from pbn_interfaces_py.schema import describe_range, to_dict
-from pbn_sim import NeedleParams
+from pbn_interfaces_py.needle import NeedleParams
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -370,6 +372,6 @@ def test_the_rig_template_is_valid_and_starts_what_it_says(tmp_path):
     assert cfg.hlc == case1.hlc and cfg.llc == case1.llc and cfg.allocator == case1.allocator
     specs = {s.role: s for s in node_specs(cfg, tmp_path, clock="wall")}
     assert set(specs) == {"sim", "tracker", "hlc+llc+allocator", "safety", "slicer"}
-    assert "driver:=pbn_sim.serial_driver:SerialLineDriver" in specs["sim"].argv
+    assert "driver:=pbn_drivers.serial_driver:SerialLineDriver" in specs["sim"].argv
     assert specs["tracker"].argv[1:4] == ("-u", "-m", "pbn_tracking.igtl_node")
     assert cfg.graph.realtime_priority == 20 and cfg.igtl.device == "NeedleToTracker"

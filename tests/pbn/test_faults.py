@@ -12,6 +12,7 @@ import pytest
 from graph_helpers import config
 from pbn.run import GraphError, run_graph
 from pbn_interfaces_py import topics as tp
+from pbn_ros import msgs
 from pbn_record.reader import open_bag
 
 
@@ -42,7 +43,7 @@ def assert_actuator_commands_safe(cfg, b) -> None:
     dt_c = cfg.sim.dt * 10
     prev = None
     for _t, m in b.decoded(tp.SEGMENT_TARGETS.name):
-        S = np.array(tp.joint_positions_mm(m))
+        S = np.array(msgs.joint_positions_mm(m))
         assert np.all(np.isfinite(S)) and np.all(S >= ac.b_lower - 1e-9) and np.all(S <= ac.b_upper + 1e-9), S
         if prev is not None:
             assert np.all(np.abs(S - prev) <= ac.rate_max * dt_c * (1 + 1e-6) + 1e-9)
@@ -55,7 +56,7 @@ def halts(b) -> list[tuple[int, bool]]:
     """(publish time ns, data) of every /pbn/halt message."""
     from rclpy.serialization import deserialize_message
 
-    cls = tp.msg_class(tp.HALT)
+    cls = msgs.msg_class(tp.HALT)
     return [(m.publish_time, deserialize_message(m.data, cls).data) for m in b.raw(tp.HALT.name)]
 
 
@@ -75,13 +76,13 @@ def test_tracker_loss_halts_within_a_control_period_and_stays_halted(tmp_path):
     # the segments hold: every joint state published after the halt (+ 1 period) has the same offsets
     from rclpy.serialization import deserialize_message
 
-    js = [deserialize_message(r.data, tp.msg_class(tp.JOINT_STATES)) for r in b.raw(tp.JOINT_STATES.name)
+    js = [deserialize_message(r.data, msgs.msg_class(tp.JOINT_STATES)) for r in b.raw(tp.JOINT_STATES.name)
           if r.publish_time > t_halt + 10_000_000]
     assert len(js) > 100  # time went on (2.5 s at 100 Hz)
-    held = {tuple(round(v, 12) for v in tp.joint_positions_mm(m)) for m in js}
+    held = {tuple(round(v, 12) for v in msgs.joint_positions_mm(m)) for m in js}
     assert len(held) == 1, f"segments moved during the halt: {sorted(held)[:3]}"
     # the tip did not move either
-    poses = [tp.read_pose(m)[0] for t, m in b.decoded(tp.TIP_POSE_TRUE.name)][-50:]
+    poses = [msgs.read_pose(m)[0] for t, m in b.decoded(tp.TIP_POSE_TRUE.name)][-50:]
     assert max(math.dist(poses[0], p) for p in poses) < 1e-9
     # reported as an ERROR on /diagnostics
     levels = [st.level for _t, arr in b.decoded(tp.DIAGNOSTICS.name) for st in arr.status if st.name == "safety"]
@@ -212,7 +213,7 @@ def test_bad_samples_are_rejected_held_over_and_never_reach_the_actuator(tmp_pat
     assert gr.metrics["graph"]["control_steps"] == 400 - 4
     assert_actuator_commands_safe(cfg, b)
     # the controllers never saw the bad samples: their commands stay finite and close to the neighbours'
-    refs = [tp.read_command(m) for _t, m in b.decoded(tp.COMMAND_REF.name)]
+    refs = [msgs.read_command(m) for _t, m in b.decoded(tp.COMMAND_REF.name)]
     assert all(math.isfinite(v) for r in refs for v in r)
     assert gr.metrics["position_error_mm"]["final"] < gr.metrics["position_error_mm"]["initial"]
 
@@ -239,7 +240,7 @@ from std_msgs.msg import Float64MultiArray
 from pbn_interfaces_py import topics as tp
 rclpy.init()
 n = rclpy.create_node("rogue")
-pub = n.create_publisher(Float64MultiArray, tp.SEGMENT_COMMANDS.name, tp.qos(tp.SEGMENT_COMMANDS))
+pub = n.create_publisher(Float64MultiArray, tp.SEGMENT_COMMANDS.name, msgs.qos(tp.SEGMENT_COMMANDS))
 end = time.monotonic() + float(sys.argv[1])
 k = 0
 while time.monotonic() < end:
@@ -259,7 +260,7 @@ def test_rogue_segment_commands_are_stopped_at_the_last_line(tmp_path):
     import sys
 
     cfg = faulty(6.0)
-    cfg = dataclasses.replace(cfg, graph=dataclasses.replace(cfg.graph, sim="pbn_sim.driver_node"))
+    cfg = dataclasses.replace(cfg, graph=dataclasses.replace(cfg.graph, sim="pbn_drivers.driver_node"))
     env = dict(os.environ, ROS_DOMAIN_ID=str(cfg.graph.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     rogue = subprocess.Popen([sys.executable, "-c", ROGUE, "20"], env=env)
     try:
@@ -270,7 +271,7 @@ def test_rogue_segment_commands_are_stopped_at_the_last_line(tmp_path):
     d = gr.metrics["graph"]["diagnostics"]["needle_sim"]
     assert d["clamped"] > 10 and d["rejected"] > 10, d
     ac = cfg.allocator
-    S = np.array([tp.joint_positions_mm(m) for _t, m in b.decoded(tp.JOINT_STATES.name)])
+    S = np.array([msgs.joint_positions_mm(m) for _t, m in b.decoded(tp.JOINT_STATES.name)])
     assert len(S) > 300
     assert S.min() >= ac.b_lower - 1e-9 and S.max() <= ac.b_upper + 1e-9
     assert np.max(np.abs(np.diff(S, axis=0))) <= ac.rate_max * cfg.sim.dt * 10 * (1 + 1e-6) + 1e-9

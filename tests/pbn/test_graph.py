@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from pbn.config import GraphConfig
-from pbn.loop import control_every, run
+from pbn.loop import run
 from pbn.metrics import tracking_errors
 from pbn.run import GraphError, run_graph
 from pbn_interfaces_py.errors import ConfigError
@@ -34,7 +34,7 @@ def test_graph_gives_the_same_trajectory_as_the_in_process_loop(tmp_path):
     assert g["graph"]["control_steps"] == 1000  # 10 s at the 100 Hz tracker rate: no step lost
     assert g["bound_violations"] == 0
     r = run(cfg)
-    every = control_every(cfg)
+    every = cfg.sim.control_every
     pos, _ = tracking_errors(r.path, r.log)
     assert np.array_equal(np.round(r.log["t"][::every] * 1e6), np.round(glog["t"] * 1e6))
     # the same cores on the same samples: equal at every control step up to mm<->m rounding
@@ -99,7 +99,7 @@ def test_with_tracker_noise_the_graph_still_converges(tmp_path):
     # (the graph's pos_err is the HLC's, from the noisy measurement: compare the true tip instead)
     r = run(cfg)
     for c in ("x", "y", "z"):
-        assert np.max(np.abs(r.log[c][::control_every(cfg)] - gr.result.log[c])) < 1e-6
+        assert np.max(np.abs(r.log[c][::cfg.sim.control_every] - gr.result.log[c])) < 1e-6
 
 
 def test_graph_config_rejects_unknown_roles():
@@ -129,7 +129,7 @@ def test_the_rig_template_without_hardware_stops_at_once_naming_the_missing_port
     cfg = tmp_path / "my_rig.yaml"
     cfg.write_text(f"""extends: {ROOT / 'config/rig_example.yaml'}
 graph:
-  sim: "pbn_sim.driver_node --ros-args -p driver:=pbn_sim.serial_driver:SerialLineDriver -p driver.port:=/dev/pbn-no-such-port"
+  sim: "pbn_drivers.driver_node --ros-args -p driver:=pbn_drivers.serial_driver:SerialLineDriver -p driver.port:=/dev/pbn-no-such-port"
   realtime_priority: 0
   domain_id: {next_domain()}
 slicer: {{port: {free_port()}}}

@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 
 from pbn.cli import main as cli_main
-from pbn.loop import control_every
 from pbn.metrics import flatten as flat
 from pbn.report import count_steps, labels, load_run, report
 from pbn_interfaces_py import topics as tp
+from pbn_ros import msgs
 from pbn_interfaces_py.errors import PbnError
 from pbn_record.reader import BagError, open_bag
 from pbn_record.writer import BagWriter
@@ -82,16 +82,16 @@ def synthetic_bag(dst: Path, *, n: int = 50, t0_ns: int = 1_700_000_000 * 10**9,
             w.add_topic(t.name, t.type)
         if "path" in topics:
             msg = PathMsg()
-            msg.poses = [tp.fill_pose(PoseStamped(), (x, 0.0, 0.0), ident, 0) for x in range(0, 121, 10)]
+            msg.poses = [msgs.fill_pose(PoseStamped(), (x, 0.0, 0.0), ident, 0) for x in range(0, 121, 10)]
             w.write(tp.REFERENCE_PATH.name, serialize_message(msg), t0_ns, t0_ns)
         for k in range(n):
             ns = t0_ns + k * 10_000_000
             if "err" in topics:
-                e = tp.fill_pose(PoseStamped(), (0.0, 1.0 + k / n, 0.0), ident, ns, tp.TARGET_FRAME)
+                e = msgs.fill_pose(PoseStamped(), (0.0, 1.0 + k / n, 0.0), ident, ns, tp.TARGET_FRAME)
                 w.write(tp.TRACKING_ERROR.name, serialize_message(e), ns, ns)
             if "joints" in topics:
                 js = JointState(name=list(JOINT_NAMES), position=[(10.0 + 0.01 * k) / 1000.0] * 4)
-                tp.ns_to_stamp(ns, js.header.stamp)
+                msgs.ns_to_stamp(ns, js.header.stamp)
                 w.write(tp.JOINT_STATES.name, serialize_message(js), ns, ns)
         if metadata is not None:
             w.add_metadata("pbn", metadata)
@@ -151,7 +151,7 @@ def test_a_rig_bag_without_ground_truth_realised_commands_or_provenance(recorded
     assert np.array_equal(run.result.log["pos_err"][:n], full.result.log["pos_err"])
     assert m["segments"]["min_offset_mm"] == full.metrics["segments"]["min_offset_mm"]
     # the tip path is the measured pose, not the ground truth
-    meas = [tp.read_pose(msg)[0][0] for _, msg in open_bag(bag).decoded(tp.TIP_POSE.name)]
+    meas = [msgs.read_pose(msg)[0][0] for _, msg in open_bag(bag).decoded(tp.TIP_POSE.name)]
     assert np.allclose(run.result.log["x"], meas[:len(run.result.log["x"])], rtol=0, atol=1e-12)
     assert np.all(np.isnan(run.result.log["fy"]))  # no modelled disturbance on a rig
     page = res.html.read_text()
@@ -263,6 +263,6 @@ def test_a_torn_bag_is_reported_with_a_recover_hint(tmp_path):
 
 def test_count_steps_follows_pbn_run():
     cfg = config(5.0)  # dt 1 ms, controllers at the tracker rate
-    dt_c = cfg.sim.dt * control_every(cfg)
+    dt_c = cfg.sim.control_period
     assert count_steps(cfg, 5.0 - dt_c) == 5000  # finished: the last complete step is one period early
     assert count_steps(cfg, 2.0) == 2001  # stopped early: up to the last step + dt

@@ -17,7 +17,8 @@ from hypothesis import strategies as st
 from pbn_sim.plant import rk4_commands as _step_ideal
 from pbn_hlc import HLCConfig, PathFollowingHLC, ReferencePath, TipPose, from_curvatures, paper_path
 from pbn_hlc.hlc import _errors
-from pbn_sim import euler_zyx, kinematics, rotation
+from pbn_interfaces_py.rotations import euler_zyx, rotation
+from pbn_sim import kinematics
 
 V1, KMAX = 1.0, 0.015
 A1, W1, A2, W2 = 0.012, 0.01 * math.pi, 0.011, 0.02 * math.pi

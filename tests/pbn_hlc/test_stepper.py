@@ -9,6 +9,7 @@ from geometry_msgs.msg import PoseStamped
 from pbn.config import load_config, build_path
 from pbn_hlc.stepper import HLCStepper
 from pbn_interfaces_py import topics as tp
+from pbn_ros import msgs
 from graph_helpers import ROOT
 
 CFG = load_config(ROOT / "config/case1.yaml")
@@ -21,7 +22,7 @@ def stepper() -> HLCStepper:
 
 
 def pose(ns: int, x_mm: float = 0.0, y_mm: float = 1.0, bad: bool = False) -> PoseStamped:
-    m = tp.fill_pose(PoseStamped(), (x_mm, y_mm, 0.0), (1, 0, 0, 0, 1, 0, 0, 0, 1), ns)
+    m = msgs.fill_pose(PoseStamped(), (x_mm, y_mm, 0.0), (1, 0, 0, 0, 1, 0, 0, 0, 1), ns)
     if bad:
         m.pose.position.x = math.nan
     return m
@@ -29,7 +30,7 @@ def pose(ns: int, x_mm: float = 0.0, y_mm: float = 1.0, bad: bool = False) -> Po
 
 def cmd(out):
     (topic, msg), = [o for o in out if o[0] is tp.COMMAND_REF]
-    return tp.stamp_to_ns(msg.header.stamp), tp.read_command(msg)
+    return msgs.stamp_to_ns(msg.header.stamp), msgs.read_command(msg)
 
 
 def test_a_new_pose_steps_and_the_command_comes_first_views_only_if_wanted():
@@ -39,7 +40,7 @@ def test_a_new_pose_steps_and_the_command_comes_first_views_only_if_wanted():
     out = s.on_pose(MS, pose(MS, 0.05), wanted=lambda t: True)
     assert [t for t, _ in out] == [tp.COMMAND_REF, tp.VIRTUAL_TARGET, tp.TRACKING_ERROR]
     err = out[2][1]
-    assert err.header.frame_id == tp.TARGET_FRAME and tp.stamp_to_ns(err.header.stamp) == MS
+    assert err.header.frame_id == tp.TARGET_FRAME and msgs.stamp_to_ns(err.header.stamp) == MS
 
 
 def test_a_rejected_pose_holds_the_last_command_with_its_own_stamp_and_does_not_step():

@@ -12,7 +12,7 @@ from scipy.linalg import expm
 from scipy.spatial.transform import Rotation
 
 from pbn_llc import CommandEstimator, body_rates
-from pbn_sim import rotation
+from pbn_interfaces_py.rotations import rotation
 
 
 def _skew(w):
@@ -59,7 +59,8 @@ def test_command_estimator_maps_rates_to_commands():
 
 def test_estimator_along_plant_trajectory():
     # the plant's Euler-angle RK4 with held commands realises omega = (0, v_z, v_y)
-    from pbn_sim import NeedleParams, NeedlePlant
+    from pbn_interfaces_py.needle import NeedleParams
+    from pbn_sim import NeedlePlant
     plant = NeedlePlant(NeedleParams())
     x = (0.0, 0.0, 0.0, 0.2, 0.1, -0.3)
     dy, dz, h = 0.3, -0.5, 1e-3

@@ -13,7 +13,7 @@ import pytest
 from pbn.config import parse_config
 from pbn.graph import node_params
 from pbn_interfaces_py.errors import ConfigError
-from pbn_interfaces_py.ros_params import declare_config, params_for
+from pbn_ros.ros_params import declare_config, params_for
 from pbn_interfaces_py.schema import build
 from pbn_safety.config import SafetyConfig
 from pbn_sim.faults import FaultConfig

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from pbn_interfaces_py import topics as tp
+from pbn_ros import msgs
 from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.schema import build
 from pbn_tracking.config import IDENTITY16, TrackerSourceConfig
@@ -68,13 +69,13 @@ def test_message_round_trip_in_metres():
 
     reg = T_of(t=(1.0, 2.0, 3.0))
     p, R = conv(registration=flat(reg)).convert(rotation_deg("y", 90.0))
-    msg = tp.fill_pose(PoseStamped(), p, R, 1_500_000_000)
+    msg = msgs.fill_pose(PoseStamped(), p, R, 1_500_000_000)
     assert (msg.pose.position.x, msg.pose.position.y, msg.pose.position.z) == pytest.approx((0.001, 0.002, 0.003),
                                                                                            abs=1e-15)
-    assert msg.header.frame_id == "world" and tp.stamp_to_ns(msg.header.stamp) == 1_500_000_000
+    assert msg.header.frame_id == "world" and msgs.stamp_to_ns(msg.header.stamp) == 1_500_000_000
     q = msg.pose.orientation
     assert math.isclose(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w, 1.0, abs_tol=1e-12)
-    p2, R2 = tp.read_pose(msg)
+    p2, R2 = msgs.read_pose(msg)
     assert p2 == pytest.approx(p, abs=1e-12) and np.allclose(R2, R, atol=1e-12)
 
 

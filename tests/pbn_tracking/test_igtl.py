@@ -57,6 +57,8 @@ def test_igtl_source_end_to_end(ros_domain, tmp_path):
 
     from pbn_interfaces_py import topics as tp
 
+    from pbn_ros import msgs
+
     port = free_port()
     srv = start_server(port)
     flat = lambda M: "[" + ",".join(repr(float(v)) for v in M.reshape(16)) + "]"
@@ -70,10 +72,10 @@ def test_igtl_source_end_to_end(ros_domain, tmp_path):
     rclpy.init()
     ctx_node = rclpy.create_node("igtl_test")
     poses, diags = [], []
-    ctx_node.create_subscription(PoseStamped, tp.TIP_POSE.name, poses.append, tp.qos(tp.TIP_POSE))
+    ctx_node.create_subscription(PoseStamped, tp.TIP_POSE.name, poses.append, msgs.qos(tp.TIP_POSE))
     ctx_node.create_subscription(DiagnosticArray, tp.DIAGNOSTICS.name,
                                  lambda m: diags.extend(s for s in m.status if s.name == "em_tracker"),
-                                 tp.qos(tp.DIAGNOSTICS))
+                                 msgs.qos(tp.DIAGNOSTICS))
     stop = threading.Event()
 
     def spin_until(cond, timeout):
@@ -100,12 +102,12 @@ def test_igtl_source_end_to_end(ros_domain, tmp_path):
             k = int(round((p[1] - 0.015) / 0.0005))  # world y = tracker x + 5 mm (tip) = 15 + 0.5 k mm
             assert np.abs(p - expected_m(k)).max() < 1e-9, (k, p, expected_m(k))
             q = m.pose.orientation
-            R = np.reshape(tp.quaternion_to_rotation(q.x, q.y, q.z, q.w), (3, 3))
+            R = np.reshape(quaternion_to_rotation(q.x, q.y, q.z, q.w), (3, 3))
             assert np.abs(R - REG[:3, :3] @ SENSOR_R).max() < 1e-6
             assert m.header.frame_id == "world"
             ks.append(k)
         assert ks == sorted(set(ks)) and ks[-1] == n - 1           # each sample once, in order
-        stamps = [tp.stamp_to_ns(m.header.stamp) for m in got]
+        stamps = [msgs.stamp_to_ns(m.header.stamp) for m in got]
         assert all(b > a for a, b in zip(stamps, stamps[1:]))
 
         # the server goes away: no poses, counted dropouts, WARN

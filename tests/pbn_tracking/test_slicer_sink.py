@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from graph_helpers import free_port, interrupt
 
+from pbn_interfaces_py.rotations import quaternion_to_rotation
 from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.schema import build
 from pbn_tracking.slicer_config import SlicerSinkConfig
@@ -295,6 +296,8 @@ def test_slicer_sink_end_to_end(ros_domain, tmp_path, monkeypatch):
 
     from pbn_interfaces_py import topics as tp
 
+    from pbn_ros import msgs
+
     monkeypatch.setitem(pyigtl.messages.message_type_to_class_constructor, "POLYDATA", PolyDataIn)
     port = free_port()
     log = tmp_path / "node.log"
@@ -307,12 +310,12 @@ def test_slicer_sink_end_to_end(ros_domain, tmp_path, monkeypatch):
     ros = rclpy.create_node("slicer_sink_test")
     clients = []
     diags = []
-    Pose, Path = tp.msg_class(tp.TIP_POSE), tp.msg_class(tp.REFERENCE_PATH)
-    pub_tip = ros.create_publisher(Pose, tp.TIP_POSE.name, tp.qos(tp.TIP_POSE))
-    pub_path = ros.create_publisher(Path, tp.REFERENCE_PATH.name, tp.qos(tp.REFERENCE_PATH))
+    Pose, Path = msgs.msg_class(tp.TIP_POSE), msgs.msg_class(tp.REFERENCE_PATH)
+    pub_tip = ros.create_publisher(Pose, tp.TIP_POSE.name, msgs.qos(tp.TIP_POSE))
+    pub_path = ros.create_publisher(Path, tp.REFERENCE_PATH.name, msgs.qos(tp.REFERENCE_PATH))
     ros.create_subscription(DiagnosticArray, tp.DIAGNOSTICS.name,
                             lambda m: diags.extend(s for s in m.status if s.name == "slicer_sink"),
-                            tp.qos(tp.DIAGNOSTICS))
+                            msgs.qos(tp.DIAGNOSTICS))
 
     def spin_until(cond, timeout):
         end = time.monotonic() + timeout
@@ -346,7 +349,7 @@ def test_slicer_sink_end_to_end(ros_domain, tmp_path, monkeypatch):
         assert diags[-1].level == b"\x01"                            # nobody connected yet
         msg = Path()
         msg.header.frame_id = tp.WORLD_FRAME
-        tp.ns_to_stamp(T0, msg.header.stamp)
+        msgs.ns_to_stamp(T0, msg.header.stamp)
         for p in path_m:
             ps = Pose()
             ps.header = msg.header
@@ -367,8 +370,8 @@ def test_slicer_sink_end_to_end(ros_domain, tmp_path, monkeypatch):
             q = (0.0, 0.0, math.sin(0.1 * k), math.cos(0.1 * k))
             expected = REG @ pose_matrix_mm(p, q)
             stamp = T0 + k * 100 * MS
-            pub_tip.publish(tp.fill_pose(Pose(), tuple(v * 1000.0 for v in p),
-                                         tp.quaternion_to_rotation(*q), stamp))
+            pub_tip.publish(msgs.fill_pose(Pose(), tuple(v * 1000.0 for v in p),
+                                         quaternion_to_rotation(*q), stamp))
             m = received(c, "NeedleTip", lambda m, T=expected: np.abs(m.matrix - T).max() < 1e-4)
             assert m is not None, (k, log.read_text())
             assert abs(m.timestamp - stamp / 1e9) < 1e-5

@@ -7,8 +7,8 @@ import time
 
 import pytest
 
-from pbn_sim.driver import ActuatorDriver, DriverError
-from pbn_sim.driver_worker import DriverWorker
+from pbn_drivers.driver import ActuatorDriver, DriverError
+from pbn_drivers.driver_worker import DriverWorker
 
 
 class Recorder(ActuatorDriver):

@@ -1,18 +1,19 @@
 """driver node: any ActuatorDriver under the graph's topic contract (real time, `--clock wall`).
 
 Parameters: `driver` (`module:Class`, default the simulation `pbn_sim.sim_driver:SimDriver`),
-`driver.*` (passed to the driver's constructor), the `needle`, `sim`, `disturbance` and
-`allocator` sections (insertion speed, period, limits), `command_timeout` (s), `driver_timeout`
-(s: a driver call lasting longer is a fault).
+`driver.*` (passed to the driver's constructor), `needle` (insertion speed), `limits` (the
+last-line offset and rate limits), `control_period` and `duration` (s), `command_timeout` (s),
+`driver_timeout` (s: a driver call lasting longer is a fault). A simulated driver reads the
+config sections it needs through `GraphContext`.
 
 Every driver call runs on the driver's own thread (`DriverWorker`), never on the executor, so
 a slow device cannot delay a halt, the stale-command stop or /diagnostics. Every control period
-(sim.dt x control_every, on the wall clock) that thread writes the newest targets, calls
+(control_period, on the wall clock) that thread writes the newest targets, calls
 driver.update(dt), reads the measured offsets and publishes /joint_states (and, for a simulated
 driver, /pbn/tip_pose_true). Stamps are the time since /pbn/start, the time base of the
 simulation, so bags from the rig and from the sim line up. Targets from
-/segment_controller/commands pass the last-line limits (pbn_sim.limits) before they are posted.
-The insertion runs at needle.v1 from /pbn/start until sim.duration, and stops (segments held)
+/segment_controller/commands pass the last-line limits (pbn_drivers.limits) before they are posted.
+The insertion runs at needle.v1 from /pbn/start until `duration`, and stops (segments held)
 while /pbn/halt is true or when no command came for `command_timeout` (stale); fresh commands
 resume it. A driver call stuck beyond `driver_timeout` or a DriverError ends the process with
 exit code 1, and `pbn run` then halts and stops the graph.
@@ -24,31 +25,41 @@ import json
 
 import rclpy.node
 
-from pbn.config import SimConfig
-from pbn_allocator.config import AllocatorConfig
 from pbn_interfaces_py import topics as tp
-from pbn_interfaces_py.needle import JOINT_NAMES
-from pbn_interfaces_py.node import publisher, run_node, subscription
-from pbn_interfaces_py.ros_params import declare_config
+from pbn_ros import msgs
+from pbn_interfaces_py.needle import JOINT_NAMES, NeedleParams
+from pbn_ros.node import publisher, run_node, subscription
+from pbn_ros.ros_params import declare_config
 
-from .disturbance import Disturbance
 from .driver import load_driver
 from .driver_worker import DriverWorker
 from .limits import LastLineLimits
-from .plant import NeedleParams
 
 DEFAULT_DRIVER = "pbn_sim.sim_driver:SimDriver"
+
+
+
+class GraphContext:
+    """What a simulated driver's `from_graph` reads: the node's config sections, declared as ROS
+    parameters on first use (`config("sim", SimConfig)`), and its plain parameters."""
+
+    def __init__(self, node: rclpy.node.Node):
+        self.node = node
+
+    def config(self, section: str, cls):
+        return declare_config(self.node, section, cls)
+
+    def param(self, name: str, default):
+        return self.node._param(name, default)
 
 
 class DriverNode(rclpy.node.Node):
     def __init__(self, **kwargs):
         super().__init__("needle_sim", **kwargs)
         self.needle = declare_config(self, "needle", NeedleParams)
-        self.sim = declare_config(self, "sim", SimConfig)
-        alloc = declare_config(self, "allocator", AllocatorConfig)
-        self.limits = LastLineLimits(alloc.b_lower, alloc.b_upper, alloc.rate_max)
-        self.every = int(self._param("control_every", 1))
-        self.period = self.every * self.sim.dt
+        self.limits = declare_config(self, "limits", LastLineLimits)
+        self.period = float(self._param("control_period", 0.01))
+        self.duration = float(self._param("duration", 120.0))
         self.command_timeout = float(self._param("command_timeout", 0.2))
         spec = str(self._param("driver", DEFAULT_DRIVER))
         # driver.* parameters: whatever the params file / command line gives (declared here so
@@ -57,12 +68,9 @@ class DriverNode(rclpy.node.Node):
                   for k, p in self._parameter_overrides.items() if k.startswith("driver.")}
         if "params_json" in params:
             params.update(json.loads(params.pop("params_json")))
-        context = {"needle": self.needle, "sim": self.sim, "allocator": alloc,
-                   "disturbance": declare_config(self, "disturbance", Disturbance),
-                   "initial_state": tuple(self._param("initial_state", [0.0] * 6))}
-        self.driver = load_driver(spec, params, context)
+        self.driver = load_driver(spec, params, GraphContext(self))
         self.driver_timeout = float(self._param("driver_timeout", 1.0))
-        self.k, self.n = 0, int(round(self.sim.duration / self.period))
+        self.k, self.n = 0, int(round(self.duration / self.period))
         self.started = self.done = self.halted = False
         self.stale = True
         self.last_cmd_k: int | None = None
@@ -71,8 +79,8 @@ class DriverNode(rclpy.node.Node):
         self.pub_js = publisher(self, tp.JOINT_STATES)
         self.pub_true = publisher(self, tp.TIP_POSE_TRUE)
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
-        self.JS = tp.msg_class(tp.JOINT_STATES)
-        self.Pose = tp.msg_class(tp.TIP_POSE_TRUE)
+        self.JS = msgs.msg_class(tp.JOINT_STATES)
+        self.Pose = msgs.msg_class(tp.TIP_POSE_TRUE)
         # every driver call happens on the worker's thread (connect and enable too), never here
         self.worker = DriverWorker(self.driver, self.period, self.needle.v1, self.on_state, self.on_fault)
         self.S = self.worker.start()
@@ -83,6 +91,7 @@ class DriverNode(rclpy.node.Node):
         self.create_timer(0.05, self.watchdog)
 
     def _param(self, name: str, default):
+        """A parameter of this node, declared on first use."""
         if not self.has_parameter(name):
             self.declare_parameter(name, default)
         return self.get_parameter(name).value
@@ -100,7 +109,7 @@ class DriverNode(rclpy.node.Node):
 
     def on_command(self, msg) -> None:
         try:
-            S_cmd = tp.read_segment_command(msg)
+            S_cmd = msgs.read_segment_command(msg)
         except ValueError:
             S_cmd = (float("nan"),) * 4
         # the rate budget is per period from the offsets measured at its start, so that several
@@ -156,17 +165,17 @@ class DriverNode(rclpy.node.Node):
     def publish_state(self, k: int, S, pose) -> None:
         ns = int(round(k * self.period * 1e9))
         js = self.JS()
-        tp.ns_to_stamp(ns, js.header.stamp)
+        msgs.ns_to_stamp(ns, js.header.stamp)
         js.name = list(JOINT_NAMES)
         js.position = [s / 1000.0 for s in S]
         if pose is not None:
-            self.pub_true.publish(tp.fill_pose(self.Pose(), pose[0], pose[1], ns))
+            self.pub_true.publish(msgs.fill_pose(self.Pose(), pose[0], pose[1], ns))
         self.pub_js.publish(js)
 
     def publish_diagnostics(self) -> None:
         level = 2 if self.exit_code else 1 if (self.halted or (self.stale and self.started)) else 0
         w = self.worker
-        tp.publish_diagnostics(self.pub_diag, self, "needle_sim", level,
+        msgs.publish_diagnostics(self.pub_diag, self, "needle_sim", level,
                                f"driver {type(self.driver).__name__}, step {self.k}/{self.n}"
                                + (", HALTED" if self.halted else ", stale" if self.stale and self.started else ""),
                                {"step": self.k, "steps": self.n, "clock_mode": "wall", "halted": int(self.halted),
@@ -182,7 +191,7 @@ class DriverNode(rclpy.node.Node):
             super().destroy_node()
 
 
-# the node class `pbn_interfaces_py.container` (graph.compose) instantiates
+# the node class `pbn_ros.container` (graph.compose) instantiates
 NODE = DriverNode
 
 

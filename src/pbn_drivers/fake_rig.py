@@ -1,4 +1,4 @@
-"""A simulated serial rig: speaks the `pbn_sim.serial_driver` line protocol on a pseudo-terminal.
+"""A simulated serial rig: speaks the `pbn_drivers.serial_driver` line protocol on a pseudo-terminal.
 
     dev, port = open_fake_rig(rate=10.0)      # port is e.g. /dev/pts/7
     drv = SerialLineDriver(port=port); drv.connect(); ...

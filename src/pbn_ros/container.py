@@ -1,6 +1,6 @@
 """A composed process: several pbn nodes on one executor in one OS process (`graph.compose`).
 
-    python -m pbn_interfaces_py.container MODULE=PARAMS.yaml [MODULE=PARAMS.yaml ...]
+    python -m pbn_ros.container MODULE=PARAMS.yaml [MODULE=PARAMS.yaml ...]
 
 Each MODULE is a node module that names its node class `NODE` (every pbn node module does);
 each node reads only its own params file (`cli_args`, no global arguments), so the nodes keep
@@ -19,7 +19,7 @@ from __future__ import annotations
 import importlib
 import sys
 
-from .errors import ConfigError
+from pbn_interfaces_py.errors import ConfigError
 from .node import run_nodes
 
 

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from pbn_sim import ExperimentalFittingModel
+from pbn_interfaces_py.efm import ExperimentalFittingModel
 
 kpair = st.tuples(st.floats(1e-4, 0.1), st.floats(0.0, 0.1)).map(lambda t: (t[0], t[0] + t[1]))
 

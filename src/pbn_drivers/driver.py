@@ -1,7 +1,7 @@
 """The actuator-driver API: what a lab implements in plain Python to put its rig under pbn.
 
 A driver moves the four segments of the needle and the insertion stage. Units: segment offsets
-in mm (the paper's), insertion speed in mm/s. The generic node (`pbn_sim.driver_node`) wraps any
+in mm (the paper's), insertion speed in mm/s. The generic node (`pbn_drivers.driver_node`) wraps any
 driver and speaks the graph's topic contract: it reads `/segment_controller/commands`, writes
 `/joint_states`, enforces the offset and rate limits again at the last line, and stops the
 insertion and holds the segments on `/pbn/halt` or when commands go stale. So a driver only
@@ -80,9 +80,9 @@ class ActuatorDriver(ABC):
         return None
 
 
-def load_driver(spec: str, params: dict, context: dict | None = None) -> ActuatorDriver:
+def load_driver(spec: str, params: dict, context=None) -> ActuatorDriver:
     """Instantiate `module:Class` (or `module.Class`) with params; ConfigError names what is wrong.
-    With the node's `context` (config sections), a class with a `from_graph(context, **params)`
+    With the node's `context` (a `GraphContext`: its config sections), a class with a `from_graph(context, **params)`
     classmethod (a simulated driver) is built from it."""
     mod_name, sep, cls_name = spec.partition(":")
     if not sep:
@@ -93,7 +93,7 @@ def load_driver(spec: str, params: dict, context: dict | None = None) -> Actuato
         raise ConfigError("driver", spec, f"an importable module:Class ({exc})") from None
     cls = getattr(mod, cls_name, None)
     if not (isinstance(cls, type) and issubclass(cls, ActuatorDriver)):
-        raise ConfigError("driver", spec, f"a subclass of pbn_sim.driver.ActuatorDriver in {mod_name}")
+        raise ConfigError("driver", spec, f"a subclass of pbn_drivers.driver.ActuatorDriver in {mod_name}")
     try:
         if context is not None and hasattr(cls, "from_graph"):
             return cls.from_graph(context, **params)

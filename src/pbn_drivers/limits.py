@@ -8,14 +8,23 @@ controller) can drive a segment out of range or too fast. Pure; mm, mm/s, s.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+from pbn_interfaces_py.errors import ConfigError
+from pbn_interfaces_py.schema import spec
 
 
 @dataclass(frozen=True)
 class LastLineLimits:
-    b_lower: float  # mm
-    b_upper: float  # mm
-    rate_max: float  # mm/s
+    """The `limits` parameters of an actuator-side node (`pbn run` gives it the allocator's bounds)."""
+
+    b_lower: float = field(default=0.0, metadata=spec(-1000.0, 1000.0, unit="mm"))
+    b_upper: float = field(default=35.0, metadata=spec(-1000.0, 1000.0, unit="mm"))
+    rate_max: float = field(default=2.0, metadata=spec(0.0, 1000.0, lo_open=True, unit="mm/s"))
+
+    def __post_init__(self) -> None:
+        if self.b_upper <= self.b_lower:
+            raise ConfigError("limits.b_upper", self.b_upper, f"> limits.b_lower ({self.b_lower})")
 
     def apply(self, S_cmd, S_last, dt: float) -> tuple[tuple[float, ...] | None, bool]:
         """(safe targets, clamped?) for command S_cmd after last written S_last over dt (s).

@@ -10,8 +10,8 @@ import textwrap
 import pytest
 
 from pbn_interfaces_py.errors import ConfigError
-from pbn_sim.driver import ActuatorDriver, load_driver
-from pbn_sim.limits import LastLineLimits
+from pbn_drivers.driver import ActuatorDriver, load_driver
+from pbn_drivers.limits import LastLineLimits
 from pbn_sim.sim_driver import SimDriver
 
 LIM = LastLineLimits(0.0, 35.0, 2.0)
@@ -46,8 +46,8 @@ def test_the_sim_driver_does_not_move_while_stopped_and_follows_targets():
 def test_load_driver_names_what_is_wrong():
     with pytest.raises(ConfigError, match="importable"):
         load_driver("no_such_mod:X", {})
-    with pytest.raises(ConfigError, match="subclass of pbn_sim.driver.ActuatorDriver"):
-        load_driver("pbn_sim.limits:LastLineLimits", {})
+    with pytest.raises(ConfigError, match="subclass of pbn_drivers.driver.ActuatorDriver"):
+        load_driver("pbn_drivers.limits:LastLineLimits", {})
     assert isinstance(load_driver("pbn_sim.sim_driver:SimDriver", {"dt": 0.002}), ActuatorDriver)
 
 
@@ -56,8 +56,11 @@ TINY_RIG = '''
 plant for the tissue (a test stand-in for the hardware)."""
 import math
 
-from pbn_sim.driver import ActuatorDriver
-from pbn_sim.plant import NeedleParams, NeedlePlant, rotation
+from pbn_drivers.driver import ActuatorDriver
+from pbn_interfaces_py.needle import NeedleParams
+from pbn_interfaces_py.rotations import rotation
+from pbn_sim.config import SimConfig
+from pbn_sim.plant import NeedlePlant
 from pbn_interfaces_py.needle import project
 
 
@@ -69,10 +72,10 @@ class TinyRig(ActuatorDriver):
     @classmethod
     def from_graph(cls, context, **params):
         rig = cls(**params)
-        rig.x = tuple(context["initial_state"])
-        rig.S = tuple(context["sim"].initial_offsets)
+        rig.x = tuple(context.param("initial_state", [0.0] * 6))
+        rig.S = tuple(context.config("sim", SimConfig).initial_offsets)
         rig.target = rig.S
-        rig.needle = context["needle"]
+        rig.needle = context.config("needle", NeedleParams)
         return rig
 
     def connect(self): self.v = 0.0; self.t = 0.0
@@ -103,20 +106,21 @@ def test_a_driver_written_outside_the_package_replaces_the_sim_by_config_only(tm
     from graph_helpers import config
     from pbn.run import run_graph
     from pbn_interfaces_py import topics as tp
+    from pbn_ros import msgs
     from pbn_record.reader import open_bag
 
     (tmp_path / "tiny_rig.py").write_text(textwrap.dedent(TINY_RIG))
     monkeypatch.setenv("PYTHONPATH", str(tmp_path))
     cfg = config(6.0)
     cfg = dataclasses.replace(cfg, graph=dataclasses.replace(
-        cfg.graph, sim="pbn_sim.driver_node --ros-args -p driver:=tiny_rig:TinyRig -p driver.tau:=0.03"))
+        cfg.graph, sim="pbn_drivers.driver_node --ros-args -p driver:=tiny_rig:TinyRig -p driver.tau:=0.03"))
     gr = run_graph(cfg, out=tmp_path / "out", quiet=True, figures=False, clock="wall", record=tmp_path / "r.mcap")
     m = gr.metrics
     assert m["bound_violations"] == 0
     assert m["position_error_mm"]["final"] < 0.8 * m["position_error_mm"]["initial"]  # the loop closes on it
     assert "TinyRig" in m["graph"]["diagnostics"]["needle_sim"]["message"]
     b = open_bag(tmp_path / "r.mcap")
-    js = [tp.joint_positions_mm(msg) for _t, msg in b.decoded(tp.JOINT_STATES.name)]
+    js = [msgs.joint_positions_mm(msg) for _t, msg in b.decoded(tp.JOINT_STATES.name)]
     assert len(js) > 500 and all(0.0 <= s <= 35.0 for S in js for s in S)
 
 
@@ -139,6 +143,7 @@ def test_a_driver_that_stops_answering_ends_the_run_safely_and_is_named(tmp_path
     from graph_helpers import config
     from pbn.run import GraphError, run_graph
     from pbn_interfaces_py import topics as tp
+    from pbn_ros import msgs
     from pbn_record.reader import open_bag
 
     (tmp_path / "tiny_rig.py").write_text(textwrap.dedent(TINY_RIG))
@@ -146,7 +151,7 @@ def test_a_driver_that_stops_answering_ends_the_run_safely_and_is_named(tmp_path
     monkeypatch.setenv("PYTHONPATH", str(tmp_path))
     cfg = config(6.0)
     cfg = dataclasses.replace(cfg, graph=dataclasses.replace(
-        cfg.graph, sim="pbn_sim.driver_node --ros-args -p driver:=stuck_rig:StuckRig -p driver_timeout:=0.3"))
+        cfg.graph, sim="pbn_drivers.driver_node --ros-args -p driver:=stuck_rig:StuckRig -p driver_timeout:=0.3"))
     with pytest.raises(GraphError, match="node 'sim' died with exit code 1") as e:
         run_graph(cfg, out=tmp_path / "out", quiet=True, figures=False, clock="wall", record=tmp_path / "r.mcap")
     b = open_bag(tmp_path / "r.mcap")
@@ -154,6 +159,6 @@ def test_a_driver_that_stops_answering_ends_the_run_safely_and_is_named(tmp_path
     assert halts and halts[-1] is True  # pbn run commanded the safe stop
     logs = " ".join(msg.msg for _t, msg in b.decoded(tp.ROSOUT.name))
     assert "a driver call has not returned" in logs and "driver_timeout = 0.3 s" in logs
-    stamps = [tp.stamp_to_ns(msg.header.stamp) for _t, msg in b.decoded(tp.JOINT_STATES.name)]
+    stamps = [msgs.stamp_to_ns(msg.header.stamp) for _t, msg in b.decoded(tp.JOINT_STATES.name)]
     assert 0.9e9 < max(stamps) < 1.6e9  # the periods stopped with the stuck call (at t ~ 1 s)
     assert "t = " in str(e.value)

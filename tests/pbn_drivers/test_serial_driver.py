@@ -9,11 +9,11 @@ import pytest
 serial = pytest.importorskip("serial")
 
 from pbn_interfaces_py.errors import ConfigError
-from pbn_sim.driver import DriverError, load_driver
-from pbn_sim.fake_rig import open_fake_rig
-from pbn_sim.serial_driver import SerialLineDriver
+from pbn_drivers.driver import DriverError, load_driver
+from pbn_drivers.fake_rig import open_fake_rig
+from pbn_drivers.serial_driver import SerialLineDriver
 
-SPEC = "pbn_sim.serial_driver:SerialLineDriver"
+SPEC = "pbn_drivers.serial_driver:SerialLineDriver"
 
 
 @pytest.fixture

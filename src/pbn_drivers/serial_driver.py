@@ -2,7 +2,7 @@
 
 This is the file a lab copies and adapts to its own controller board. It is deliberately small:
 one request, one reply, every command acknowledged, retried on silence or garbage, and every
-fault turned into a `DriverError` whose message says what to check. `pbn_sim.fake_rig` simulates
+fault turned into a `DriverError` whose message says what to check. `pbn_drivers.fake_rig` simulates
 the device side on a pseudo-terminal, so this driver (and your adaptation of it) can be tested
 without hardware: `tests/pbn_sim/test_serial_driver.py`.
 

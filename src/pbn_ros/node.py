@@ -14,8 +14,10 @@ import sys
 import time
 import traceback
 
-from .errors import ConfigError, PbnError
-from .topics import Topic, msg_class, qos
+from pbn_interfaces_py.errors import ConfigError, PbnError
+from pbn_interfaces_py.topics import Topic
+
+from .msgs import msg_class, qos
 
 # messages published per topic by this process; written at exit to $PBN_PUBLISH_COUNTS_DIR/<node>.json
 # (<node1>+<node2>.json for a composed process) when that is set (the recording tests compare
@@ -109,7 +111,7 @@ def run_nodes(factories, args=None) -> None:
     """Spin the nodes made by `factories` (callables returning an rclpy Node) on one executor
     until one of them sets `done` or the process gets SIGINT/SIGTERM, then exit with the highest
     `exit_code` of the nodes: 2 on a configuration error (the message names the key), 1 on any
-    other failure. Several factories make a composed process (`pbn_interfaces_py.container`):
+    other failure. Several factories make a composed process (`pbn_ros.container`):
     its nodes' messages to each other take Fast DDS's intra-process path."""
     import rclpy
     from rclpy.executors import ExternalShutdownException

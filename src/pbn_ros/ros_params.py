@@ -16,7 +16,7 @@ import typing
 
 import yaml
 
-from .schema import build, describe_range, to_dict
+from pbn_interfaces_py.schema import build, describe_range, to_dict
 
 
 def _is_struct_tuple(tp) -> bool:
@@ -69,7 +69,7 @@ def declare_config(node, section: str, cls):
 
 def declare_choice(node, name: str, default: str, choices: tuple[str, ...]) -> str:
     """Declare a string parameter restricted to `choices`; ConfigError names it otherwise."""
-    from .errors import ConfigError
+    from pbn_interfaces_py.errors import ConfigError
 
     value = node.declare_parameter(name, default).value
     if value not in choices:
