@@ -59,7 +59,8 @@ from pbn_allocator import AllocationProblem, SegmentAllocator
 from pbn_hlc import PathFollowingHLC, ReferencePath, TipPose
 from pbn_interfaces_py.needle import B, project
 from pbn_llc import AdaptiveLLC, LLCObservation
-from pbn_sim import NeedlePlant, rotation
+from pbn_interfaces_py.rotations import rotation
+from pbn_sim import NeedlePlant
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_CONFIG = ROOT / "config" / "case1.yaml"

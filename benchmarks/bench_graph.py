@@ -58,7 +58,8 @@ def relay(i: int) -> None:
     """One relay process of the ring: copy the stamp from its input to a new output message."""
     import rclpy
 
-    from pbn_interfaces_py.topics import REALISED_COMMAND, qos
+    from pbn_interfaces_py.topics import REALISED_COMMAND
+    from pbn_ros.msgs import qos
 
     rclpy.init()
     node = rclpy.create_node(f"relay_{i}")
@@ -73,7 +74,7 @@ def relay(i: int) -> None:
         pub.publish(out)
 
     node.create_subscription(_cls(cin), tin, cb, q)
-    from pbn_interfaces_py.node import make_executor
+    from pbn_ros.node import make_executor
 
     ex = make_executor()  # the same executor as the graph's nodes, spun the same way
     ex.add_node(node)
@@ -88,7 +89,8 @@ def ring(n: int, env: dict) -> dict:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from pbn_interfaces_py.topics import REALISED_COMMAND, qos
+    from pbn_interfaces_py.topics import REALISED_COMMAND
+    from pbn_ros.msgs import qos
 
     procs = [subprocess.Popen([sys.executable, __file__, "--relay", str(i)], env=env) for i in range(len(RING))]
     try:
@@ -166,7 +168,6 @@ def main() -> None:
         return relay(args.relay)
 
     from pbn.config import load_config
-    from pbn.loop import control_every
     from pbn.run import check_realtime, environment, run_graph
     from pbn_interfaces_py.errors import ConfigError
 
@@ -196,7 +197,7 @@ def main() -> None:
         # 0.5 s linger and its process exit, ~0.8 ms a step on a 10 s run)
         mean = sd.get("step_wall_mean_ms", float("nan"))
         r = res[label] = {"compose": list(compose), "lockstep": {
-            "control_steps": lock["control_steps"], "real_time_factor": 1e3 * base.sim.dt * control_every(base) / mean,
+            "control_steps": lock["control_steps"], "real_time_factor": 1e3 * base.sim.control_period / mean,
             "mean_ms": mean, "p50_ms": sd.get("step_wall_p50_ms"), "p99_ms": sd.get("step_wall_p99_ms")}}
         r["lockstep_over_ring"] = {"p50": r["lockstep"]["p50_ms"] / rg["median_ms"],
                                    "mean": r["lockstep"]["mean_ms"] / rg["median_ms"]}
