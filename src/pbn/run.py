@@ -25,7 +25,6 @@ from pathlib import Path
 
 from pbn_interfaces_py.errors import PbnError
 from pbn_interfaces_py.schema import build, to_dict
-
 from pbn_interfaces_py.topics import NODE_NAMES
 from pbn_sim.config import SimConfig
 

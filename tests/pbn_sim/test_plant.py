@@ -12,8 +12,9 @@ from scipy.linalg import expm
 from scipy.spatial.transform import Rotation
 
 from pbn_interfaces_py.errors import StateError
-from pbn_sim import (Disturbance, DisturbanceTerm, NeedleParams, NeedlePlant, dynamics, euler_zyx,
-                     kinematics, realised_commands, rotation)
+from pbn_interfaces_py.needle import NeedleParams
+from pbn_interfaces_py.rotations import euler_zyx, rotation
+from pbn_sim import Disturbance, DisturbanceTerm, NeedlePlant, dynamics, kinematics, realised_commands
 from pbn_sim.plant import PITCH_LIMIT
 
 PARAMS = NeedleParams(v1=1.5, kmin=0.0125, kmax=0.015)
