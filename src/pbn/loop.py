@@ -1,40 +1,40 @@
 """The closed loop in-process: plant -> tracker -> HLC -> LLC -> allocator -> plant (Fig. 1).
 
-The same cores run inside the ROS nodes; this loop is the fast reference they are checked
-against. Per control period dt (s), at time t:
+The controllers are the nodes' own steppers, composed by `pbn.chain.StepChain`; this loop adds
+the plant and the tracker model (pbn_sim) and is the fast reference the graph is checked
+against. Per control period (one tracker sample: sim.tracker_rate, or every plant step if 0),
+at t_k:
 
- 1. every control period (one tracker sample: sim.tracker_rate, or every step if 0) the
-    tracker samples the true tip pose (optional noise) and steps 2-5 run once;
- 2. the estimator turns consecutive tracker orientations into realised commands v;
- 3. the HLC turns the pose into references v_ref (and advances the virtual target);
- 4. the LLC turns (v_ref, v, realised offsets) into a projected-offset command;
- 5. the allocator turns it into segment offsets S within offset and rate bounds;
- 6. the plant integrates eq. (1) over [t, t + dt] with the offsets S held (every dt).
+ 1. the tracker model samples the true tip pose (optional noise);
+ 2. the chain steps on that pose and the offsets S the segments hold: HLC (eqs. 3-5), LLC with
+    its command estimate (eqs. 10-12), allocator (eqs. 8-9) -> new segment targets S;
+ 3. the plant integrates eq. (1) over the control period in steps of sim.dt, S held.
 
-With llc.mode = ideal, steps 4-5 are skipped and the plant realises v = v_ref exactly.
+One log row per control step, the values at t_k, as the graph's monitor logs them: the true
+state, the virtual target s, the commands, the realised v at t_k, the estimate, f(t_k), and the
+offsets S held over [t_k, t_k+1). With llc.mode = ideal the plant realises v = v_ref exactly.
 """
 
 from __future__ import annotations
 
 import math
-import random
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from pbn_allocator import AllocationProblem, SegmentAllocator, is_limited
-from pbn_hlc import PathFollowingHLC, ReferencePath, TipPose
+from pbn_hlc import ReferencePath
 from pbn_interfaces_py.needle import project
-from pbn_llc import AdaptiveLLC, CommandEstimator, LLCObservation
-from pbn_interfaces_py.rotations import euler_zyx, rotation
+from pbn_interfaces_py.rotations import euler_zyx, rotation, rotation_to_quaternion
 from pbn_sim import NeedlePlant
 from pbn_sim.plant import rk4_commands
+from pbn_sim.tracker import TrackerModel
 
+from .chain import StepChain
 from .config import RunConfig, build_path
 
-# columns of the per-step log
+# columns of the log: one row per control step
 COLUMNS = ("t", "x", "y", "z", "phi", "theta", "psi", "s", "vy_ref", "vz_ref", "vy", "vz",
            "vy_est", "vz_est", "fy", "fz", "dy", "dz", "S1", "S2", "S3", "S4", "hlc_sat", "alloc_limited")
 
@@ -64,73 +64,55 @@ def run(cfg: RunConfig, *, path: ReferencePath | None = None,
     """Run the closed loop for sim.duration seconds. `progress(t, position_error_mm)` is called ~100 times."""
     path = path or build_path(cfg)
     sc, nd = cfg.sim, cfg.needle
-    dt = sc.dt
-    n = int(round(sc.duration / dt))
     plant = NeedlePlant(nd, cfg.disturbance)
-    hlc = PathFollowingHLC(cfg.hlc, path, nd.v1, nd.kmax)
-    ideal = cfg.llc.mode == "ideal"
-    llc = AdaptiveLLC(cfg.llc, nd.efm.mean, nd.v1)
-    alloc = SegmentAllocator(cfg.allocator)
-    est = CommandEstimator(cfg.llc.estimator_tau)
-    rng = random.Random(sc.seed)
+    chain = StepChain(cfg, path)
+    tracker = TrackerModel(sc)
     x = initial_state(cfg, path)
     S = tuple(float(v) for v in sc.initial_offsets)
-    off_ref = nd.offset_ref
-    dy, dz = project(S, off_ref)
-    every_ctrl = sc.control_every
-    dt_c = every_ctrl * dt
-    noisy = sc.tracker_noise_mm > 0 or sc.tracker_noise_rad > 0
-    limited = False
-    rows = []
-    append = rows.append
-    every = max(1, n // 100)
-    cmd = None
+    every, dt = sc.control_every, sc.dt
+    n_ctrl = -(-sc.steps // every)  # control steps (the last period may be cut at sim.duration)
+    report = max(1, n_ctrl // 100)
+    rows: list[tuple] = []
+    s_virtual = 0.0
     t0 = time.perf_counter()
-    for k in range(n):
+    for kc in range(n_ctrl):
+        k = kc * every
         t = k * dt
-        f = plant.disturbance(t)
-        fy, fz = f
-        if k % every_ctrl == 0:
-            # 1-2. tracker sample and command estimate (the controllers run at the tracker rate)
-            R = rotation(x[3], x[4], x[5])
-            p = (x[0], x[1], x[2])
-            if noisy:
-                p, R = _noisy(p, x, rng, sc.tracker_noise_mm, sc.tracker_noise_rad)
-            pose = TipPose(p, R)
-            est.update(t, R)
-            # 3. HLC
-            cmd = hlc.step(pose, dt_c)
-            s_log = hlc._log["s"]
-            if not ideal:
-                # 4. LLC, 5. allocator
-                lc = llc.step(LLCObservation(cmd.vy, cmd.vz, est.vy, est.vz, dy, dz, limited), dt_c)
-                d_req = (lc.dy * off_ref, lc.dz * off_ref)
-                sol = alloc.solve(AllocationProblem(d_req, S, dt_c))
-                S = sol.S
-                limited = is_limited(d_req, sol.d_achieved)
-                dy, dz = sol.d_achieved[0] / off_ref, sol.d_achieved[1] / off_ref
-        # 6. plant over [t, t + dt] with the commands held
-        if ideal:
-            vy, vz = cmd.vy, cmd.vz
-            append((t, *x, s_log, cmd.vy, cmd.vz, vy, vz, est.vy, est.vz, fy, fz,
-                    dy, dz, *S, cmd.saturated, False))
-            x = rk4_commands(x, nd.v1, vy, vz, dt)
-        else:
-            vy, vz = plant.commands(t, dy, dz, f)
-            append((t, *x, s_log, cmd.vy, cmd.vz, vy, vz, est.vy, est.vz, fy, fz,
-                    dy, dz, *S, cmd.saturated, limited))
-            x = plant.step(t, x, dy, dz, dt, f)
-        if progress is not None and k % every == 0:
-            lg = hlc._log
-            progress(t, math.sqrt(lg["xe"] ** 2 + lg["ye"] ** 2 + lg["ze"] ** 2))
+        p, R = tracker.measure(x[:3], rotation(*x[3:6]))
+        out = chain.step(round(t * 1e9), (p, rotation_to_quaternion(R)), S)
+        cmd = out.commands[-1] if out.commands else None
+        if out.targets:
+            S = out.targets[-1][1]
+        if cmd is not None and cmd.s is not None:
+            s_virtual = cmd.s
+        row, x = _period(plant, chain, cmd, x, S, k, min(every, sc.steps - k), dt)
+        rows.append((t, *row[:6], s_virtual, *row[6:]))
+        if progress is not None and kc % report == 0 and cmd is not None and cmd.errors is not None:
+            progress(t, math.sqrt(sum(e * e for e in cmd.errors[:3])))
     wall = time.perf_counter() - t0
     arr = np.array(rows, dtype=float)
     log = {c: arr[:, i] for i, c in enumerate(COLUMNS)}
-    return RunResult(cfg, path, log, wall, n)
+    return RunResult(cfg, path, log, wall, sc.steps)
 
 
-def _noisy(p, x, rng: random.Random, sig_mm: float, sig_rad: float):
-    """Tracker sample with Gaussian position noise and a small random rotation."""
-    p = tuple(v + rng.gauss(0.0, sig_mm) for v in p)
-    ph, th, ps = (a + rng.gauss(0.0, sig_rad) for a in x[3:6])
-    return p, rotation(ph, th, ps)
+def _period(plant: NeedlePlant, chain: StepChain, cmd, x, S, k: int, steps: int, dt: float):
+    """Integrate `steps` plant steps from step k with S held (llc.mode ideal: v = v_ref); the log
+    row at t_k without t and s, and the state at the end."""
+    nd = plant.params
+    t = k * dt
+    x0 = x
+    f = plant.disturbance(t)
+    vy_ref, vz_ref = (cmd.vy, cmd.vz) if cmd is not None else (0.0, 0.0)
+    dy, dz = project(S, nd.offset_ref)
+    est = chain.llc.est
+    if chain.ideal:
+        vy, vz = vy_ref, vz_ref
+        for _ in range(steps):
+            x = rk4_commands(x, nd.v1, vy, vz, dt)
+    else:
+        vy, vz = plant.commands(t, dy, dz, f)
+        for j in range(steps):
+            x = plant.step((k + j) * dt, x, dy, dz, dt)
+    limited = chain.alloc.limited_now and not chain.ideal
+    sat = bool(cmd is not None and cmd.saturated)
+    return (*x0, vy_ref, vz_ref, vy, vz, est.vy, est.vz, *f, dy, dz, *S, sat, limited), x

@@ -21,7 +21,8 @@ the newest one received (`joints_pairing: latest`), which depends on arrival ord
 uses the bag's log (reception) order, so agreement there is close but not guaranteed.
 
 The per-message logic is the nodes' own: `HLCStepper`, `LLCStepper` and `AllocatorStepper`
-(rclpy-free), which the nodes only adapt to topics. Units: as the nodes (cores in mm, messages in m).
+(rclpy-free, on plain values), composed by `pbn.chain.StepChain` as the in-process loop uses
+them. Messages are converted with the nodes' own functions (pbn_ros.msgs: m -> mm here).
 """
 
 from __future__ import annotations
@@ -32,14 +33,12 @@ from pathlib import Path
 
 import numpy as np
 
-from pbn_allocator.stepper import AllocatorStepper
-from pbn_hlc.stepper import HLCStepper
 from pbn_interfaces_py import topics as tp
 from pbn_ros import msgs
 from pbn_interfaces_py.errors import PbnError
 from pbn_interfaces_py.units import MM_PER_M
-from pbn_llc.stepper import LLCStepper
 
+from .chain import StepChain
 from .config import RunConfig, build_path
 
 INPUTS = (tp.TIP_POSE, tp.JOINT_STATES)
@@ -87,35 +86,27 @@ def events(bag, pairing: str) -> list[tuple[str, int, object]]:
 
 
 def recompute(bag, cfg: RunConfig, pairing: str) -> tuple[dict[str, dict[int, tuple]], dict]:
-    """Run the three nodes' steppers on the bag's inputs; ({topic: {stamp: values}}, counters)."""
-    dt = cfg.sim.control_period  # the nodes' control_period (pbn.graph.node_params)
-    hlc = HLCStepper(cfg.hlc, build_path(cfg), cfg.needle.v1, cfg.needle.kmax, cfg.safety, dt)
-    llc = LLCStepper(cfg.needle, cfg.llc, cfg.safety, dt, pairing)  # the nodes' own per-message logic
-    alloc = AllocatorStepper(cfg.needle, cfg.allocator, dt, pairing)
+    """Run the nodes' steppers (`StepChain`) on the bag's inputs; ({topic: {stamp: values}}, counters).
+
+    Messages become plain values with the nodes' own conversions (pbn_ros.msgs), so the cores
+    see the same doubles the nodes saw."""
+    chain = StepChain(cfg, build_path(cfg), pairing)
     out: dict[str, dict[int, tuple]] = {t.name: {} for t in COMPARED}
-
-    def to_alloc(key: str, ns: int, msg) -> None:
-        for ns2, S in alloc.add(key, ns, msg):
-            out[tp.SEGMENT_TARGETS.name].setdefault(ns2, tuple(s / MM_PER_M for s in S))
-
-    def to_llc(key: str, ns: int, msg) -> None:
-        for m in llc.add(key, ns, msg):
-            n = msgs.stamp_to_ns(m.header.stamp)
-            out[tp.OFFSET_CMD.name].setdefault(n, _values(tp.OFFSET_CMD.name, m))
-            to_alloc("cmd", n, m)
-
     for key, ns, msg in events(bag, pairing):
         if key == "halt":
-            for node in (hlc, llc, alloc):
-                node.on_halt(msg.data)
-        elif key == "pose":
-            for _topic, ref in hlc.on_pose(ns, msg):  # (the command only: no views wanted)
-                out[tp.COMMAND_REF.name].setdefault(ns, _values(tp.COMMAND_REF.name, ref))
-                to_llc("ref", ns, ref)
-            to_llc("pose", ns, msg)
+            chain.on_halt(msg.data)
+            continue
+        if key == "pose":
+            produced = chain.on_pose(ns, *msgs.read_pose_quaternion(msg))
         else:
-            to_llc("joints", ns, msg)
-            to_alloc("joints", ns, msg)
+            produced = chain.on_joints(ns, msgs.joint_positions_or_nan(msg))
+        for c in produced.commands:
+            out[tp.COMMAND_REF.name].setdefault(c.ns, (c.vy, c.vz))
+        for o in produced.offsets:
+            out[tp.OFFSET_CMD.name].setdefault(o.ns, (o.dy, o.dz))
+        for n, S in produced.targets:
+            out[tp.SEGMENT_TARGETS.name].setdefault(n, tuple(v / MM_PER_M for v in S))
+    hlc, llc, alloc = chain.hlc, chain.llc, chain.alloc
     counters = {"hlc_steps": hlc.steps, "hlc_held": hlc.held, "hlc_rejected": hlc.gate.rejected_total,
                 "llc_steps": llc.steps, "llc_held": llc.held, "llc_limited": llc.limited_steps,
                 "allocator_steps": alloc.steps, "allocator_blocked": alloc.blocked,

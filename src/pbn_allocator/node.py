@@ -4,7 +4,8 @@ Sub /pbn/projected_offset_cmd, /joint_states (the previous offsets S_prev) and /
 /pbn/segment_targets (JointState, stamped with the step: the lockstep twin) and
 /segment_controller/commands (Float64MultiArray, segment_1..4 in m, the ros2_control
 forward-command layout; published only when someone listens). The per-message logic (pairing,
-the bounds check that blocks an output, halts) is `AllocatorStepper`, which `pbn replay` runs too.
+the bounds check that blocks an output, halts) is `AllocatorStepper`, on plain values, which the
+in-process loop and `pbn replay` run too (pbn.chain); this node converts messages and publishes.
 
 Parameters: needle.*, allocator.*, control_period (s), joints_pairing (stamp | latest).
 """
@@ -20,7 +21,9 @@ from pbn_ros.ros_params import declare_choice, declare_config
 from pbn_interfaces_py.needle import NeedleParams
 
 from .config import AllocatorConfig
-from .stepper import PAIRINGS, AllocatorStepper
+from pbn_interfaces_py.sync import PAIRINGS
+
+from .stepper import AllocatorStepper
 
 
 class AllocatorNode(rclpy.node.Node):
@@ -50,7 +53,8 @@ class AllocatorNode(rclpy.node.Node):
             "blocked_outputs": c.blocked, "halted": int(c.halted)})
 
     def add(self, key: str, msg) -> None:
-        for ns, S in self.core.add(key, msgs.stamp_to_ns(msg.header.stamp), msg):
+        value = (msg.vector.y, msg.vector.z) if key == "cmd" else msgs.joint_positions_or_nan(msg)
+        for ns, S in self.core.add(key, msgs.stamp_to_ns(msg.header.stamp), value):
             self.pub_targets.publish(msgs.fill_joint_targets(self.JointState(), S, ns))  # first: the sim steps on it
             if self.pub.wanted():  # a rig's forward command controller (or a recorder) listens
                 msg_out = self.Msg()

@@ -1,11 +1,12 @@
-"""`AllocatorStepper`: the allocator node's per-message logic, without rclpy, shared by the node
-and `pbn replay`.
+"""`AllocatorStepper`: the allocator's per-input logic on plain values, shared by the allocator
+node, the in-process loop and `pbn replay` (through `pbn.chain.StepChain`).
 
-Inputs: /pbn/projected_offset_cmd ("cmd") and /joint_states ("joints", the previous offsets
+Inputs: "cmd" (delta_pr = (dy, dz) from the LLC) and "joints" (S1..S4 mm, the previous offsets
 S_prev), paired by stamp in lockstep, or the newest finite joint state (`latest`, real time).
 `add()` returns the (stamp ns, S in mm) targets to publish: the eq. (8)-(9) solution when it is
 finite and within the offset and rate bounds (else it is blocked and counted: it never reaches
 the actuator), the last output again for a re-sent step, and nothing while halted.
+No rclpy and no messages: the node converts at the ROS boundary (pbn_ros.msgs).
 """
 
 from __future__ import annotations
@@ -13,21 +14,16 @@ from __future__ import annotations
 import math
 from typing import Callable
 
-from pbn_interfaces_py import topics as tp
-from pbn_ros import msgs
 from pbn_interfaces_py.needle import NeedleParams
+from pbn_interfaces_py.sync import StampSync
 
 from .allocator import AllocationProblem, SegmentAllocator
 from .config import AllocatorConfig
-
-PAIRINGS = ("stamp", "latest")
 
 
 class AllocatorStepper:
     def __init__(self, needle: NeedleParams, cfg: AllocatorConfig, dt: float, pairing: str = "stamp",
                  error: Callable[[str], None] | None = None):
-        from pbn_interfaces_py.sync import StampSync
-
         self.needle = needle
         self.alloc = SegmentAllocator(cfg)
         self.dt = dt
@@ -44,23 +40,23 @@ class AllocatorStepper:
     def on_halt(self, data: bool) -> None:
         self.halted = bool(data)
 
-    def add(self, key: str, ns: int, msg) -> list[tuple[int, tuple[float, ...]]]:
+    def add(self, key: str, ns: int, value) -> list[tuple[int, tuple[float, ...]]]:
         if ns == self.last_ns and self.last_S is not None:  # the sim re-sent the step: repeat our output
             return [] if self.halted else [(self.last_ns, self.last_S)]
         if key == "joints" and self.pairing == "latest":
-            if all(math.isfinite(v) for v in msg.position):
-                self.latest_joints = msg
+            if all(math.isfinite(v) for v in value):
+                self.latest_joints = value
             return []
         out = []
-        for step_ns, d in self.sync.add(key, ns, msg):
+        for step_ns, d in self.sync.add(key, ns, value):
             if self.pairing == "latest":
                 if self.latest_joints is None:
                     continue
                 d["joints"] = self.latest_joints
             off = self.needle.offset_ref
-            v = d["cmd"].vector
-            prev = msgs.joint_positions_mm(d["joints"])
-            sol = self.alloc.solve(AllocationProblem((v.y * off, v.z * off), prev, self.dt))
+            dy, dz = d["cmd"]
+            prev = tuple(d["joints"])
+            sol = self.alloc.solve(AllocationProblem((dy * off, dz * off), prev, self.dt))
             self.limited_steps += sol.limited
             self.limited_now = bool(sol.limited)
             self.steps += 1

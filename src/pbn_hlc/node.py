@@ -5,7 +5,8 @@ pose's stamp) and, once, /pbn/reference_path (transient-local). Every pose passe
 pbn_safety pose gate first (NaN/Inf, non-unit quaternion, outside the workspace, jump from the
 last accepted pose; `safety.*` params): a rejected one is dropped and counted per reason on
 /diagnostics (WARN), never passed to the controller. The per-message logic (gate, zero-order
-hold, re-sent steps, halts) is `HLCStepper`, which `pbn replay` runs too; this node adapts it.
+hold, re-sent steps, halts) is `HLCStepper`, on plain values, which the in-process loop and
+`pbn replay` run too (pbn.chain); this node converts messages and publishes.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ class HLCNode(rclpy.node.Node):
         self.core = HLCStepper(declare_config(self, "hlc", HLCConfig), self.path, needle.v1, needle.kmax,
                                declare_config(self, "safety", SafetyConfig), dt, warn=self.get_logger().warning)
         self.pubs = {t.name: publisher(self, t) for t in (tp.COMMAND_REF, tp.VIRTUAL_TARGET, tp.TRACKING_ERROR)}
+        self.Cmd, self.Pose = msgs.msg_class(tp.COMMAND_REF), msgs.msg_class(tp.VIRTUAL_TARGET)
         self.pub_path = publisher(self, tp.REFERENCE_PATH)
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
         self.pub_markers = publisher(self, tp.PATH_MARKERS)
@@ -43,13 +45,21 @@ class HLCNode(rclpy.node.Node):
         self.sub = subscription(self, tp.TIP_POSE, self.on_pose)
         self.diag_timer = self.create_timer(1.0, self.publish_diagnostics)
 
-    def wanted(self, topic) -> bool:
-        return self.pubs[topic.name].wanted()
-
     def on_pose(self, msg) -> None:
-        # the command comes first in the list (the LLC waits for it); the views only if someone listens
-        for topic, out in self.core.on_pose(msgs.stamp_to_ns(msg.header.stamp), msg, self.wanted):
-            self.pubs[topic.name].publish(out)
+        ns = msgs.stamp_to_ns(msg.header.stamp)
+        out = self.core.on_pose(ns, *msgs.read_pose_quaternion(msg))
+        if out is None:
+            return
+        # the command first (the LLC waits for it); the views only if someone listens
+        self.pubs[tp.COMMAND_REF.name].publish(msgs.fill_command(self.Cmd(), out.vy, out.vz, self.core.v1, ns))
+        if out.held:
+            return
+        if self.pubs[tp.VIRTUAL_TARGET.name].wanted():
+            p_p, R_p, _, _ = self.path.lookup(out.s)
+            self.pubs[tp.VIRTUAL_TARGET.name].publish(msgs.fill_pose(self.Pose(), p_p, R_p, ns))
+        if self.pubs[tp.TRACKING_ERROR.name].wanted():
+            self.pubs[tp.TRACKING_ERROR.name].publish(
+                msgs.fill_pose(self.Pose(), out.errors[:3], out.error_rotation, ns, tp.TARGET_FRAME))
 
     def publish_diagnostics(self) -> None:
         c = self.core

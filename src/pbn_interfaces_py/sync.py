@@ -7,6 +7,10 @@ the complete set for the oldest stamp that has all inputs.
 
 from __future__ import annotations
 
+# how a node pairs joint states with the other inputs of a step: by stamp (lockstep: the sim stamps
+# them with the step) or the newest one received (real time, a rig)
+PAIRINGS = ("stamp", "latest")
+
 
 class StampSync:
     def __init__(self, keys: list[str], max_pending: int = 1000):

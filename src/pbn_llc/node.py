@@ -3,7 +3,8 @@
 Sub /pbn/command_ref, /pbn/tip_pose (for the estimate of the realised commands), /joint_states
 (the offsets the segments reached) and /pbn/halt. Pub /pbn/projected_offset_cmd (Vector3Stamped:
 y, z = delta_pr, dimensionless). The per-message logic (pairing, pose gate, zero-order hold on a
-rejected input, halts) is `LLCStepper`, which `pbn replay` runs too; this node only adapts it.
+rejected input, halts) is `LLCStepper`, on plain values, which the in-process loop and `pbn replay`
+run too (pbn.chain); this node converts messages and publishes.
 
 Parameters: needle.*, llc.*, safety.*, control_period (s), joints_pairing (stamp | latest: in
 lockstep the sim stamps the joint states with the pose's time; on a rig the newest one is used).
@@ -22,7 +23,12 @@ from pbn_safety.config import SafetyConfig
 from pbn_interfaces_py.needle import NeedleParams
 
 from .config import LLCConfig
-from .stepper import PAIRINGS, LLCStepper
+from pbn_interfaces_py.sync import PAIRINGS
+
+from .stepper import LLCStepper
+
+# the plain values LLCStepper takes, per input
+READ = {"ref": msgs.read_command, "pose": msgs.read_pose_quaternion, "joints": msgs.joint_positions_or_nan}
 
 
 class LLCNode(rclpy.node.Node):
@@ -35,6 +41,7 @@ class LLCNode(rclpy.node.Node):
         pairing = declare_choice(self, "joints_pairing", "stamp", PAIRINGS)
         self.core = LLCStepper(needle, cfg, safety, dt, pairing, warn=self.get_logger().warning)
         self.pub = publisher(self, tp.OFFSET_CMD)
+        self.Msg = msgs.msg_class(tp.OFFSET_CMD)
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
         self.diag_timer = self.create_timer(1.0, self.publish_diagnostics)
         self.sub_halt = subscription(self, tp.HALT, lambda m: self.core.on_halt(m.data))
@@ -43,8 +50,13 @@ class LLCNode(rclpy.node.Node):
                      subscription(self, tp.JOINT_STATES, lambda m: self.add("joints", m))]
 
     def add(self, key: str, msg) -> None:
-        for out in self.core.add(key, msgs.stamp_to_ns(msg.header.stamp), msg):
-            self.pub.publish(out)
+        value = READ[key](msg)
+        for out in self.core.add(key, msgs.stamp_to_ns(msg.header.stamp), value):
+            cmd = self.Msg()
+            msgs.ns_to_stamp(out.ns, cmd.header.stamp)
+            cmd.header.frame_id = "tip"
+            cmd.vector.y, cmd.vector.z = out.dy, out.dz
+            self.pub.publish(cmd)
 
     def publish_diagnostics(self) -> None:
         c = self.core

@@ -1,34 +1,42 @@
-"""`LLCStepper`: the LLC node's per-message logic, without rclpy, shared by the node and `pbn replay`.
+"""`LLCStepper`: the LLC's per-input logic on plain values, shared by the LLC node, the in-process
+loop and `pbn replay` (through `pbn.chain.StepChain`).
 
-Inputs arrive as messages (/pbn/command_ref "ref", /pbn/tip_pose "pose", /joint_states
-"joints"), each with the stamp of the step it belongs to. `add()` returns the
-/pbn/projected_offset_cmd messages to publish:
+Inputs, each with the stamp (ns) of the step it belongs to: "ref" (v_y, v_z) rad/s from the HLC,
+"pose" (position mm, quaternion x, y, z, w) from the tracker, "joints" (S1..S4 mm, the offsets
+the segments reached). `add()` returns the `LLCOutput`s (delta_pr commands) to publish:
 - a step whose inputs are complete is stepped through the estimator and `AdaptiveLLC` (eqs. 10-12);
 - a step with a rejected input (pose gate, NaN joints) repeats the last command (zero-order hold);
 - a re-sent step repeats the last output;
 - nothing is produced while halted.
 Joint states pair by stamp (lockstep) or the newest one is used (`latest`, real time).
+No rclpy and no messages: the node converts at the ROS boundary (pbn_ros.msgs).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Callable
 
 from pbn_allocator import is_limited
-from pbn_interfaces_py import topics as tp
-from pbn_ros import msgs
-from pbn_interfaces_py.needle import project
+from pbn_interfaces_py.needle import NeedleParams, project
+from pbn_interfaces_py.rotations import quaternion_to_rotation
 from pbn_interfaces_py.sync import StampSync
 from pbn_safety.config import SafetyConfig
 from pbn_safety.gate import PoseGate, RejectionLog
-from pbn_interfaces_py.needle import NeedleParams
 
 from .config import LLCConfig
 from .estimator import CommandEstimator
 from .llc import AdaptiveLLC, LLCObservation
 
-PAIRINGS = ("stamp", "latest")
+
+@dataclass(frozen=True)
+class LLCOutput:
+    """A projected-offset command delta_pr = (dy, dz) (dimensionless) for the step of stamp ns."""
+
+    ns: int
+    dy: float
+    dz: float
 
 
 class LLCStepper:
@@ -45,11 +53,10 @@ class LLCStepper:
         self.decided: dict[str, tuple[int, str | None]] = {}  # input -> (stamp, reason) of its last sample
         self.last_request: tuple[float, float] | None = None
         self.last_ns: int | None = None
-        self.last_msg = None
+        self.last_out: LLCOutput | None = None
         self.pairing = pairing
         self.latest_joints = None
         self.sync = StampSync(["ref", "pose", "joints"] if pairing == "stamp" else ["ref", "pose"])
-        self.Msg = msgs.msg_class(tp.OFFSET_CMD)
         self.halted = False
         self.steps = self.held = self.limited_steps = 0
 
@@ -60,7 +67,7 @@ class LLCStepper:
             self.gate.reset()
         self.halted = bool(data)
 
-    def rejected_input(self, key: str, ns: int, msg) -> str | None:
+    def rejected_input(self, key: str, ns: int, value) -> str | None:
         """Why a tip pose (pose gate) or joint state (NaN/Inf positions) is dropped, or None to keep
         it. A re-sent sample (same input, same stamp) gets the same decision and is counted once."""
         if key not in ("pose", "joints"):
@@ -69,14 +76,14 @@ class LLCStepper:
         if seen is not None and seen[0] == ns:
             return seen[1]
         if key == "pose":
-            p_mm, q = msgs.read_pose_quaternion(msg)
+            p_mm, q = value
             reason = self.gate.check(p_mm, q)
             detail = (f"tip pose ({reason}): p = ({p_mm[0]:.4g}, {p_mm[1]:.4g}, {p_mm[2]:.4g}) mm, "
                       f"q = ({q[0]:.4g}, {q[1]:.4g}, {q[2]:.4g}, {q[3]:.4g})")
         else:
-            reason = None if all(math.isfinite(v) for v in msg.position) else "joints"
+            reason = None if all(math.isfinite(v) for v in value) else "joints"
             self.rejected_joints += reason is not None
-            detail = f"joint state (NaN/Inf): position = {list(msg.position)} m"
+            detail = f"joint state (NaN/Inf): offsets = {list(value)} mm"
         self.decided[key] = (ns, reason)
         if reason is not None:
             line = self.rejection_log.note(f"rejected {detail} at t = {ns * 1e-9:.3f} s", self.rejection_counts())
@@ -87,19 +94,19 @@ class LLCStepper:
     def rejection_counts(self) -> dict:
         return {**self.gate.rejected, "joints": self.rejected_joints}
 
-    def add(self, key: str, ns: int, msg) -> list:
-        """The messages to publish for one input of stamp ns (ns)."""
+    def add(self, key: str, ns: int, value) -> list[LLCOutput]:
+        """The outputs for one input of stamp ns (ns)."""
         if self.halted:
             return []
-        if ns == self.last_ns and self.last_msg is not None:  # the sim re-sent the step: repeat our output
-            return [self.last_msg]
-        if self.rejected_input(key, ns, msg) is not None:
-            msg = None  # the step completes without it and holds the last command
+        if ns == self.last_ns and self.last_out is not None:  # the sim re-sent the step: repeat our output
+            return [self.last_out]
+        if self.rejected_input(key, ns, value) is not None:
+            value = None  # the step completes without it and holds the last command
         if key == "joints" and self.pairing == "latest":
-            self.latest_joints = msg
+            self.latest_joints = value
             return []
         out = []
-        for step_ns, d in self.sync.add(key, ns, msg):
+        for step_ns, d in self.sync.add(key, ns, value):
             if self.pairing == "latest":
                 d["joints"] = self.latest_joints
             m = self.hold(step_ns) if d["pose"] is None or d["joints"] is None else self.step(step_ns, d)
@@ -107,26 +114,22 @@ class LLCStepper:
                 out.append(m)
         return out
 
-    def _msg(self, ns: int, dy: float, dz: float):
-        msg = self.Msg()
-        msgs.ns_to_stamp(ns, msg.header.stamp)
-        msg.header.frame_id = "tip"
-        msg.vector.y, msg.vector.z = dy, dz
-        self.last_ns, self.last_msg = ns, msg
-        return msg
+    def _output(self, ns: int, dy: float, dz: float) -> LLCOutput:
+        self.last_ns, self.last_out = ns, LLCOutput(ns, dy, dz)
+        return self.last_out
 
-    def hold(self, ns: int):
+    def hold(self, ns: int) -> LLCOutput | None:
         """A step with a rejected input: the last command with this stamp; the core does not step."""
-        if self.last_msg is None:
+        if self.last_out is None:
             return None
         self.held += 1
-        return self._msg(ns, self.last_msg.vector.y, self.last_msg.vector.z)
+        return self._output(ns, self.last_out.dy, self.last_out.dz)
 
-    def step(self, ns: int, d: dict):
-        vy_ref, vz_ref = msgs.read_command(d["ref"])
-        _, R = msgs.read_pose(d["pose"])
-        vy, vz = self.est.update(ns * 1e-9, R)
-        S = msgs.joint_positions_mm(d["joints"])
+    def step(self, ns: int, d: dict) -> LLCOutput:
+        vy_ref, vz_ref = d["ref"]
+        _, q = d["pose"]
+        vy, vz = self.est.update(ns * 1e-9, quaternion_to_rotation(*q))
+        S = d["joints"]
         off = self.needle.offset_ref
         d_real = project(S, 1.0)  # mm
         limited = self.last_request is not None and is_limited(self.last_request, d_real)
@@ -135,4 +138,4 @@ class LLCStepper:
         cmd = self.llc.step(LLCObservation(vy_ref, vz_ref, vy, vz, d_real[0] / off, d_real[1] / off, limited),
                             self.dt)
         self.last_request = (cmd.dy * off, cmd.dz * off)
-        return self._msg(ns, cmd.dy, cmd.dz)
+        return self._output(ns, cmd.dy, cmd.dz)

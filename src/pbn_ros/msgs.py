@@ -103,6 +103,14 @@ def joint_positions_mm(msg) -> tuple[float, ...]:
     return tuple(msg.position[idx[n]] * MM_PER_M for n in JOINT_NAMES)
 
 
+def joint_positions_or_nan(msg) -> tuple[float, ...]:
+    """`joint_positions_mm`, or NaNs when a segment is missing (what the cores reject as bad joints)."""
+    try:
+        return joint_positions_mm(msg)
+    except (KeyError, IndexError):
+        return (math.nan,) * len(JOINT_NAMES)
+
+
 MATCHED = "matched "  # diagnostics key prefix: subscribers DDS has matched to a node's publisher of a topic
 
 

@@ -1,7 +1,7 @@
 """em_tracker node: the measured tip pose, from the sim's ground truth (a lab replaces it).
 
-Republishes /pbn/tip_pose_true as /pbn/tip_pose with optional Gaussian noise (sim.tracker_noise_mm,
-sim.tracker_noise_rad), same stamp. In lockstep the sim publishes one true pose per tracker
+Republishes /pbn/tip_pose_true as /pbn/tip_pose through the tracker model (pbn_sim.tracker: noise
+sim.tracker_noise_mm, sim.tracker_noise_rad, the same as the in-process loop's), same stamp. In lockstep the sim publishes one true pose per tracker
 sample, so the tracker rate is the sim's control rate (sim.tracker_rate).
 
 Fault injection (`faults.tracker_*`, off by default): the time t of a sample is its stamp (sim s
@@ -14,7 +14,6 @@ tracker_jump_mm along y, or a position of (1e4, 0, 0) mm) instead of the measure
 from __future__ import annotations
 
 import math
-import random
 
 import rclpy.node
 
@@ -26,13 +25,14 @@ from pbn_interfaces_py.units import MM_PER_M
 
 from .faults import FaultConfig
 from .config import SimConfig
+from .tracker import TrackerModel
 
 
 class TrackerNode(rclpy.node.Node):
     def __init__(self, **kwargs):
         super().__init__("em_tracker", **kwargs)
         self.sim = declare_config(self, "sim", SimConfig)
-        self.rng = random.Random(self.sim.seed)
+        self.model = TrackerModel(self.sim)
         self.faults = declare_config(self, "faults", FaultConfig)
         fc = self.faults
         # one-shot faults still to inject: (time, name)
@@ -57,12 +57,8 @@ class TrackerNode(rclpy.node.Node):
         if self.last is not None and ns == self.last[0]:  # a re-sent step: the same sample again
             self.pub.publish(self.last[1])
             return
-        sc = self.sim
-        if sc.tracker_noise_mm > 0 or sc.tracker_noise_rad > 0:
-            p, R = msgs.read_pose(msg)
-            p = tuple(v + self.rng.gauss(0.0, sc.tracker_noise_mm) for v in p)
-            ph, th, ps = (a + self.rng.gauss(0.0, sc.tracker_noise_rad) for a in euler_zyx(R))
-            msg = msgs.fill_pose(type(msg)(), p, rotation(ph, th, ps), ns)
+        if self.model.noisy:
+            msg = msgs.fill_pose(type(msg)(), *self.model.measure(*msgs.read_pose(msg)), ns)
         if self.pending or self.faults.tracker_dropout_at >= 0:
             msg = self.inject(ns * 1e-9, ns, msg)
             if msg is None:

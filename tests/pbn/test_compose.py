@@ -81,11 +81,10 @@ def test_composed_controllers_give_the_same_trajectory_as_the_in_process_loop(tm
     assert {"needle_sim", "em_tracker", "hlc", "llc", "allocator", "safety"} <= set(d)  # every node's own status
     assert d["needle_sim"]["step_wall_p50_ms"] > 0
     r = run(cfg)
-    every = cfg.sim.control_every
     pos, _ = tracking_errors(r.path, r.log)
-    assert np.max(np.abs(pos[::every] - glog["pos_err"])) < 1e-6
+    assert np.max(np.abs(pos - glog["pos_err"])) < 1e-6
     for i in range(1, 5):
-        assert np.max(np.abs(r.log[f"S{i}"][::every] - glog[f"S{i}"])) < 1e-6
+        assert np.max(np.abs(r.log[f"S{i}"] - glog[f"S{i}"])) < 1e-6
 
 
 def test_a_killed_composed_process_stops_the_run_and_is_named(tmp_path):

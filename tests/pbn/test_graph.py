@@ -18,7 +18,7 @@ import pytest
 
 from pbn.config import GraphConfig
 from pbn.loop import run
-from pbn.metrics import tracking_errors
+from pbn.metrics import compute_metrics, tracking_errors
 from pbn.run import GraphError, run_graph
 from pbn_interfaces_py.errors import ConfigError
 
@@ -34,14 +34,18 @@ def test_graph_gives_the_same_trajectory_as_the_in_process_loop(tmp_path):
     assert g["graph"]["control_steps"] == 1000  # 10 s at the 100 Hz tracker rate: no step lost
     assert g["bound_violations"] == 0
     r = run(cfg)
-    every = cfg.sim.control_every
     pos, _ = tracking_errors(r.path, r.log)
-    assert np.array_equal(np.round(r.log["t"][::every] * 1e6), np.round(glog["t"] * 1e6))
+    assert np.array_equal(np.round(r.log["t"] * 1e6), np.round(glog["t"] * 1e6))  # a row per control step
     # the same cores on the same samples: equal at every control step up to mm<->m rounding
-    assert np.max(np.abs(pos[::every] - glog["pos_err"])) < 1e-6
-    assert np.max(np.abs(r.log["x"][::every] - glog["x"])) < 1e-6
+    assert np.max(np.abs(pos - glog["pos_err"])) < 1e-6
+    assert np.max(np.abs(r.log["x"] - glog["x"])) < 1e-6
     for i in range(1, 5):
-        assert np.max(np.abs(r.log[f"S{i}"][::every] - glog[f"S{i}"])) < 1e-6
+        assert np.max(np.abs(r.log[f"S{i}"] - glog[f"S{i}"])) < 1e-6
+    # `pbn simulate` and `pbn run` report the same metrics for the same config (they once sampled
+    # the final error at different instants: 0.0223 vs 0.0204 mm)
+    m = compute_metrics(r)
+    for key in ("initial", "final", "rms", "max"):
+        assert abs(m["position_error_mm"][key] - g["position_error_mm"][key]) < 1e-6, key
 
 
 def test_a_node_that_dies_stops_the_run_and_is_named(tmp_path):
@@ -99,7 +103,7 @@ def test_with_tracker_noise_the_graph_still_converges(tmp_path):
     # (the graph's pos_err is the HLC's, from the noisy measurement: compare the true tip instead)
     r = run(cfg)
     for c in ("x", "y", "z"):
-        assert np.max(np.abs(r.log[c][::cfg.sim.control_every] - gr.result.log[c])) < 1e-6
+        assert np.max(np.abs(r.log[c] - gr.result.log[c])) < 1e-6
 
 
 def test_graph_config_rejects_unknown_roles():

@@ -1,0 +1,55 @@
+"""AllocatorStepper: the allocator's per-input logic on plain values (pairing, the bounds check
+that blocks an output, re-sent steps, halts)."""
+
+from __future__ import annotations
+
+import math
+
+from pbn.config import load_config
+from pbn_allocator.allocator import AllocationProblem, SegmentAllocator
+from pbn_allocator.stepper import AllocatorStepper
+
+from graph_helpers import ROOT
+
+CFG = load_config(ROOT / "config/case1.yaml")
+DT = 0.01
+MS = 10_000_000  # ns
+S0 = (1.0, 2.0, 0.5, 0.0)
+
+
+def stepper(pairing: str = "stamp") -> AllocatorStepper:
+    return AllocatorStepper(CFG.needle, CFG.allocator, DT, pairing)
+
+
+def test_a_paired_step_gives_the_allocators_solution_in_mm():
+    s = stepper()
+    assert s.add("cmd", 0, (0.2, -0.1)) == []
+    (ns, S), = s.add("joints", 0, S0)
+    off = CFG.needle.offset_ref
+    want = SegmentAllocator(CFG.allocator).solve(AllocationProblem((0.2 * off, -0.1 * off), S0, DT)).S
+    assert ns == 0 and S == tuple(want) and s.steps == 1
+    ac = CFG.allocator
+    assert all(ac.b_lower <= v <= ac.b_upper and abs(v - p) <= ac.rate_max * DT + 1e-12 for v, p in zip(S, S0))
+
+
+def test_re_sent_steps_repeat_and_halts_publish_nothing():
+    s = stepper()
+    s.add("cmd", 0, (0.2, -0.1))
+    first = s.add("joints", 0, S0)
+    assert s.add("cmd", 0, (0.2, -0.1)) == first and s.steps == 1
+    s.on_halt(True)
+    assert s.add("cmd", MS, (0.2, -0.1)) + s.add("joints", MS, S0) == []
+
+
+def test_nan_joints_are_blocked_never_published():
+    s = stepper()
+    s.add("cmd", 0, (0.2, -0.1))
+    assert s.add("joints", 0, (math.nan,) * 4) == [] and s.blocked == 1
+
+
+def test_latest_pairing_ignores_nan_joint_states_and_waits_for_a_finite_one():
+    s = stepper("latest")
+    assert s.add("joints", 5, (math.nan,) * 4) == []
+    assert s.add("cmd", 0, (0.2, -0.1)) == []  # no finite joint state yet
+    s.add("joints", 7, S0)
+    assert [ns for ns, _ in s.add("cmd", MS, (0.2, -0.1))] == [MS]
