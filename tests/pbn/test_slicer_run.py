@@ -14,6 +14,7 @@ from graph_helpers import config, free_port
 from pbn.run import run_graph
 
 pyigtl = pytest.importorskip("pyigtl")
+pytestmark = pytest.mark.graph
 
 
 def test_pbn_run_streams_the_tip_to_slicer(tmp_path):
