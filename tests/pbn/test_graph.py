@@ -45,7 +45,8 @@ def test_graph_gives_the_same_trajectory_as_the_in_process_loop(tmp_path):
     # the final error at different instants: 0.0223 vs 0.0204 mm)
     m = compute_metrics(r)
     for key in ("initial", "final", "rms", "max"):
-        assert abs(m["position_error_mm"][key] - g["position_error_mm"][key]) < 1e-6, key
+        assert np.isclose(m["position_error_mm"][key], g["position_error_mm"][key], rtol=0, atol=1e-6,
+                          equal_nan=True), key  # (rms, max: NaN, the run is shorter than metrics_after)
 
 
 def test_a_node_that_dies_stops_the_run_and_is_named(tmp_path):
