@@ -55,7 +55,7 @@ class AllocatorNode(rclpy.node.Node):
     def add(self, key: str, msg) -> None:
         value = (msg.vector.y, msg.vector.z) if key == "cmd" else msgs.joint_positions_or_nan(msg)
         for ns, S in self.core.add(key, msgs.stamp_to_ns(msg.header.stamp), value):
-            self.pub_targets.publish(msgs.fill_joint_targets(self.JointState(), S, ns))  # first: the sim steps on it
+            self.pub_targets.publish(msgs.fill_joint_state(self.JointState(), S, ns))  # first: the sim steps on it
             if self.pub.wanted():  # a rig's forward command controller (or a recorder) listens
                 msg_out = self.Msg()
                 msgs.segment_command(msg_out, S)

@@ -27,7 +27,7 @@ import rclpy.node
 
 from pbn_interfaces_py import topics as tp
 from pbn_ros import msgs
-from pbn_interfaces_py.needle import JOINT_NAMES, NeedleParams
+from pbn_interfaces_py.needle import NeedleParams
 from pbn_ros.node import publisher, run_node, subscription
 from pbn_ros.ros_params import declare_config
 
@@ -164,10 +164,7 @@ class DriverNode(rclpy.node.Node):
 
     def publish_state(self, k: int, S, pose) -> None:
         ns = int(round(k * self.period * 1e9))
-        js = self.JS()
-        msgs.ns_to_stamp(ns, js.header.stamp)
-        js.name = list(JOINT_NAMES)
-        js.position = [s / 1000.0 for s in S]
+        js = msgs.fill_joint_state(self.JS(), S, ns)
         if pose is not None:
             self.pub_true.publish(msgs.fill_pose(self.Pose(), pose[0], pose[1], ns))
         self.pub_js.publish(js)

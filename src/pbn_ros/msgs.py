@@ -89,11 +89,13 @@ def read_segment_command(msg) -> tuple[float, ...]:
     return tuple(v * MM_PER_M for v in msg.data)
 
 
-def fill_joint_targets(msg, S_mm, stamp_ns: int):
-    """JointState of segment targets (m), stamped with the step they answer."""
+def fill_joint_state(msg, S_mm, stamp_ns: int, rates_mm_s=None):
+    """JointState of segment offsets or targets (m) and optional rates (m/s), stamped with their step."""
     ns_to_stamp(stamp_ns, msg.header.stamp)
     msg.name = list(JOINT_NAMES)
     msg.position = [s / MM_PER_M for s in S_mm]
+    if rates_mm_s is not None:
+        msg.velocity = [r / MM_PER_M for r in rates_mm_s]
     return msg
 
 

@@ -22,7 +22,7 @@ import rclpy.node
 from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py import topics as tp
 from pbn_ros import msgs
-from pbn_interfaces_py.needle import JOINT_NAMES, NeedleParams, project
+from pbn_interfaces_py.needle import NeedleParams, project
 from pbn_interfaces_py.rotations import rotation
 from pbn_ros.node import publisher, run_node, subscription
 from pbn_ros.ros_params import declare_config
@@ -136,12 +136,7 @@ class NeedleSimNode(rclpy.node.Node):
         # ~35 us + ~33 us per reader), the joint states next (the LLC needs them later), /clock
         # only if someone listens
         self.pub_true.publish(msgs.fill_pose(self.msgs[tp.TIP_POSE_TRUE.name](), x[:3], rotation(*x[3:6]), ns))
-        js = self.msgs[tp.JOINT_STATES.name]()
-        msgs.ns_to_stamp(ns, js.header.stamp)
-        js.name = list(JOINT_NAMES)
-        js.position = [s / 1000.0 for s in self.S]
-        js.velocity = [r / 1000.0 for r in rates]
-        self.pub_js.publish(js)
+        self.pub_js.publish(msgs.fill_joint_state(self.msgs[tp.JOINT_STATES.name](), self.S, ns, rates))
         if self.pub_clock.wanted():
             clock = self.msgs[tp.CLOCK.name]()
             msgs.ns_to_stamp(ns, clock.clock)
