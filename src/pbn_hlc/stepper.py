@@ -14,7 +14,7 @@ No rclpy and no messages: the node converts at the ROS boundary (pbn_ros.msgs).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from pbn_interfaces_py.rotations import quaternion_to_rotation, rotation
 from pbn_safety.config import SafetyConfig
@@ -25,8 +25,7 @@ from .hlc import PathFollowingHLC, TipPose
 from .path import ReferencePath
 
 
-@dataclass(frozen=True)
-class HLCOutput:
+class HLCOutput(NamedTuple):
     """One step's reference commands (rad/s) with the stamp (ns) of the pose they answer.
 
     s: arc length (mm) of the virtual target the pose was compared with; errors: the tip pose

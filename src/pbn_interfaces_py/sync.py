@@ -25,14 +25,16 @@ class StampSync:
         Inputs for a stamp that already completed (a re-sent step) are ignored."""
         if self._done is not None and stamp_ns <= self._done:
             return []
-        self._buf.setdefault(stamp_ns, {})[key] = value
-        ready = sorted(s for s, d in self._buf.items() if len(d) == len(self.keys))
-        out = [(s, self._buf.pop(s)) for s in ready]
-        if out:  # anything older than a completed step can never complete
-            self._done = out[-1][0]
-            for s in [s for s in self._buf if s < out[-1][0]]:
+        d = self._buf.setdefault(stamp_ns, {})
+        d[key] = value
+        if len(d) < len(self.keys):  # (only the stamp just added can have become complete)
+            if len(self._buf) > self.max_pending:
+                raise RuntimeError(f"StampSync: {len(self._buf)} incomplete steps pending for inputs {self.keys}; "
+                                   "an input topic is not being published")
+            return []
+        del self._buf[stamp_ns]
+        self._done = stamp_ns
+        if self._buf:  # anything older than a completed step can never complete
+            for s in [s for s in self._buf if s < stamp_ns]:
                 del self._buf[s]
-        if len(self._buf) > self.max_pending:
-            raise RuntimeError(f"StampSync: {len(self._buf)} incomplete steps pending for inputs {self.keys}; "
-                               "an input topic is not being published")
-        return out
+        return [(stamp_ns, d)]

@@ -15,8 +15,7 @@ No rclpy and no messages: the node converts at the ROS boundary (pbn_ros.msgs).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, NamedTuple
 
 from pbn_allocator import is_limited
 from pbn_interfaces_py.needle import NeedleParams, project
@@ -30,8 +29,7 @@ from .estimator import CommandEstimator
 from .llc import AdaptiveLLC, LLCObservation
 
 
-@dataclass(frozen=True)
-class LLCOutput:
+class LLCOutput(NamedTuple):
     """A projected-offset command delta_pr = (dy, dz) (dimensionless) for the step of stamp ns."""
 
     ns: int
@@ -76,20 +74,25 @@ class LLCStepper:
         if seen is not None and seen[0] == ns:
             return seen[1]
         if key == "pose":
+            reason = self.gate.check(*value)
+        else:
+            reason = None if all(map(math.isfinite, value)) else "joints"
+            self.rejected_joints += reason is not None
+        self.decided[key] = (ns, reason)
+        if reason is not None:
+            self._warn_rejected(key, ns, value, reason)
+        return reason
+
+    def _warn_rejected(self, key: str, ns: int, value, reason: str) -> None:
+        if key == "pose":
             p_mm, q = value
-            reason = self.gate.check(p_mm, q)
             detail = (f"tip pose ({reason}): p = ({p_mm[0]:.4g}, {p_mm[1]:.4g}, {p_mm[2]:.4g}) mm, "
                       f"q = ({q[0]:.4g}, {q[1]:.4g}, {q[2]:.4g}, {q[3]:.4g})")
         else:
-            reason = None if all(math.isfinite(v) for v in value) else "joints"
-            self.rejected_joints += reason is not None
             detail = f"joint state (NaN/Inf): offsets = {list(value)} mm"
-        self.decided[key] = (ns, reason)
-        if reason is not None:
-            line = self.rejection_log.note(f"rejected {detail} at t = {ns * 1e-9:.3f} s", self.rejection_counts())
-            if line and self.warn is not None:
-                self.warn(line)
-        return reason
+        line = self.rejection_log.note(f"rejected {detail} at t = {ns * 1e-9:.3f} s", self.rejection_counts())
+        if line and self.warn is not None:
+            self.warn(line)
 
     def rejection_counts(self) -> dict:
         return {**self.gate.rejected, "joints": self.rejected_joints}

@@ -62,28 +62,31 @@ class PoseGate:
 
     def reason(self, p_mm: tuple[float, float, float], q_xyzw: tuple[float, float, float, float]) -> str | None:
         """The rule a sample breaks (None if it passes), without counting or updating the reference."""
+        return self._reason(p_mm, q_xyzw)[0]
+
+    def _reason(self, p_mm, q_xyzw) -> tuple[str | None, float]:
+        """(reason, |q|): the rule a sample breaks and the norm of its quaternion."""
         cfg = self.cfg
-        if not all(math.isfinite(v) for v in (*p_mm, *q_xyzw)):
-            return NAN
+        if not all(map(math.isfinite, (*p_mm, *q_xyzw))):
+            return NAN, math.nan
         n = math.sqrt(sum(v * v for v in q_xyzw))
         if abs(n - 1.0) > cfg.quaternion_tol:
-            return QUATERNION
+            return QUATERNION, n
         if not all(lo <= v <= hi for v, lo, hi in zip(p_mm, cfg.workspace_min, cfg.workspace_max)):
-            return WORKSPACE
+            return WORKSPACE, n
         if self.last is not None:
             p0, q0 = self.last
             if math.dist(p_mm, p0) > cfg.max_jump_mm:
-                return JUMP
+                return JUMP, n
             if rotation_angle(q0, tuple(v / n for v in q_xyzw)) > cfg.max_jump_rad:
-                return JUMP
-        return None
+                return JUMP, n
+        return None, n
 
     def check(self, p_mm: tuple[float, float, float], q_xyzw: tuple[float, float, float, float]) -> str | None:
         """None if the sample is accepted (it becomes the jump reference), else the reason
         (NAN, QUATERNION, WORKSPACE or JUMP); counts either way."""
-        r = self.reason(p_mm, q_xyzw)
+        r, n = self._reason(p_mm, q_xyzw)
         if r is None:
-            n = math.sqrt(sum(v * v for v in q_xyzw))
             self.last = (tuple(float(v) for v in p_mm), tuple(v / n for v in q_xyzw))
             self.accepted += 1
         else:
