@@ -1,12 +1,12 @@
-"""Command line: `pbn simulate --config config/case1.yaml [--llc pd|adaptive|ideal] [--dt S] [--out DIR]`.
+"""Command line: `pbn simulate|run|record|resume|bag|report|replay|sweep ...` (`pbn --help`).
 
+One function adds each subcommand's arguments and one runs it (the COMMANDS table).
 Exit codes: 0 success, 2 invalid configuration or input (message names the key), 1 other errors.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -14,26 +14,35 @@ from pbn_interfaces_py.errors import ConfigError, PathError, PbnError
 
 from . import __version__
 
+CONFIG_HELP = "run configuration YAML (e.g. config/case1.yaml)"
+
+
+# ------------------------------------------------------------------ simulate
+def _add_simulate(sub) -> None:
+    sp = sub.add_parser("simulate", help="run the closed loop in-process and write metrics + figures")
+    sp.add_argument("--config", required=True, help=CONFIG_HELP)
+    sp.add_argument("--llc", choices=("adaptive", "pd", "ideal"), help="override llc.mode")
+    sp.add_argument("--dt", type=float, help="override sim.dt [s]")
+    sp.add_argument("--out", help="output directory (default runs/<config>-<llc>)")
+    sp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    sp.add_argument("--quiet", action="store_true", help="no progress bar")
+
 
 def _simulate(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
     from pbn_hlc import check_stability
 
     from .config import load_config
     from .loop import run
-    from .metrics import compute_metrics, format_table
-    from .plots import write_figures
+    from .metrics import compute_metrics
+    from .outputs import default_out, show, write_outputs
+    from .progress import insertion_bar
 
     cfg = load_config(args.config).with_overrides(llc_mode=args.llc, dt=args.dt)
-    h = cfg.hlc
-    e0 = cfg.sim.initial_error
+    h, e0 = cfg.hlc, cfg.sim.initial_error
     rep = check_stability(h.c1, h.c2, h.d1, h.d2, h.epsilon, e0[:3], (e0[4], e0[5]))
     print(f"[pbn] {cfg.name}: LLC {cfg.llc.mode}, dt = {cfg.sim.dt:g} s, {cfg.sim.duration:g} s of insertion")
     print(f"[pbn] {rep.text()}")
-    bar = tqdm(total=round(cfg.sim.duration, 6), unit="s", desc="insertion", disable=args.quiet,
-               mininterval=0.5 if sys.stderr.isatty() else 5.0,
-               bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s sim [{elapsed}<{remaining}] {postfix}")
+    bar = insertion_bar(round(cfg.sim.duration, 6), args.quiet)
 
     def progress(t: float, err: float) -> None:
         bar.set_postfix_str(f"|r| = {err:.3f} mm", refresh=False)
@@ -44,35 +53,62 @@ def _simulate(args: argparse.Namespace) -> int:
     bar.close()
     metrics = compute_metrics(result)
     metrics["stability_eq6"] = {"c_max": rep.c_max, "v0": rep.v0, "certifies_start": rep.certifies_start}
-    out = Path(args.out or f"runs/{cfg.name}-{cfg.llc.mode}")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    figs = [] if args.no_figures else write_figures(result, out)
-    print(format_table(metrics))
-    print(f"[pbn] wrote {out / 'metrics.json'}" + (f" and {len(figs)} figures in {out}/" if figs else ""))
+    out = Path(args.out) if args.out else default_out(cfg.name, "", cfg.llc.mode)
+    show(metrics, write_outputs(out, metrics, [result], figures=not args.no_figures))
     return 0
+
+
+# ------------------------------------------------------------------ run
+def _add_run(sub) -> None:
+    rp = sub.add_parser("run", help="run the ROS 2 node graph (one process per node) and write metrics + figures")
+    rp.add_argument("--config", required=True, help=CONFIG_HELP)
+    rp.add_argument("--clock", choices=("sim", "wall"), default="sim",
+                    help="sim: deterministic lockstep (default); wall: real time, as on the rig")
+    rp.add_argument("--duration", type=float, help="override sim.duration [s]")
+    rp.add_argument("--llc", choices=("adaptive", "pd"), help="override llc.mode")
+    rp.add_argument("--record", metavar="PATH.mcap", help="record every topic to this MCAP bag (rosbag2 layout)")
+    rp.add_argument("--out", help="output directory (default runs/<config>-graph-<llc>, never replaced without --force)")
+    rp.add_argument("--force", action="store_true", help="replace a previous run in the default output directory")
+    rp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    rp.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def _run(args: argparse.Namespace) -> int:
     from .config import load_config
+    from .outputs import default_out, refuse_overwrite
     from .run import run_graph
 
     cfg = load_config(args.config).with_overrides(llc_mode=args.llc)
-    out = Path(args.out or f"runs/{cfg.name}-graph")
+    out = Path(args.out) if args.out else default_out(cfg.name, "graph", cfg.llc.mode)
+    if not args.out and not args.force:
+        refuse_overwrite(out)
     run_graph(cfg, out=out, duration=args.duration, quiet=args.quiet, figures=not args.no_figures, clock=args.clock,
               record=Path(args.record) if args.record else None, argv=["pbn"] + args.argv_used)
     return 0
+
+
+# ------------------------------------------------------------------ record, resume, bag
+def _add_record(sub) -> None:
+    rec = sub.add_parser("record", help="record topics of a running ROS 2 graph to an MCAP bag (rosbag2 layout)")
+    rec.add_argument("-o", "--output", required=True, help="the .mcap file to write")
+    rec.add_argument("topics", nargs="*", help="topics to record (NAME or NAME:pkg/msg/Type); none = every topic")
+    rec.add_argument("--clock", choices=("sim", "wall"), default="wall",
+                     help="log time: latest /clock (sim) or reception time (wall, default)")
+    rec.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
+    rec.add_argument("--domain", type=int, help="ROS_DOMAIN_ID to record on (default: the environment's)")
 
 
 def _record(args: argparse.Namespace) -> int:
     import os
 
     from pbn_record.node import main as recorder_main
+    from pbn_record.params import SECTION, TOPICS
 
-    ros = ["--ros-args", "-p", f"output:={args.output}", "-p", f"clock_mode:={args.clock}",
-           "-p", f"compression:={args.compression}"]
+    ros = ["--ros-args"]
+    for key, value in (("output", args.output), ("clock_mode", args.clock), ("compression", args.compression)):
+        ros += ["-p", f"{SECTION}.{key}:={value}"]
     if args.topics:
-        ros += ["-p", "topics:=[" + ",".join(f"'{t}'" for t in args.topics) + "]"]
+        ros += ["-p", f"{TOPICS}:=[" + ",".join(f"'{t}'" for t in args.topics) + "]"]
     if args.domain is not None:
         os.environ["ROS_DOMAIN_ID"] = str(args.domain)
     print(f"[pbn] recording {'every topic' if not args.topics else ' '.join(args.topics)} to {args.output}; "
@@ -84,31 +120,53 @@ def _record(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_resume(sub) -> None:
+    rs = sub.add_parser("resume", help="ask the safety supervisor of a running graph to leave a halt")
+    rs.add_argument("--domain", type=int, help="ROS_DOMAIN_ID of the graph (pbn run prints it)")
+    rs.add_argument("--timeout", type=float, default=5.0, help="wait this long for the supervisor [s]")
+
+
 def _resume(args: argparse.Namespace) -> int:
     from .resume import request_resume
 
     return request_resume(args.domain, args.timeout)
 
 
+def _add_bag(sub) -> None:
+    bp = sub.add_parser("bag", help="inspect or recover a bag")
+    bsub = bp.add_subparsers(dest="bag_cmd", required=True)
+    bi = bsub.add_parser("info", help="topics, counts, duration and metadata of a bag (also of a broken one)")
+    bi.add_argument("bag")
+    br = bsub.add_parser("recover", help="rewrite a bag a crash left without its index into a complete one")
+    br.add_argument("bag")
+    br.add_argument("-o", "--output", help="output file (default BAG.recovered.mcap)")
+
+
+def _bag_info(path: str) -> None:
+    from pbn_record.reader import scan
+
+    s = scan(path)
+    counts, types = s.counts(), s.topic_types()
+    times = [m.log_time for m in s.messages]
+    state = 'complete (indexed)' if s.complete else 'NOT finalised: ' + (s.stopped or 'no footer') + ' - run `pbn bag recover`'
+    print(f"file:      {s.path} ({s.path.stat().st_size / 1e6:.2f} MB)")
+    print(f"profile:   {s.profile or '-'}; library: {s.library or '-'}")
+    print(f"state:     {state}")
+    if times:
+        print(f"duration:  {(max(times) - min(times)) * 1e-9:.3f} s (log time {min(times) * 1e-9:.3f} .. {max(times) * 1e-9:.3f} s)")
+    print(f"messages:  {len(s.messages)}")
+    w = max((len(t) for t in counts), default=10)
+    for t in sorted(counts):
+        print(f"  {t:<{w}}  {counts[t]:>8}  {types.get(t, '?')}")
+    for name, md in s.metadata.items():
+        print(f"metadata '{name}': " + ", ".join(k for k in md))
+
+
 def _bag(args: argparse.Namespace) -> int:
-    from pbn_record.reader import recover, scan
+    from pbn_record.reader import recover
 
     if args.bag_cmd == "info":
-        s = scan(args.bag)
-        counts = s.counts()
-        types = s.topic_types()
-        times = [m.log_time for m in s.messages]
-        print(f"file:      {s.path} ({s.path.stat().st_size / 1e6:.2f} MB)")
-        print(f"profile:   {s.profile or '-'}; library: {s.library or '-'}")
-        print(f"state:     {'complete (indexed)' if s.complete else 'NOT finalised: ' + (s.stopped or 'no footer') + ' - run `pbn bag recover`'}")
-        if times:
-            print(f"duration:  {(max(times) - min(times)) * 1e-9:.3f} s (log time {min(times) * 1e-9:.3f} .. {max(times) * 1e-9:.3f} s)")
-        print(f"messages:  {len(s.messages)}")
-        w = max((len(t) for t in counts), default=10)
-        for t in sorted(counts):
-            print(f"  {t:<{w}}  {counts[t]:>8}  {types.get(t, '?')}")
-        for name, md in s.metadata.items():
-            print(f"metadata '{name}': " + ", ".join(k for k in md))
+        _bag_info(args.bag)
         return 0
     out = args.output or str(Path(args.bag).with_suffix("")) + ".recovered.mcap"
     s = recover(args.bag, out)
@@ -117,12 +175,30 @@ def _bag(args: argparse.Namespace) -> int:
     return 0
 
 
+# ------------------------------------------------------------------ report, replay, sweep
+def _add_report(sub) -> None:
+    rp = sub.add_parser("report", help="metrics, the paper's figures and an HTML page from one or more bags")
+    rp.add_argument("bags", nargs="+", help="bags written by `pbn run --record` or `pbn record`; two or more are overlaid")
+    rp.add_argument("--out", help="output directory (default: the first bag's path without .mcap)")
+    rp.add_argument("--no-html", action="store_true", help="PNG figures and metrics.json only")
+
+
 def _report(args: argparse.Namespace) -> int:
     from .report import report
 
     out = Path(args.out) if args.out else Path(args.bags[0]).with_suffix("")
     report([Path(b) for b in args.bags], out, html=not args.no_html)
     return 0
+
+
+def _add_replay(sub) -> None:
+    rpl = sub.add_parser("replay", help="recompute a bag's commands offline with the controller cores (open loop) "
+                         "and compare them with the recorded ones")
+    rpl.add_argument("bag", help="a bag written by `pbn run --record` (needs /pbn/tip_pose and /joint_states)")
+    rpl.add_argument("--config", help="run configuration YAML to replay with (default: the bag's recorded config)")
+    rpl.add_argument("--llc", choices=("adaptive", "pd"), help="override llc.mode")
+    rpl.add_argument("--out", help="output directory (default: the bag's path without .mcap, plus -replay)")
+    rpl.add_argument("--no-html", action="store_true", help="PNG figures and JSON only")
 
 
 def _replay(args: argparse.Namespace) -> int:
@@ -135,71 +211,7 @@ def _replay(args: argparse.Namespace) -> int:
     return 0
 
 
-def _sweep(args: argparse.Namespace) -> int:
-    from .metrics import _fmt
-    from .sweep import sweep
-
-    r = sweep(args.config, args.spec, Path(args.out), workers=args.workers, scheduler=args.scheduler,
-              limit=args.limit, retry_failed=args.retry_failed, figures=not args.no_figures, quiet=args.quiet)
-    s = r.summary
-    print(f"[pbn] sweep: {r.planned} runs ({r.skipped} resumed, {len(r.executed)} run now): "
-          f"{s['runs_ok']} ok, {s['runs_failed']} failed; success ({s['success']['metric']}) "
-          f"{_fmt(s['success_rate'])} overall")
-    for mode, m in s["by_llc_mode"].items():
-        print(f"[pbn]   llc {mode}: {m['success']}/{m['runs']} successful ({_fmt(m['success_rate'])}), "
-              f"{m['failed'] + m['invalid']} failed")
-    print(f"[pbn] wrote {r.out / 'runs.csv'}, {r.out / 'summary.json'} and {len(r.figures)} figures")
-    return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="pbn", description="Adaptive path-following for a programmable bevel-tip needle")
-    ap.add_argument("--version", action="version", version=f"pbn {__version__}")
-    sub = ap.add_subparsers(dest="cmd", required=True)
-    sp = sub.add_parser("simulate", help="run the closed loop in-process and write metrics + figures")
-    sp.add_argument("--config", required=True, help="run configuration YAML (e.g. config/case1.yaml)")
-    sp.add_argument("--llc", choices=("adaptive", "pd", "ideal"), help="override llc.mode")
-    sp.add_argument("--dt", type=float, help="override sim.dt [s]")
-    sp.add_argument("--out", help="output directory (default runs/<config>-<llc>)")
-    sp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    sp.add_argument("--quiet", action="store_true", help="no progress bar")
-    rp = sub.add_parser("run", help="run the ROS 2 node graph (one process per node) and write metrics + figures")
-    rp.add_argument("--config", required=True, help="run configuration YAML (e.g. config/case1.yaml)")
-    rp.add_argument("--clock", choices=("sim", "wall"), default="sim", help="sim: deterministic lockstep (default); wall: real time, as on the rig")
-    rp.add_argument("--duration", type=float, help="override sim.duration [s]")
-    rp.add_argument("--llc", choices=("adaptive", "pd"), help="override llc.mode")
-    rp.add_argument("--record", metavar="PATH.mcap", help="record every topic to this MCAP bag (rosbag2 layout)")
-    rp.add_argument("--out", help="output directory (default runs/<config>-graph)")
-    rp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    rp.add_argument("--quiet", action="store_true", help="no progress bar")
-    rec = sub.add_parser("record", help="record topics of a running ROS 2 graph to an MCAP bag (rosbag2 layout)")
-    rec.add_argument("-o", "--output", required=True, help="the .mcap file to write")
-    rec.add_argument("topics", nargs="*", help="topics to record (NAME or NAME:pkg/msg/Type); none = every topic")
-    rec.add_argument("--clock", choices=("sim", "wall"), default="wall",
-                     help="log time: latest /clock (sim) or reception time (wall, default)")
-    rec.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
-    rec.add_argument("--domain", type=int, help="ROS_DOMAIN_ID to record on (default: the environment's)")
-    rs = sub.add_parser("resume", help="ask the safety supervisor of a running graph to leave a halt")
-    rs.add_argument("--domain", type=int, help="ROS_DOMAIN_ID of the graph (pbn run prints it)")
-    rs.add_argument("--timeout", type=float, default=5.0, help="wait this long for the supervisor [s]")
-    bp = sub.add_parser("bag", help="inspect or recover a bag")
-    bsub = bp.add_subparsers(dest="bag_cmd", required=True)
-    bi = bsub.add_parser("info", help="topics, counts, duration and metadata of a bag (also of a broken one)")
-    bi.add_argument("bag")
-    br = bsub.add_parser("recover", help="rewrite a bag a crash left without its index into a complete one")
-    br.add_argument("bag")
-    br.add_argument("-o", "--output", help="output file (default BAG.recovered.mcap)")
-    rp2 = sub.add_parser("report", help="metrics, the paper's figures and an HTML page from one or more bags")
-    rp2.add_argument("bags", nargs="+", help="bags written by `pbn run --record` or `pbn record`; two or more are overlaid")
-    rp2.add_argument("--out", help="output directory (default: the first bag's path without .mcap)")
-    rp2.add_argument("--no-html", action="store_true", help="PNG figures and metrics.json only")
-    rpl = sub.add_parser("replay", help="recompute a bag's commands offline with the controller cores (open loop) "
-                         "and compare them with the recorded ones")
-    rpl.add_argument("bag", help="a bag written by `pbn run --record` (needs /pbn/tip_pose and /joint_states)")
-    rpl.add_argument("--config", help="run configuration YAML to replay with (default: the bag's recorded config)")
-    rpl.add_argument("--llc", choices=("adaptive", "pd"), help="override llc.mode")
-    rpl.add_argument("--out", help="output directory (default: the bag's path without .mcap, plus -replay)")
-    rpl.add_argument("--no-html", action="store_true", help="PNG figures and JSON only")
+def _add_sweep(sub) -> None:
     swp = sub.add_parser("sweep", help="Monte-Carlo / grid robustness sweep of the in-process closed loop (resumable)")
     swp.add_argument("--config", required=True, help="base run configuration YAML (e.g. config/case1.yaml)")
     swp.add_argument("--spec", required=True, help="sweep spec YAML (e.g. studies/robustness.yaml)")
@@ -210,25 +222,37 @@ def main(argv: list[str] | None = None) -> int:
     swp.add_argument("--retry-failed", action="store_true", help="rerun runs recorded as failed")
     swp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     swp.add_argument("--quiet", action="store_true", help="no progress bar")
-    args = ap.parse_args(argv)
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from .sweep import result_lines, sweep
+
+    r = sweep(args.config, args.spec, Path(args.out), workers=args.workers, scheduler=args.scheduler,
+              limit=args.limit, retry_failed=args.retry_failed, figures=not args.no_figures, quiet=args.quiet)
+    print("\n".join(result_lines(r)))
+    return 0
+
+
+# ------------------------------------------------------------------ main
+COMMANDS = {"simulate": (_add_simulate, _simulate), "run": (_add_run, _run), "record": (_add_record, _record),
+            "resume": (_add_resume, _resume), "bag": (_add_bag, _bag), "report": (_add_report, _report),
+            "replay": (_add_replay, _replay), "sweep": (_add_sweep, _sweep)}
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="pbn", description="Adaptive path-following for a programmable bevel-tip needle")
+    ap.add_argument("--version", action="version", version=f"pbn {__version__}")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    for add, _ in COMMANDS.values():
+        add(sub)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
     args.argv_used = sys.argv[1:] if argv is None else list(argv)
     try:
-        if args.cmd == "simulate":
-            return _simulate(args)
-        if args.cmd == "run":
-            return _run(args)
-        if args.cmd == "record":
-            return _record(args)
-        if args.cmd == "bag":
-            return _bag(args)
-        if args.cmd == "resume":
-            return _resume(args)
-        if args.cmd == "report":
-            return _report(args)
-        if args.cmd == "replay":
-            return _replay(args)
-        if args.cmd == "sweep":
-            return _sweep(args)
+        return COMMANDS[args.cmd][1](args)
     except (ConfigError, PathError) as exc:
         print(f"pbn: error: {exc}", file=sys.stderr)
         return 2
@@ -238,7 +262,6 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("pbn: interrupted", file=sys.stderr)
         return 0 if args.cmd == "run" else 130
-    return 1
 
 
 if __name__ == "__main__":

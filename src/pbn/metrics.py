@@ -50,8 +50,9 @@ def _rms(a: np.ndarray) -> float:
 
 
 def compute_metrics(result) -> dict:
-    
-    """metrics.json content for a RunResult."""
+    """metrics.json content for a RunResult. insertion_wall_time_s is result.wall_time_s, the wall
+    time of the insertion alone (the in-process loop's run, or a graph's first to last control
+    step: pbn.steplog.insertion_wall_time_s)."""
     cfg, log = result.config, result.log
     t = log["t"]
     if "pos_err" in log:  # measured by the graph's monitor from /pbn/tracking_error
@@ -91,7 +92,7 @@ def compute_metrics(result) -> dict:
         "final_arc_length_mm": float(log["s"][-1]),
         "steps": int(result.steps),
         "sim_time_s": float(result.steps * dt),
-        "wall_time_s": float(result.wall_time_s),
+        "insertion_wall_time_s": float(result.wall_time_s),
         "real_time_factor": float(result.steps * dt / result.wall_time_s) if result.wall_time_s > 0 else None,
     }
 
@@ -114,7 +115,7 @@ def format_table(metrics: dict | list[dict]) -> str:
         ("HLC saturated [fraction]", lambda m: m["hlc_saturated_fraction"]),
         ("steps", lambda m: m["steps"]),
         ("sim time [s]", lambda m: m["sim_time_s"]),
-        ("wall time [s]", lambda m: m["wall_time_s"]),
+        ("insertion wall time [s]", lambda m: m["insertion_wall_time_s"]),
     ]
     head = ["metric"] + [f"{m['config']}/{m['llc']}" for m in runs]
     body = [[name] + [_fmt(f(m)) for m in runs] for name, f in rows]

@@ -1,10 +1,12 @@
 """`pbn run`: start the node graph, wait until it is connected, run the insertion, stop in order.
 
+`GraphRun` does it in steps: `prepare()` (environment, params files, rclpy and the monitor),
+`start()`, `wait_connected()`, `run_insertion()`, `stop()` and `result()` (metrics, figures,
+report.html through pbn.outputs); `run()` chains them. `run_graph(...)` is the one call.
+
 Every role is its own OS process (pbn.graph.node_specs), unless graph.compose groups some into
-one; their output is prefixed with the role (`hlc+llc+allocator` for a group).
-Isolation: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID of its own unless
-graph.domain_id says otherwise. Shutdown (end, Ctrl-C or a failure): the sim/driver first, then
-the others in reverse start order, each SIGINT -> SIGTERM -> SIGKILL after timeouts.
+one; their output is prefixed with the role (`hlc+llc+allocator` for a group). The processes
+and their stop order are pbn.processes.
 Exit: 0 on success or Ctrl-C, 1 if a node died or the lockstep stalled (the message names the
 node), 2 on invalid configuration.
 """
@@ -15,98 +17,29 @@ import json
 import math
 import os
 import signal
-import subprocess
 import sys
 import tempfile
-import threading
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from pbn_interfaces_py.errors import PbnError
+from pbn_interfaces_py.errors import ConfigError, PbnError
 from pbn_interfaces_py.schema import build, to_dict
 from pbn_interfaces_py.topics import NODE_NAMES
 from pbn_sim.config import SimConfig
 
+from .analysis import count_steps
 from .config import RunConfig, build_path
 from .graph import NodeSpec, node_specs, pbn_statuses, write_params
 from .loop import RunResult
-from .metrics import compute_metrics, format_table
-
-
-class GraphError(PbnError):
-    """A node of the graph died, or the graph did not connect or stalled."""
-
-
-class Proc:
-    def __init__(self, spec: NodeSpec, env: dict, rt_priority: int = 0):
-        self.spec = spec
-        python = spec.argv[0] == sys.executable
-
-        def pre() -> None:  # in the child, before exec
-            if rt_priority:  # so that every thread it starts (DDS's too) inherits it
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
-            if python:
-                # a pbn node sets its SIGINT handler first thing in run_node; until then (imports,
-                # ~0.5 s) a SIGINT from a stop would print a KeyboardInterrupt traceback per node,
-                # burying the one error that matters. Ignored there, SIGTERM ends it 1 s later.
-                signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-        self.p = subprocess.Popen(spec.argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                  text=True, bufsize=1, preexec_fn=pre)  # noqa: PLW1509 - pre() only
-        # makes two lock-free system calls (sched_setscheduler, signal), nothing that could wait on a
-        # lock another thread held at fork
-        self.thread = threading.Thread(target=self._pump, daemon=True)
-        self.thread.start()
-
-    def _pump(self) -> None:
-        for line in self.p.stdout:  # type: ignore[union-attr]
-            sys.stderr.write(f"[{self.spec.role}] {line}")
-
-
-
-def stop_all(procs: list[Proc], grace: float = 1.0) -> None:
-    """Stop the graph in order: SIGINT to each (in the given order), then SIGTERM, then SIGKILL
-    to whatever is still alive after `grace` seconds per stage."""
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-        alive = [p for p in procs if p.p.poll() is None]
-        if not alive:
-            break
-        for p in alive:
-            try:
-                p.p.send_signal(sig)
-            except ProcessLookupError:
-                pass
-        deadline = time.monotonic() + grace
-        while time.monotonic() < deadline and any(p.p.poll() is None for p in alive):
-            time.sleep(0.01)
-    for p in procs:
-        p.p.wait()
-        p.thread.join(1.0)
-
-
-def _from_bag(bag: Path, rec: Proc | None, wall: float):
-    """(metrics, RunResult, report.Run) of a recorded run, from its bag; Nones if unreadable."""
-    from .report import load_run
-
-    if rec is not None and rec.p.returncode == 0:
-        print(f"[pbn] recorded {bag} (pbn report {bag})", flush=True)
-    elif rec is not None:
-        print(f"[pbn] warning: the recorder exited with code {rec.p.returncode}; `pbn bag recover {bag}` "
-              "rewrites what it wrote into a complete bag", file=sys.stderr, flush=True)
-    try:
-        run = load_run(bag)
-    except PbnError as exc:
-        print(f"[pbn] no metrics: {exc}", file=sys.stderr, flush=True)
-        return None, None, None
-    result = replace(run.result, wall_time_s=wall)
-    metrics = dict(run.metrics)  # (the insertion's own wall time is metrics["graph"]["insertion_wall_s"])
-    metrics["wall_time_s"] = wall
-    metrics["real_time_factor"] = result.steps * result.config.sim.dt / wall if wall > 0 else None
-    return metrics, result, run
-
+from .metrics import compute_metrics
+from .outputs import show, write_outputs
+from .processes import (RECORDER, GraphError, Proc, check_realtime, environment, start_processes,  # noqa: F401
+                        stop_all, stop_in_order)
+from .progress import insertion_bar
 
 ROLE_OF_STATUS = {v: k for k, v in NODE_NAMES.items()}
+ROS_ENV = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_STATIC_PEERS")
 
 
 def timing_line(clock: str, sim: dict) -> str:
@@ -154,252 +87,301 @@ class _StopRequest:
             raise KeyboardInterrupt
 
 
-CHAIN_ROLES = ("sim", "tracker", "hlc", "llc", "allocator")  # the pose -> command path
-
-
-def check_realtime(priority: int) -> None:
-    """Fail before any process starts if SCHED_FIFO at `priority` is not permitted (probed on
-    this process, which then returns to the normal scheduler)."""
-    from pbn_interfaces_py.errors import ConfigError
-
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (PermissionError, OSError) as exc:
-        raise ConfigError("graph.realtime_priority", priority, (
-            f"0, or a priority this user may take ({exc.strerror}): run as root, or grant it with "
-            "`ulimit -r 99` / '@realtime - rtprio 99' in /etc/security/limits.conf (README 'Real-time priority')")) from exc
-    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-
-
-def environment(cfg: RunConfig) -> dict:
-    env = dict(os.environ)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = cfg.graph.discovery.upper()  # (only the config opts into a network)
-    if cfg.graph.static_peers:
-        env["ROS_STATIC_PEERS"] = ";".join(cfg.graph.static_peers)
-    # Linux: domains above 101 collide with the ephemeral port range (ROS 2 docs, "The ROS_DOMAIN_ID")
-    dom = cfg.graph.domain_id if cfg.graph.domain_id >= 0 else 1 + os.getpid() % 100
-    env["ROS_DOMAIN_ID"] = str(dom)
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
-@dataclass
-class GraphRun:
-    """What `pbn run` produced: the metrics (as in metrics.json) and the recorded log."""
-
-    metrics: dict
-    result: RunResult | None
+def check_options(cfg: RunConfig, clock: str, record: Path | None) -> None:
+    """ConfigError for what `pbn run` cannot do with these options (before anything starts)."""
+    if clock == "sim" and cfg.faults.tracker_dropout_at >= 0:
+        raise ConfigError("faults.tracker_dropout_at", cfg.faults.tracker_dropout_at,
+                          "-1 with --clock sim (tracker loss is detected in real time: use --clock wall)")
+    if record is not None and record.suffix != ".mcap":
+        raise ConfigError("--record", str(record), "a file name ending in .mcap")
+    if clock == "wall" and cfg.graph.realtime_priority:
+        check_realtime(cfg.graph.realtime_priority)
 
 
 def recorder_spec(cfg: RunConfig, bag: Path, param_dir: Path, clock: str, argv: list[str] | None) -> NodeSpec:
     """The recorder process of `pbn run --record`: every topic of the contract (plus /rosout),
     the run's provenance as the bag's `pbn` metadata."""
     from pbn_interfaces_py.topics import RECORDED
+    from pbn_record.params import recorder_params
 
     from .provenance import provenance
 
-    params = {"output": str(bag), "clock_mode": clock, "flush_period": 0.5,
-              "topics": [f"{t.name}:{t.type}" for t in RECORDED],
-              "metadata_json": json.dumps(provenance(cfg, clock=clock, argv=argv))}
-    f = write_params(param_dir, "recorder", params)
-    return NodeSpec("recorder", (sys.executable, "-u", "-m", "pbn_record.node", "--ros-args", "--params-file", str(f)),
+    params = recorder_params(str(bag), clock, [f"{t.name}:{t.type}" for t in RECORDED],
+                             metadata_json=json.dumps(provenance(cfg, clock=clock, argv=argv)))
+    f = write_params(param_dir, RECORDER, params)
+    return NodeSpec(RECORDER, (sys.executable, "-u", "-m", "pbn_record.node", "--ros-args", "--params-file", str(f)),
                     params)
 
 
-def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet: bool = False,
-              figures: bool = True, clock: str = "sim", record: Path | None = None,
-              argv: list[str] | None = None) -> GraphRun:
-    """Run the graph; the metrics are also written to out/metrics.json. With `record`, a recorder
+@dataclass
+class GraphResult:
+    """What `pbn run` produced: the metrics (as in metrics.json) and the recorded log."""
+
+    metrics: dict
+    result: RunResult | None
+
+
+class GraphRun:
+    """One `pbn run`. The metrics are written to out/metrics.json. With `record`, a recorder
     process writes every topic to that MCAP bag; it starts first and stops last."""
-    if duration is not None:
-        cfg = replace(cfg, sim=build(SimConfig, {**to_dict(cfg.sim), "duration": duration}, "sim"))
-    path = build_path(cfg)
-    if clock == "sim" and cfg.faults.tracker_dropout_at >= 0:
-        from pbn_interfaces_py.errors import ConfigError
 
-        raise ConfigError("faults.tracker_dropout_at", cfg.faults.tracker_dropout_at,
-                          "-1 with --clock sim (tracker loss is detected in real time: use --clock wall)")
-    if record is not None and record.suffix != ".mcap":
-        from pbn_interfaces_py.errors import ConfigError
+    def __init__(self, cfg: RunConfig, *, out: Path, duration: float | None = None, quiet: bool = False,
+                 figures: bool = True, clock: str = "sim", record: Path | None = None,
+                 argv: list[str] | None = None):
+        if duration is not None:
+            cfg = replace(cfg, sim=build(SimConfig, {**to_dict(cfg.sim), "duration": duration}, "sim"))
+        self.cfg, self.out, self.quiet, self.figures, self.clock = cfg, out, quiet, figures, clock
+        self.record, self.argv = record, argv
+        self.path = build_path(cfg)
+        check_options(cfg, clock, record)
+        self.procs: list[Proc] = []
+        self.hung: list[Proc] = []
+        self.sim_proc: Proc | None = None
+        self.interrupted, self.failure = False, None
+        self.last_t = -1.0
+        self.t_wall = time.perf_counter()
 
-        raise ConfigError("--record", str(record), "a file name ending in .mcap")
-    if clock == "wall" and cfg.graph.realtime_priority:
-        check_realtime(cfg.graph.realtime_priority)
-    env = environment(cfg)
-    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_STATIC_PEERS")
-                       if k in env})
-    import rclpy
-    from tqdm import tqdm
+    # ---------------------------------------------------------------- the whole run
+    def run(self) -> GraphResult:
+        """prepare, start, wait_connected, run_insertion, stop (always), result; raises
+        GraphError (after writing what ran) if a node died, hung or the lockstep stalled."""
+        self.prepare()
+        from rclpy.executors import ExternalShutdownException
 
-    from pbn_ros.node import make_executor
+        try:
+            self.start()
+            self.wait_connected()
+            self.run_insertion()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            self.interrupted = True
+            print("\n[pbn] interrupted: stopping the graph", file=sys.stderr, flush=True)
+        except GraphError as exc:
+            self.failure = str(exc)
+        finally:
+            self.stop()
+        result = self.result()
+        if self.failure:
+            raise GraphError(self.failure)
+        return result
 
-    from .monitor import make_monitor
+    # ---------------------------------------------------------------- steps
+    def prepare(self) -> None:
+        """The environment (also exported here), the processes' specs and params files, rclpy,
+        the signal handlers and the monitor node; nothing is started."""
+        self.env = environment(self.cfg)
+        os.environ.update({k: self.env[k] for k in ROS_ENV if k in self.env})
+        self.tmp = tempfile.TemporaryDirectory(prefix="pbn-run-")
+        self.specs = node_specs(self.cfg, Path(self.tmp.name), self.clock)
+        if self.record is not None:
+            self.record.parent.mkdir(parents=True, exist_ok=True)
+            self.specs.append(recorder_spec(self.cfg, self.record, Path(self.tmp.name), self.clock, self.argv))
+        print(self._banner(), flush=True)
+        self._init_ros()
 
-    tmp = tempfile.TemporaryDirectory(prefix="pbn-run-")
-    specs = node_specs(cfg, Path(tmp.name), clock)
-    if record is not None:
-        record.parent.mkdir(parents=True, exist_ok=True)
-        specs = specs + [recorder_spec(cfg, record, Path(tmp.name), clock, argv)]
-    print(f"[pbn] {cfg.name}: {len(specs)} processes, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, "
-          f"discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}, clock "
-          + ("sim (lockstep)" if clock == "sim" else "wall (real time)")
-          + (f", SCHED_FIFO {cfg.graph.realtime_priority} on the control chain"
-             if clock == "wall" and cfg.graph.realtime_priority else ""), flush=True)
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.signals import SignalHandlerOptions
+    def start(self) -> None:
+        """Start every process (the recorder, if any, with them)."""
+        self.t_wall = time.perf_counter()
+        rt = self.cfg.graph.realtime_priority if self.clock == "wall" else 0
+        start_processes(self.specs, self.env, rt, into=self.procs)
+        print("[pbn] started " + ", ".join(f"{p.spec.role} (pid {p.p.pid})" for p in self.procs), flush=True)
+        self.sim_proc = next((p for p in self.procs if p.spec.plays("sim")), None)
 
-    # Ctrl-C must reach us as KeyboardInterrupt (to stop the graph in order), not shut rclpy down;
-    # SIGTERM (e.g. from a supervisor) is treated the same way
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    stop = _StopRequest()
-    prev_int = signal.signal(signal.SIGINT, stop)
-    prev_term = signal.signal(signal.SIGTERM, stop)
-    mon = make_monitor(cfg, recording=record is not None, statuses=pbn_statuses(cfg))
-    ex = make_executor()
-    ex.add_node(mon)
-    procs: list[Proc] = []
-    hung: list[Proc] = []
-    interrupted = False
-    failure: str | None = None
-    loop_wall = float("nan")
-    t_wall = time.perf_counter()
-    try:
-        rt = cfg.graph.realtime_priority if clock == "wall" else 0
-        procs = [Proc(s, env, rt if any(s.plays(r) for r in CHAIN_ROLES) else 0) for s in specs]
-        print("[pbn] started " + ", ".join(f"{p.spec.role} (pid {p.p.pid})" for p in procs), flush=True)
-        sim_proc = next((p for p in procs if p.spec.plays("sim")), None)
-        # 1. wait until every expected publisher and subscriber is there
-        deadline = time.monotonic() + cfg.graph.connect_timeout
-        while mon.missing():
-            ex.spin_once(timeout_sec=0.05)
-            stop.check()
-            dead = [p for p in procs if p.p.poll() is not None]
+    def wait_connected(self) -> None:
+        """Until every expected publisher and subscriber is there and every writer has matched its
+        readers (see pbn.monitor); GraphError if a node exits or graph.connect_timeout passes."""
+        deadline = time.monotonic() + self.cfg.graph.connect_timeout
+        while self.mon.missing():
+            self._spin_for(0.0, then=self.stop_request.check)
+            dead = self._dead()
             if dead:
-                raise GraphError(f"node '{dead[0].spec.role}' exited with code {dead[0].p.returncode} before "
+                raise GraphError(f"node '{dead.spec.role}' exited with code {dead.p.returncode} before "
                                  "the graph was connected (see its log lines above)")
             if time.monotonic() > deadline:
-                raise GraphError(f"graph not connected after {cfg.graph.connect_timeout:g} s; missing: "
-                                 + "; ".join(mon.missing()))
-        settle = time.monotonic() + 0.2  # (every writer has matched its readers: see make_monitor)
-        while time.monotonic() < settle:
-            ex.spin_once(timeout_sec=0.05)
-            stop.check()
+                raise GraphError(f"graph not connected after {self.cfg.graph.connect_timeout:g} s; missing: "
+                                 + "; ".join(self.mon.missing()))
+        self._spin_for(0.2, then=self.stop_request.check)
         print("[pbn] graph connected; insertion starts", flush=True)
-        mon.start()
-        t_start = time.perf_counter()
-        # 2. run until the sim finishes
-        total = cfg.sim.duration
-        bar = tqdm(total=round(total), unit="s", desc="insertion", disable=quiet,
-                   mininterval=0.5 if sys.stderr.isatty() else 5.0,
-                   bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s sim [{elapsed}<{remaining}] {postfix}")
-        last_progress, last_t = time.monotonic(), -1.0
-        next_check = 0.0
-        statuses = pbn_statuses(cfg)
-        injected: set[str] = set()
+
+    def run_insertion(self) -> None:
+        """Start the insertion and watch it until the sim finishes: progress, dead or hung nodes,
+        injected faults, a stalled lockstep; then take what is still in flight."""
+        self.mon.start()
+        bar = insertion_bar(round(self.cfg.sim.duration), self.quiet)
+        self.last_progress, injected, next_check = time.monotonic(), set(), 0.0
         while True:
-            ex.spin_once(timeout_sec=0.02)
-            mon.collect()
+            self.ex.spin_once(timeout_sec=0.02)
+            self.mon.collect()
             now = time.monotonic()
             if now < next_check:  # one callback per message: check the rest 50 times a second, not each time
                 continue
             next_check = now + 0.02
-            stop.check()
-            if mon.last_t > last_t:
-                last_t, last_progress = mon.last_t, time.monotonic()
-                bar.set_postfix_str(f"depth {last_t * cfg.needle.v1:.1f} mm, |r| = {mon.last_err:.3f} mm",
-                                    refresh=False)
-                bar.update(min(round(last_t, 2), bar.total) - bar.n)  # redraws at most every mininterval
-            dead = [p for p in procs if p.p.poll() is not None]
-            if sim_proc is not None and sim_proc in dead and sim_proc.p.returncode == 0:
+            self.stop_request.check()
+            self._progress(bar)
+            if self._finished():
                 break
-            if dead:
-                raise GraphError(f"node '{dead[0].spec.role}' died with exit code {dead[0].p.returncode} "
-                                 f"at t = {max(last_t, 0):.2f} s (see its log lines above)")
-            inject_faults(cfg, procs, last_t, injected)
-            for name in statuses:
-                silent = now - mon.heard.get(name, now)
-                if silent > cfg.safety.heartbeat_timeout:
-                    role = ROLE_OF_STATUS[name]
-                    hung.extend(p for p in procs if p.spec.plays(role))
-                    raise GraphError(f"node '{role}' hung: no heartbeat on /diagnostics for {silent:.1f} s "
-                                     f"(safety.heartbeat_timeout = {cfg.safety.heartbeat_timeout:g} s) "
-                                     f"at t = {max(last_t, 0):.2f} s")
-            if sim_proc is None and last_t >= total - cfg.sim.dt * 1.5:
-                break
-            if clock == "sim" and time.monotonic() - last_progress > cfg.graph.stall_timeout:
-                raise GraphError(f"lockstep stalled at t = {max(last_t, 0):.2f} s (received {mon.received()}): no new tip pose for "
-                                 f"{cfg.graph.stall_timeout:g} s")
-        loop_wall = time.perf_counter() - t_start
-        # drain what is still in flight
-        end = time.monotonic() + 0.5
-        while time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.05)
-            mon.collect()
+            inject_faults(self.cfg, self.procs, self.last_t, injected)
+            self._check_heartbeats(now)
+            self._check_stall()
+        self._spin_for(0.5, then=self.mon.collect)  # drain what is still in flight
         bar.n = bar.total
         bar.close()
-        safety = mon.diagnostics.get("safety", {})
+        self._check_not_halted()
+
+    def stop(self) -> None:
+        """Safe stop first after a failure or Ctrl-C (/pbn/halt = true), kill hung nodes, stop the
+        rest in order, then keep the monitor's log and diagnostics and shut rclpy down."""
+        if (self.failure or self.interrupted) and self.procs:
+            self.mon.halt()
+            self._spin_for(0.1, timeout=0.02)
+        for p in self.hung:  # a hung node cannot take SIGINT: kill it at once
+            p.p.kill()
+        stop_in_order(self.procs)  # (our handler only sets a flag: a second Ctrl-C cannot orphan nodes)
+        self.total_wall = time.perf_counter() - self.t_wall
+        self.mon.collect()  # what arrived since the loop's last look
+        self.log, self.diagnostics = self.mon.log(), dict(self.mon.diagnostics)
+        self.insertion_wall = self.mon.insertion_wall_time_s
+        self._close_ros()
+        self.tmp.cleanup()
+
+    def result(self) -> GraphResult:
+        """Metrics (from the bag when recorded, else from the monitor's log) written with the
+        figures (and report.html when recorded) to `out`; the table and the timing line printed."""
+        metrics, result, bag_run = self._from_bag() if self.record is not None else self._from_monitor()
+        if metrics is None:
+            return GraphResult({}, result)
+        metrics["graph"] = self._graph_metrics(result)
+        runs = [bag_run] if bag_run is not None else []
+        done = write_outputs(self.out, metrics, [result], labels=[r.label for r in runs], figures=self.figures,
+                             html_runs=runs)
+        timing = timing_line(self.clock, self.diagnostics.get("needle_sim", {}))
+        show(metrics, done, [timing] if timing else [])
+        return GraphResult(metrics, result)
+
+    # ---------------------------------------------------------------- helpers
+    def _banner(self) -> str:
+        env, g = self.env, self.cfg.graph
+        clock = "sim (lockstep)" if self.clock == "sim" else "wall (real time)"
+        fifo = f", SCHED_FIFO {g.realtime_priority} on the control chain" if self.clock == "wall" and g.realtime_priority else ""
+        return (f"[pbn] {self.cfg.name}: {len(self.specs)} processes, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, "
+                f"discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}, clock {clock}{fifo}")
+
+    def _init_ros(self) -> None:
+        import rclpy
+        from rclpy.signals import SignalHandlerOptions
+
+        from pbn_ros.node import make_executor
+
+        from .monitor import Monitor
+
+        # Ctrl-C must reach us as KeyboardInterrupt (to stop the graph in order), not shut rclpy down;
+        # SIGTERM (e.g. from a supervisor) is treated the same way
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        self.stop_request = _StopRequest()
+        self.prev_signals = {s: signal.signal(s, self.stop_request) for s in (signal.SIGINT, signal.SIGTERM)}
+        self.statuses = pbn_statuses(self.cfg)
+        self.mon = Monitor(self.cfg, recording=self.record is not None, statuses=self.statuses)
+        self.ex = make_executor()
+        self.ex.add_node(self.mon)
+
+    def _close_ros(self) -> None:
+        import rclpy
+
+        self.mon.destroy_node()
+        rclpy.try_shutdown()
+        for s, handler in self.prev_signals.items():
+            signal.signal(s, handler)
+
+    def _spin_for(self, seconds: float, timeout: float = 0.05, then=None) -> None:
+        """Spin the monitor for `seconds` (at least once), calling `then()` after each spin."""
+        end = time.monotonic() + seconds
+        while True:
+            self.ex.spin_once(timeout_sec=timeout)
+            if then is not None:
+                then()
+            if time.monotonic() >= end:
+                return
+
+    def _dead(self) -> Proc | None:
+        return next((p for p in self.procs if p.p.poll() is not None), None)
+
+    def _progress(self, bar) -> None:
+        if self.mon.last_t > self.last_t:
+            self.last_t, self.last_progress = self.mon.last_t, time.monotonic()
+            bar.set_postfix_str(f"depth {self.last_t * self.cfg.needle.v1:.1f} mm, |r| = {self.mon.last_err:.3f} mm",
+                                refresh=False)
+            bar.update(min(round(self.last_t, 2), bar.total) - bar.n)  # redraws at most every mininterval
+
+    def _finished(self) -> bool:
+        """True when the sim exited 0 (or, with an external sim, the last step arrived); GraphError
+        if any node died."""
+        sim = self.sim_proc
+        if sim is not None and sim.p.poll() is not None and sim.p.returncode == 0:
+            return True
+        dead = self._dead()
+        if dead is not None:
+            raise GraphError(f"node '{dead.spec.role}' died with exit code {dead.p.returncode} "
+                             f"at t = {max(self.last_t, 0):.2f} s (see its log lines above)")
+        return sim is None and self.last_t >= self.cfg.sim.duration - self.cfg.sim.dt * 1.5
+
+    def _check_heartbeats(self, now: float) -> None:
+        timeout = self.cfg.safety.heartbeat_timeout
+        for name in self.statuses:
+            silent = now - self.mon.heard.get(name, now)
+            if silent > timeout:
+                role = ROLE_OF_STATUS[name]
+                self.hung.extend(p for p in self.procs if p.spec.plays(role))
+                raise GraphError(f"node '{role}' hung: no heartbeat on /diagnostics for {silent:.1f} s "
+                                 f"(safety.heartbeat_timeout = {timeout:g} s) at t = {max(self.last_t, 0):.2f} s")
+
+    def _check_stall(self) -> None:
+        stall = self.cfg.graph.stall_timeout
+        if self.clock == "sim" and time.monotonic() - self.last_progress > stall:
+            raise GraphError(f"lockstep stalled at t = {max(self.last_t, 0):.2f} s (received {self.mon.received()}): "
+                             f"no new tip pose for {stall:g} s")
+
+    def _check_not_halted(self) -> None:
+        safety = self.mon.diagnostics.get("safety", {})
         if safety.get("state") == "halted":
             raise GraphError(f"the insertion ended HALTED by the safety supervisor: {safety.get('message', '?')} "
                              "(the segments held; see /diagnostics and the log)")
-    except (KeyboardInterrupt, ExternalShutdownException):
-        interrupted = True
-        print("\n[pbn] interrupted: stopping the graph", file=sys.stderr, flush=True)
-    except GraphError as exc:
-        failure = str(exc)
-    finally:
-        if (failure or interrupted) and procs:
-            # safe stop first: /pbn/halt = true (stop inserting, hold the segments), then the processes
-            mon.halt()
-            end = time.monotonic() + 0.1
-            while time.monotonic() < end:
-                ex.spin_once(timeout_sec=0.02)
-        for p in hung:  # a hung node cannot take SIGINT: kill it at once
-            p.p.kill()
-        # the sim/driver first (no more actuation), then the others in reverse start order; the
-        # recorder last, once nothing else publishes
-        graph = [p for p in procs if p.spec.role != "recorder"]
-        sim_first = [p for p in graph if p.spec.plays("sim")] + [p for p in reversed(graph) if not p.spec.plays("sim")]
-        stop_all(sim_first)  # (our handler only sets a flag: a second Ctrl-C cannot orphan nodes)
-        stop_all([p for p in procs if p.spec.role == "recorder"], grace=3.0)
-        wall = time.perf_counter() - t_wall
-        mon.collect()  # what arrived since the loop's last look
-        log = mon.log()
-        diagnostics = dict(mon.diagnostics)
-        mon.destroy_node()
-        rclpy.try_shutdown()
-        signal.signal(signal.SIGINT, prev_int)
-        signal.signal(signal.SIGTERM, prev_term)
-        tmp.cleanup()
-    out.mkdir(parents=True, exist_ok=True)
-    rec = next((p for p in procs if p.spec.role == "recorder"), None)
-    metrics, result, bag_run = None, None, None
-    if record is not None:
-        metrics, result, bag_run = _from_bag(record, rec, wall)
-    elif len(log["t"]) > 1:
-        from .report import count_steps
 
-        result = RunResult(cfg, path, log, wall, count_steps(cfg, float(log["t"][-1])))
-        metrics = compute_metrics(result)
-    if metrics is not None:
-        metrics["graph"] = {"clock": clock, "control_steps": len(result.log["t"]), "interrupted": interrupted,
-                            "failure": failure, "diagnostics": diagnostics,
-                            "insertion_wall_s": loop_wall}
-        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-        wrote = [out / "metrics.json"]
-        if figures:
-            from .plots import write_figures
+    def _from_monitor(self):
+        """(metrics, RunResult, None) from the monitor's log; Nones if no step was logged."""
+        if len(self.log["t"]) <= 1:
+            return None, None, None
+        result = RunResult(self.cfg, self.path, self.log, self.insertion_wall,
+                           count_steps(self.cfg, float(self.log["t"][-1])))
+        return compute_metrics(result), result, None
 
-            figs = write_figures(result, out)
-            if bag_run is not None:  # the page `pbn report` would write for this bag
-                from .report import write_html
+    def _from_bag(self):
+        """(metrics, RunResult, analysis.Run) of the recorded run, from its bag; Nones if unreadable."""
+        from .analysis import load_run
 
-                wrote.append(write_html([bag_run], [bag_run.label], figs, out / "report.html"))
-            wrote.append(f"{len(figs)} figures")
-        print(format_table(metrics))
-        timing = timing_line(clock, diagnostics.get("needle_sim", {}))
-        if timing:
-            print(timing)
-        print(f"[pbn] wrote {', '.join(map(str, wrote))} in {out}" if figures else f"[pbn] wrote {wrote[0]}", flush=True)
-    if failure:
-        raise GraphError(failure)
-    return GraphRun(metrics or {}, result)
+        bag, rec = self.record, next((p for p in self.procs if p.spec.role == RECORDER), None)
+        if rec is not None and rec.p.returncode == 0:
+            print(f"[pbn] recorded {bag} (pbn report {bag})", flush=True)
+        elif rec is not None:
+            print(f"[pbn] warning: the recorder exited with code {rec.p.returncode}; `pbn bag recover {bag}` "
+                  "rewrites what it wrote into a complete bag", file=sys.stderr, flush=True)
+        try:
+            run = load_run(bag)
+        except PbnError as exc:
+            print(f"[pbn] no metrics: {exc}", file=sys.stderr, flush=True)
+            return None, None, None
+        return dict(run.metrics), run.result, run
+
+    def _graph_metrics(self, result: RunResult) -> dict:
+        """metrics.json's `graph` key. insertion_wall_s: the insertion's wall time as the monitor
+        measured it live (the top-level insertion_wall_time_s is the bag's when recorded: the
+        same quantity); total_wall_time_s: from starting the processes to the last one stopped."""
+        return {"clock": self.clock, "control_steps": len(result.log["t"]), "interrupted": self.interrupted,
+                "failure": self.failure, "diagnostics": self.diagnostics, "insertion_wall_s": self.insertion_wall,
+                "total_wall_time_s": self.total_wall}
+
+
+def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet: bool = False,
+              figures: bool = True, clock: str = "sim", record: Path | None = None,
+              argv: list[str] | None = None) -> GraphResult:
+    """Run the graph (GraphRun(...).run()); the metrics are also written to out/metrics.json."""
+    return GraphRun(cfg, out=out, duration=duration, quiet=quiet, figures=figures, clock=clock, record=record,
+                    argv=argv).run()

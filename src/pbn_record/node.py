@@ -1,6 +1,6 @@
 """The recorder node: subscribes raw to topics and writes the exact CDR bytes to an MCAP bag.
 
-Parameters (ROS params YAML or `pbn record` flags):
+Parameters (ROS params YAML or `pbn record` flags), `recorder.*` (pbn_record.params):
   output (string, required): the .mcap file;
   topics (string[]): `name:pkg/msg/Type` or `name` (type discovered); empty = every topic (`all`);
   clock_mode (sim | wall): log time = latest /clock (sim) or reception time (wall);
@@ -25,15 +25,22 @@ import signal
 import sys
 import time
 
+import rclpy
+import rclpy.node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
 from pbn_interfaces_py import topics as tp
-from pbn_ros import msgs
 from pbn_interfaces_py.errors import ConfigError
+from pbn_ros import msgs
+from pbn_ros.ros_params import declare_config
 from pbn_ros.take import RawTaker
 
+from .params import SECTION, TOPICS, RecorderParams
 from .recorder import Recorder, RecorderConfig
 
 DISCOVERY_PERIOD = 0.5  # s, for topics whose type is not given
 BATCH_PERIOD = 0.005  # s between wake-ups once samples flow (keep-all queues hold them meanwhile)
+CONTRACT = {t.name: t for t in tp.ALL + tp.RECORDED_EXTRA}
 
 
 def qos_dict(q) -> dict:
@@ -50,105 +57,140 @@ def parse_topics(items) -> dict[str, str | None]:
     for item in items:
         name, _, typ = str(item).partition(":")
         if not name.startswith("/"):
-            raise ConfigError("topics", item, "absolute topic names, optionally `:pkg/msg/Type`")
+            raise ConfigError(TOPICS, item, "absolute topic names, optionally `:pkg/msg/Type`")
         out[name] = typ or None
     return out
 
 
-def make_recorder_node():
-    import rclpy.node
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+def recorder_config(p: RecorderParams) -> tuple[RecorderConfig, dict[str, str]]:
+    """The Recorder's config and the bag's `pbn` metadata (string values) from the parameters."""
+    if not p.output:
+        raise ConfigError(f"{SECTION}.output", p.output, "a path ending in .mcap")
+    try:
+        meta = json.loads(p.metadata_json or "{}")
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{SECTION}.metadata_json", "...", f"a JSON object ({exc})") from None
+    if not isinstance(meta, dict):
+        raise ConfigError(f"{SECTION}.metadata_json", "...", "a JSON object")
+    cfg = RecorderConfig(p.output, clock_mode=p.clock_mode, flush_period=p.flush_period, compression=p.compression)
+    return cfg, {k: v if isinstance(v, str) else json.dumps(v) for k, v in meta.items()}
 
-    contract = {t.name: t for t in tp.ALL + tp.RECORDED_EXTRA}
 
-    class RecorderNode(rclpy.node.Node):
-        def __init__(self):
-            super().__init__("pbn_recorder")
-            p = {k: self.declare_parameter(k, v).value for k, v in (
-                ("output", ""), ("clock_mode", "sim"), ("flush_period", 0.5), ("compression", "zstd"),
-                ("metadata_json", "{}"))}
-            topics = self.declare_parameter("topics", [""]).value
-            try:
-                meta = json.loads(p.pop("metadata_json") or "{}")
-            except json.JSONDecodeError as exc:
-                raise ConfigError("metadata_json", "...", f"a JSON object ({exc})") from None
-            self.cfg = RecorderConfig(**p)
-            self.rec = Recorder(self.cfg, {k: v if isinstance(v, str) else json.dumps(v) for k, v in meta.items()})
-            self.wanted = parse_topics([t for t in topics if t])
-            self.record_all = not self.wanted
-            self.taker = RawTaker(self)
-            self.subs = self.taker.subs
-            self.types: dict[str, str] = {}
-            self.stopping = False
-            self.discovering = self.record_all or any(v is None for v in self.wanted.values())
-            self._next_discovery = 0.0
-            self._subscribe_known()
-            self.get_logger().info(f"recording {'every topic' if self.record_all else len(self.wanted)} "
-                                   f"to {self.cfg.output} ({self.cfg.clock_mode} clock)")
+class RecorderNode(rclpy.node.Node):
+    """Subscribes raw (pbn_ros.take.RawTaker, no executor) and hands every sample to a Recorder."""
 
-        def _subscribe_known(self) -> None:
-            for name, typ in self.wanted.items():
-                if typ is None and name in contract:
-                    typ = contract[name].type
-                if typ is not None:
-                    self._subscribe(name, typ)
+    def __init__(self):
+        super().__init__("pbn_recorder")
+        self.cfg, meta = recorder_config(declare_config(self, SECTION, RecorderParams))
+        self.rec = Recorder(self.cfg, meta)
+        self.wanted = parse_topics([t for t in self.declare_parameter(TOPICS, [""]).value if t])
+        self.record_all = not self.wanted
+        self.taker = RawTaker(self)
+        self.subs = self.taker.subs
+        self.types: dict[str, str] = {}
+        self.stopping = False
+        self.discovering = self.record_all or any(v is None for v in self.wanted.values())
+        self._next_discovery = 0.0
+        self._subscribe_known()
+        self.get_logger().info(f"recording {'every topic' if self.record_all else len(self.wanted)} "
+                               f"to {self.cfg.output} ({self.cfg.clock_mode} clock)")
 
-        def housekeeping(self) -> None:
-            """Flush on time; look for new topics when recording by discovery."""
-            self.rec.tick(time.time_ns())
-            if self.discovering and not self.stopping and time.monotonic() >= self._next_discovery:
-                self._next_discovery = time.monotonic() + DISCOVERY_PERIOD
-                self._discover()
+    def _subscribe_known(self) -> None:
+        for name, typ in self.wanted.items():
+            if typ is None and name in CONTRACT:
+                typ = CONTRACT[name].type
+            if typ is not None:
+                self._subscribe(name, typ)
 
-        def take_ready(self, timeout_s: float) -> int:
-            """Wait up to timeout_s for samples, then take and record every sample that is there."""
-            return self.taker.take(timeout_s, self._on)
+    def housekeeping(self) -> None:
+        """Flush on time; look for new topics when recording by discovery."""
+        self.rec.tick(time.time_ns())
+        if self.discovering and not self.stopping and time.monotonic() >= self._next_discovery:
+            self._next_discovery = time.monotonic() + DISCOVERY_PERIOD
+            self._discover()
 
-        def _discover(self) -> None:
-            for name, types in self.get_topic_names_and_types():
-                if name in self.subs or not types or (not self.record_all and name not in self.wanted):
-                    continue
-                self._subscribe(name, types[0])
+    def take_ready(self, timeout_s: float) -> int:
+        """Wait up to timeout_s for samples, then take and record every sample that is there."""
+        return self.taker.take(timeout_s, self._on)
 
-        def _qos(self, name: str):
-            if name in contract:
-                return msgs.qos(contract[name])
-            offers = [i.qos_profile for i in self.get_publishers_info_by_topic(name)]
-            reliable = bool(offers) and all(q.reliability == ReliabilityPolicy.RELIABLE for q in offers)
-            latched = bool(offers) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offers)
-            return QoSProfile(history=HistoryPolicy.KEEP_ALL,
-                              reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+    def _discover(self) -> None:
+        for name, types in self.get_topic_names_and_types():
+            if name in self.subs or not types or (not self.record_all and name not in self.wanted):
+                continue
+            self._subscribe(name, types[0])
 
-        def _subscribe(self, name: str, typ: str) -> None:
-            cls = msgs.msg_class(tp.Topic(name, typ))
-            self.types[name] = typ
-            self.taker.add(name, cls, self._qos(name))
+    def _qos(self, name: str):
+        if name in CONTRACT:
+            return msgs.qos(CONTRACT[name])
+        offers = [i.qos_profile for i in self.get_publishers_info_by_topic(name)]
+        reliable = bool(offers) and all(q.reliability == ReliabilityPolicy.RELIABLE for q in offers)
+        latched = bool(offers) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offers)
+        return QoSProfile(history=HistoryPolicy.KEEP_ALL,
+                          reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
-        def _register(self, name: str) -> None:
-            infos = self.get_publishers_info_by_topic(name)
-            th = next((str(i.topic_type_hash) for i in infos if str(i.topic_type_hash).startswith("RIHS")), None)
-            self.rec.add_topic(name, self.types[name], [qos_dict(i.qos_profile) for i in infos], th)
+    def _subscribe(self, name: str, typ: str) -> None:
+        cls = msgs.msg_class(tp.Topic(name, typ))
+        self.types[name] = typ
+        self.taker.add(name, cls, self._qos(name))
 
-        def _on(self, name: str, data: bytes, info: dict) -> None:
+    def _register(self, name: str) -> None:
+        infos = self.get_publishers_info_by_topic(name)
+        th = next((str(i.topic_type_hash) for i in infos if str(i.topic_type_hash).startswith("RIHS")), None)
+        self.rec.add_topic(name, self.types[name], [qos_dict(i.qos_profile) for i in infos], th)
+
+    def _on(self, name: str, data: bytes, info: dict) -> None:
+        if self.rec.bag.channel(name) is None:
+            self._register(name)
+        self.rec.on_message(name, data, info.get("received_timestamp") or time.time_ns(),
+                            info.get("source_timestamp") or 0)
+
+    def close(self) -> None:
+        for name in self.subs:  # topics subscribed but silent still appear, as in rosbag2
             if self.rec.bag.channel(name) is None:
                 self._register(name)
-            self.rec.on_message(name, data, info.get("received_timestamp") or time.time_ns(),
-                                info.get("source_timestamp") or 0)
+        self.rec.close()
+        self.get_logger().info(f"wrote {self.rec.bag.message_count} messages on {len(self.rec.bag.topics)} "
+                               f"topics to {self.cfg.output}")
 
-        def close(self) -> None:
-            for name in self.subs:  # topics subscribed but silent still appear, as in rosbag2
-                if self.rec.bag.channel(name) is None:
-                    self._register(name)
-            self.rec.close()
-            self.get_logger().info(f"wrote {self.rec.bag.message_count} messages on {len(self.rec.bag.topics)} "
-                                   f"topics to {self.cfg.output}")
 
-    return RecorderNode()
+def _drain(node: RecorderNode) -> None:
+    """Take what has already arrived (until 0.2 s pass without a sample, at most 2 s)."""
+    node.stopping = True
+    end, quiet_since = time.monotonic() + 2.0, time.monotonic()
+    while time.monotonic() < end and time.monotonic() - quiet_since < 0.2:
+        if node.take_ready(0.02):
+            quiet_since = time.monotonic()
+
+
+def _record(stop: dict) -> int:
+    """Record until `stop["flag"]`, drain, write the index; the exit code."""
+    node = None
+    try:
+        node = RecorderNode()
+        while not stop["flag"]:
+            if node.take_ready(0.1):
+                time.sleep(BATCH_PERIOD)  # let samples accumulate: one wake-up takes many
+            node.housekeeping()
+        _drain(node)
+        return 0
+    except ConfigError as exc:
+        print(f"config error: {exc}", file=sys.stderr, flush=True)
+        return 2
+    except Exception:  # noqa: BLE001
+        import traceback
+
+        traceback.print_exc()
+        return 1
+    finally:
+        if node is not None:
+            try:
+                node.close()
+            finally:
+                node.destroy_node()
 
 
 def main(args=None) -> None:
-    import rclpy
     from rclpy.signals import SignalHandlerOptions
 
     stop = {"flag": False}
@@ -159,34 +201,9 @@ def main(args=None) -> None:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    code = 0
     try:
-        node = make_recorder_node()
-        while not stop["flag"]:
-            if node.take_ready(0.1):
-                time.sleep(BATCH_PERIOD)  # let samples accumulate: one wake-up takes many
-            node.housekeeping()
-        # drain what has already arrived, then write the index
-        node.stopping = True
-        end, quiet_since = time.monotonic() + 2.0, time.monotonic()
-        while time.monotonic() < end and time.monotonic() - quiet_since < 0.2:
-            if node.take_ready(0.02):
-                quiet_since = time.monotonic()
-    except ConfigError as exc:
-        print(f"config error: {exc}", file=sys.stderr, flush=True)
-        code = 2
-    except Exception:  # noqa: BLE001
-        import traceback
-
-        traceback.print_exc()
-        code = 1
+        code = _record(stop)
     finally:
-        if node is not None:
-            try:
-                node.close()
-            finally:
-                node.destroy_node()
         rclpy.try_shutdown()
     sys.exit(code)
 

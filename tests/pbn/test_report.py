@@ -28,7 +28,7 @@ from pbn_record.writer import BagWriter
 
 from graph_helpers import config
 
-SKIP = ("graph", "wall_time_s", "real_time_factor")  # the run's wall clock is not in the bag
+SKIP = ("graph", "insertion_wall_time_s", "real_time_factor")  # wall times differ between two runs
 
 
 def same(a, b, rel: float = 1e-9) -> bool:
@@ -118,6 +118,29 @@ def test_report_of_a_recorded_run_equals_the_runs_own_metrics(recorded, tmp_path
     assert all(f.stat().st_size > 10_000 for f in res.figures)
 
 
+def test_report_and_run_give_the_same_insertion_wall_time(recorded, tmp_path):
+    """`pbn run` printed its total wall time (start-up, connecting, stopping: 86.4 s) where `pbn
+    report` of its bag printed the insertion's (60.2 s). Both now report insertion_wall_time_s:
+    the first to the last control step's /pbn/tracking_error, by the publisher's timestamps.
+
+    Tolerance: the report and a recorded run take it from the same bag with the same function, so
+    they are equal. The run's monitor measures it live from its own copy of the same messages,
+    i.e. the same integer-ns source timestamps: equal too; 1 us only absorbs float rounding, far
+    below the 10 ms control period that one missed message would shift it by."""
+    bag, live = recorded
+    run = json.loads((bag.parent / "metrics.json").read_text())  # what the recorded `pbn run` wrote
+    rep = report([bag], tmp_path / "rep", html=False).metrics[0]
+    assert rep["insertion_wall_time_s"] == run["insertion_wall_time_s"]
+    assert rep["real_time_factor"] == run["real_time_factor"]
+    assert run["graph"]["insertion_wall_s"] == pytest.approx(rep["insertion_wall_time_s"], rel=0, abs=1e-6)
+    for m in (run, live):  # the insertion alone: 4 s of sim time, well inside the whole run's wall time
+        g = m["graph"]
+        assert 0 < m["insertion_wall_time_s"] < g["total_wall_time_s"], g
+        assert m["real_time_factor"] == pytest.approx(m["sim_time_s"] / m["insertion_wall_time_s"])
+    assert live["insertion_wall_time_s"] == live["graph"]["insertion_wall_s"]  # unrecorded: the monitor's
+    assert "wall_time_s" not in run and "wall_time_s" not in rep  # one name for one quantity
+
+
 def test_html_page_is_self_contained_and_escaped(recorded, tmp_path):
     bag, _ = recorded
     res = report([bag], tmp_path)
@@ -127,7 +150,7 @@ def test_html_page_is_self_contained_and_escaped(recorded, tmp_path):
     md = open_bag(bag).metadata["pbn"]
     assert md["git_revision"] in page and "<details>" in page
     assert md["config_yaml"].splitlines()[0] in page  # the full config
-    assert "position_error_mm.rms" in page
+    assert "position_error_mm.rms" in page and "insertion_wall_time_s" in page
 
 
 # ------------------------------------------------------------------ rig bags and gaps

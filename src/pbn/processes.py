@@ -1,0 +1,116 @@
+"""The graph's OS processes: their environment, starting them (output prefixed with the role,
+SCHED_FIFO on the control chain if asked), and stopping them in order.
+
+Isolation: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID of its own unless
+graph.domain_id says otherwise. Stopping: the sim/driver first, then the others in reverse
+start order, the recorder last; each SIGINT -> SIGTERM -> SIGKILL after timeouts.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from pbn_interfaces_py.errors import ConfigError, PbnError
+
+from .config import RunConfig
+from .graph import NodeSpec
+
+CHAIN_ROLES = ("sim", "tracker", "hlc", "llc", "allocator")  # the pose -> command path
+RECORDER = "recorder"
+
+
+class GraphError(PbnError):
+    """A node of the graph died, or the graph did not connect or stalled."""
+
+
+class Proc:
+    def __init__(self, spec: NodeSpec, env: dict, rt_priority: int = 0):
+        self.spec = spec
+        python = spec.argv[0] == sys.executable
+
+        def pre() -> None:  # in the child, before exec
+            if rt_priority:  # so that every thread it starts (DDS's too) inherits it
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
+            if python:
+                # a pbn node sets its SIGINT handler first thing in run_node; until then (imports,
+                # ~0.5 s) a SIGINT from a stop would print a KeyboardInterrupt traceback per node,
+                # burying the one error that matters. Ignored there, SIGTERM ends it 1 s later.
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+        self.p = subprocess.Popen(spec.argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                  text=True, bufsize=1, preexec_fn=pre)  # noqa: PLW1509 - pre() only
+        # makes two lock-free system calls (sched_setscheduler, signal), nothing that could wait on a
+        # lock another thread held at fork
+        self.thread = threading.Thread(target=self._pump, daemon=True)
+        self.thread.start()
+
+    def _pump(self) -> None:
+        for line in self.p.stdout:  # type: ignore[union-attr]
+            sys.stderr.write(f"[{self.spec.role}] {line}")
+
+
+def start_processes(specs: list[NodeSpec], env: dict, rt_priority: int, into: list[Proc]) -> list[Proc]:
+    """One process per spec, in order, appended to `into` as each starts (so that a failure to
+    start one leaves the others to be stopped); `rt_priority` (SCHED_FIFO) for the control chain."""
+    for s in specs:
+        into.append(Proc(s, env, rt_priority if any(s.plays(r) for r in CHAIN_ROLES) else 0))
+    return into
+
+
+def stop_all(procs: list[Proc], grace: float = 1.0) -> None:
+    """Stop the graph in order: SIGINT to each (in the given order), then SIGTERM, then SIGKILL
+    to whatever is still alive after `grace` seconds per stage."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        alive = [p for p in procs if p.p.poll() is None]
+        if not alive:
+            break
+        for p in alive:
+            try:
+                p.p.send_signal(sig)
+            except ProcessLookupError:
+                pass
+        deadline = time.monotonic() + grace
+        while time.monotonic() < deadline and any(p.p.poll() is None for p in alive):
+            time.sleep(0.01)
+    for p in procs:
+        p.p.wait()
+        p.thread.join(1.0)
+
+
+def stop_in_order(procs: list[Proc]) -> None:
+    """The sim/driver first (no more actuation), then the others in reverse start order; the
+    recorder last, once nothing else publishes."""
+    graph = [p for p in procs if p.spec.role != RECORDER]
+    sim_first = [p for p in graph if p.spec.plays("sim")] + [p for p in reversed(graph) if not p.spec.plays("sim")]
+    stop_all(sim_first)
+    stop_all([p for p in procs if p.spec.role == RECORDER], grace=3.0)
+
+
+def check_realtime(priority: int) -> None:
+    """Fail before any process starts if SCHED_FIFO at `priority` is not permitted (probed on
+    this process, which then returns to the normal scheduler)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as exc:
+        raise ConfigError("graph.realtime_priority", priority, (
+            f"0, or a priority this user may take ({exc.strerror}): run as root, or grant it with "
+            "`ulimit -r 99` / '@realtime - rtprio 99' in /etc/security/limits.conf (README 'Real-time priority')")) from exc
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
+def environment(cfg: RunConfig) -> dict:
+    """The graph's process environment: discovery range, static peers, domain id, unbuffered output."""
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = cfg.graph.discovery.upper()  # (only the config opts into a network)
+    if cfg.graph.static_peers:
+        env["ROS_STATIC_PEERS"] = ";".join(cfg.graph.static_peers)
+    # Linux: domains above 101 collide with the ephemeral port range (ROS 2 docs, "The ROS_DOMAIN_ID")
+    dom = cfg.graph.domain_id if cfg.graph.domain_id >= 0 else 1 + os.getpid() % 100
+    env["ROS_DOMAIN_ID"] = str(dom)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
