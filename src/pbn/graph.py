@@ -121,6 +121,10 @@ def node_specs(cfg: RunConfig, param_dir: Path, clock: str = "sim") -> list[Node
     """Specs of the roles pbn run starts, writing each role's params YAML into param_dir."""
     if cfg.llc.mode == "ideal":
         raise ConfigError("llc.mode", "ideal", "adaptive or pd for `pbn run` (ideal bypasses the segments)")
+    if clock == "sim" and cfg.sim.tracker_dropout > 0:
+        raise ConfigError("sim.tracker_dropout", cfg.sim.tracker_dropout,
+                          "0 for the lockstep graph (--clock sim): a missing sample leaves its step without a "
+                          "command and the lockstep waits; use pbn simulate, or --clock wall")
     specs = []
     for roles in cfg.graph.processes():
         params = {role: node_params(cfg, role, clock) for role in roles}

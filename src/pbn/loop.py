@@ -78,8 +78,9 @@ def run(cfg: RunConfig, *, path: ReferencePath | None = None,
     for kc in range(n_ctrl):
         k = kc * every
         t = k * dt
-        p, R = tracker.measure(x[:3], rotation(*x[3:6]))
-        out = chain.step(round(t * 1e9), (p, rotation_to_quaternion(R)), S)
+        sample = tracker.measure(x[:3], rotation(*x[3:6]))
+        pose = None if sample is None else (sample[0], rotation_to_quaternion(sample[1]))
+        out = chain.step(round(t * 1e9), pose, S)
         cmd = out.commands[-1] if out.commands else None
         if out.targets:
             S = out.targets[-1][1]

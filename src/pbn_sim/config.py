@@ -19,6 +19,18 @@ class SimConfig:
                                 doc="EM tracker sample rate; 0 = every control step"))
     tracker_noise_mm: float = field(default=0.0, metadata=spec(0.0, 10.0, unit="mm", doc="1-sigma"))
     tracker_noise_rad: float = field(default=0.0, metadata=spec(0.0, 1.0, unit="rad", doc="1-sigma"))
+    tracker_latency: float = field(default=0.0, metadata=spec(0.0, 1.0, unit="s", doc=(
+        "age of a tracker sample when the controllers get it (its stamp stays the step's, as a tracker "
+        "that stamps on receipt); rounded to whole control periods")))
+    tracker_bias_walk_mm: float = field(default=0.0, metadata=spec(0.0, 10.0, unit="mm/sqrt(s)", doc=(
+        "random walk of a slowly drifting position bias (1-sigma growth per sqrt(s))")))
+    tracker_bias_walk_rad: float = field(default=0.0, metadata=spec(0.0, 1.0, unit="rad/sqrt(s)", doc=(
+        "random walk of a slowly drifting orientation bias (ZYX angles)")))
+    tracker_five_dof: bool = field(default=False, metadata=spec(doc=(
+        "a 5-DOF sensor: position and needle axis only; the roll is rebuilt with no spin from +y at the "
+        "first sample, as pbn_tracking's sources do (pbn_tracking/five_dof.py)")))
+    tracker_dropout: float = field(default=0.0, metadata=spec(0.0, 1.0, lo_open=False, doc=(
+        "probability that a sample is missing (seeded); needs estimator.enabled in the graph's lockstep")))
     seed: int = field(default=0, metadata=spec(0, 2**32 - 1))
     initial_error: tuple[float, ...] = field(default=(-2.2, 1.1, 1.3, 0.02, 0.01, -0.03), metadata=spec(
         -1000.0, 1000.0, length=6, unit="mm, mm, mm, rad, rad, rad",
@@ -40,6 +52,11 @@ class SimConfig:
         if self.tracker_rate <= 0:
             return 1
         return max(1, int(round(1.0 / (self.tracker_rate * self.dt))))
+
+    @property
+    def tracker_delay_steps(self) -> int:
+        """tracker_latency in whole control periods."""
+        return int(round(self.tracker_latency / self.control_period))
 
     @property
     def control_period(self) -> float:

@@ -49,16 +49,20 @@ class TrackerNode(rclpy.node.Node):
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
         self.diag_timer = self.create_timer(1.0, lambda: msgs.publish_diagnostics(
             self.pub_diag, self, "em_tracker", 0, "simulated" + (" (fault injection)" if self.faults.any else ""),
-            {"samples": self.samples, **({"injected_faults": self.injected, "dropped_samples": self.dropped}
-                                         if self.faults.any else {})}))
+            {"samples": self.samples, "dropped_samples": self.dropped,
+             **({"injected_faults": self.injected} if self.faults.any else {})}))
 
     def on_true(self, msg) -> None:
         ns = msgs.stamp_to_ns(msg.header.stamp)
         if self.last is not None and ns == self.last[0]:  # a re-sent step: the same sample again
             self.pub.publish(self.last[1])
             return
-        if self.model.noisy:
-            msg = msgs.fill_pose(type(msg)(), *self.model.measure(*msgs.read_pose(msg)), ns)
+        if not self.model.perfect:
+            sample = self.model.measure(*msgs.read_pose(msg))
+            if sample is None:  # a dropout of the tracker model
+                self.dropped += 1
+                return
+            msg = msgs.fill_pose(type(msg)(), *sample, ns)
         if self.pending or self.faults.tracker_dropout_at >= 0:
             msg = self.inject(ns * 1e-9, ns, msg)
             if msg is None:
