@@ -16,6 +16,7 @@ import yaml
 
 from pbn_drivers.limits import LastLineLimits
 from pbn_interfaces_py.errors import ConfigError
+from pbn_interfaces_py.step_params import StepParams
 from pbn_ros.ros_params import params_for
 
 from pbn_interfaces_py.topics import NODE_NAMES, ROLES
@@ -61,42 +62,25 @@ def command_for(role: str, value: str) -> list[str]:
                       "by arguments, or a command line whose program exists")
 
 
+# the config sections each role's node reads (the real tracker sources of pbn_tracking read
+# tracking/igtl/ndi, the sim's tracker sim/faults); every role also gets the `step` parameters
+SECTIONS = {"sim": ("needle", "sim", "disturbance"), "tracker": ("sim", "faults", "tracking", "igtl", "ndi"),
+            "hlc": ("needle", "path", "hlc", "safety"), "llc": ("needle", "llc", "safety"),
+            "allocator": ("needle", "allocator"), "safety": ("safety",)}
+
+
 def node_params(cfg: RunConfig, role: str, clock: str = "sim") -> dict:
     """The ROS parameters of a role (flat `section.key` names)."""
-    dt_c = cfg.sim.control_period
     p: dict = {}
-    if role == "sim":
-        for sec in ("needle", "sim", "disturbance"):
-            p.update(params_for(sec, getattr(cfg, sec)))
-        p["initial_state"] = [float(v) for v in initial_state(cfg, build_path(cfg))]
-        # the driver node's: the last-line limits are the allocator's bounds
+    for sec in SECTIONS[role]:
+        p.update(params_for(sec, getattr(cfg, sec)))
+    start = initial_state(cfg, build_path(cfg)) if role == "sim" else (0.0,) * 6
+    p.update(params_for("step", StepParams(
+        control_period=cfg.sim.control_period, clock_mode=clock, joints_pairing="stamp" if clock == "sim" else "latest",
+        duration=cfg.sim.duration, base_dir=cfg.base_dir, initial_state=tuple(float(v) for v in start))))
+    if role == "sim":  # the driver node's last-line limits: the allocator's bounds
         p.update(params_for("limits", LastLineLimits(cfg.allocator.b_lower, cfg.allocator.b_upper,
                                                      cfg.allocator.rate_max)))
-        p["control_period"] = dt_c
-        p["duration"] = cfg.sim.duration
-        p["clock_mode"] = clock
-    elif role == "tracker":  # (the real sources of pbn_tracking read tracking/igtl/ndi, the sim's sim/faults)
-        for sec in ("sim", "faults", "tracking", "igtl", "ndi"):
-            p.update(params_for(sec, getattr(cfg, sec)))
-    elif role == "hlc":
-        for sec in ("needle", "path", "hlc", "safety"):
-            p.update(params_for(sec, getattr(cfg, sec)))
-        p["base_dir"] = cfg.base_dir
-        p["control_period"] = dt_c
-    elif role == "llc":
-        for sec in ("needle", "llc", "safety"):
-            p.update(params_for(sec, getattr(cfg, sec)))
-        p["control_period"] = dt_c
-    elif role == "allocator":
-        for sec in ("needle", "allocator"):
-            p.update(params_for(sec, getattr(cfg, sec)))
-        p["control_period"] = dt_c
-    if role in ("llc", "allocator"):
-        p["joints_pairing"] = "stamp" if clock == "sim" else "latest"
-    if role == "safety":
-        p.update(params_for("safety", cfg.safety))
-        p["clock_mode"] = clock
-        p["insertion_duration"] = cfg.sim.duration
     return p
 
 

@@ -34,9 +34,9 @@ from pathlib import Path
 import numpy as np
 
 from pbn_interfaces_py import topics as tp
-from pbn_ros import msgs
 from pbn_interfaces_py.errors import PbnError
 from pbn_interfaces_py.units import MM_PER_M
+from pbn_ros import msgs
 
 from .chain import StepChain
 from .config import RunConfig, build_path

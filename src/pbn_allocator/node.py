@@ -15,14 +15,13 @@ from __future__ import annotations
 import rclpy.node
 
 from pbn_interfaces_py import topics as tp
+from pbn_interfaces_py.needle import NeedleParams
+from pbn_interfaces_py.step_params import StepParams
 from pbn_ros import msgs
 from pbn_ros.node import publisher, run_node, subscription
-from pbn_ros.ros_params import declare_choice, declare_config
-from pbn_interfaces_py.needle import NeedleParams
+from pbn_ros.ros_params import declare_config
 
 from .config import AllocatorConfig
-from pbn_interfaces_py.sync import PAIRINGS
-
 from .stepper import AllocatorStepper
 
 
@@ -31,8 +30,8 @@ class AllocatorNode(rclpy.node.Node):
         super().__init__("allocator", **kwargs)
         needle = declare_config(self, "needle", NeedleParams)
         cfg = declare_config(self, "allocator", AllocatorConfig)
-        dt = float(self.declare_parameter("control_period", 0.01).value)
-        pairing = declare_choice(self, "joints_pairing", "stamp", PAIRINGS)
+        step = declare_config(self, "step", StepParams)
+        dt, pairing = step.control_period, step.joints_pairing
         self.core = AllocatorStepper(needle, cfg, dt, pairing, error=self.get_logger().error)
         self.pub = publisher(self, tp.SEGMENT_COMMANDS)
         self.pub_targets = publisher(self, tp.SEGMENT_TARGETS)

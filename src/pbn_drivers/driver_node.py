@@ -2,7 +2,7 @@
 
 Parameters: `driver` (`module:Class`, default the simulation `pbn_sim.sim_driver:SimDriver`),
 `driver.*` (passed to the driver's constructor), `needle` (insertion speed), `limits` (the
-last-line offset and rate limits), `control_period` and `duration` (s), `command_timeout` (s),
+last-line offset and rate limits), `step.control_period` and `step.duration` (s), `command_timeout` (s),
 `driver_timeout` (s: a driver call lasting longer is a fault). A simulated driver reads the
 config sections it needs through `GraphContext`.
 
@@ -26,8 +26,9 @@ import json
 import rclpy.node
 
 from pbn_interfaces_py import topics as tp
-from pbn_ros import msgs
 from pbn_interfaces_py.needle import NeedleParams
+from pbn_interfaces_py.step_params import StepParams
+from pbn_ros import msgs
 from pbn_ros.node import publisher, run_node, subscription
 from pbn_ros.ros_params import declare_config
 
@@ -41,25 +42,32 @@ DEFAULT_DRIVER = "pbn_sim.sim_driver:SimDriver"
 
 class GraphContext:
     """What a simulated driver's `from_graph` reads: the node's config sections, declared as ROS
-    parameters on first use (`config("sim", SimConfig)`), and its plain parameters."""
+    parameters on first use (`config("sim", SimConfig)`), and its `step` parameters."""
 
     def __init__(self, node: rclpy.node.Node):
         self.node = node
+        self.sections: dict[str, object] = {}
 
     def config(self, section: str, cls):
-        return declare_config(self.node, section, cls)
+        """The validated section, declared on the node the first time it is asked for."""
+        if section not in self.sections:
+            self.sections[section] = declare_config(self.node, section, cls)
+        return self.sections[section]
 
-    def param(self, name: str, default):
-        return self.node._param(name, default)
+    @property
+    def step(self) -> StepParams:
+        """The node's `step.*` parameters (initial_state, control_period, ...)."""
+        return self.node.step
 
 
 class DriverNode(rclpy.node.Node):
     def __init__(self, **kwargs):
         super().__init__("needle_sim", **kwargs)
-        self.needle = declare_config(self, "needle", NeedleParams)
+        self.graph_context = GraphContext(self)  # (the sections a simulated driver reads too)
+        self.needle = self.graph_context.config("needle", NeedleParams)
         self.limits = declare_config(self, "limits", LastLineLimits)
-        self.period = float(self._param("control_period", 0.01))
-        self.duration = float(self._param("duration", 120.0))
+        self.step = declare_config(self, "step", StepParams)
+        self.period, self.duration = self.step.control_period, self.step.duration
         self.command_timeout = float(self._param("command_timeout", 0.2))
         spec = str(self._param("driver", DEFAULT_DRIVER))
         # driver.* parameters: whatever the params file / command line gives (declared here so
@@ -68,7 +76,7 @@ class DriverNode(rclpy.node.Node):
                   for k, p in self._parameter_overrides.items() if k.startswith("driver.")}
         if "params_json" in params:
             params.update(json.loads(params.pop("params_json")))
-        self.driver = load_driver(spec, params, GraphContext(self))
+        self.driver = load_driver(spec, params, self.graph_context)
         self.driver_timeout = float(self._param("driver_timeout", 1.0))
         self.k, self.n = 0, int(round(self.duration / self.period))
         self.started = self.done = self.halted = False

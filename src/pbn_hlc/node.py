@@ -14,11 +14,12 @@ from __future__ import annotations
 import rclpy.node
 
 from pbn_interfaces_py import topics as tp
+from pbn_interfaces_py.needle import NeedleParams
+from pbn_interfaces_py.step_params import StepParams
 from pbn_ros import msgs
 from pbn_ros.node import publisher, run_node, subscription
 from pbn_ros.ros_params import declare_config
 from pbn_safety.config import SafetyConfig
-from pbn_interfaces_py.needle import NeedleParams
 
 from .config import HLCConfig
 from .path_config import PathConfig, make_path
@@ -30,9 +31,9 @@ class HLCNode(rclpy.node.Node):
         super().__init__("hlc", **kwargs)
         needle = declare_config(self, "needle", NeedleParams)
         path_cfg = declare_config(self, "path", PathConfig)
-        base_dir = self.declare_parameter("base_dir", ".").value
-        dt = float(self.declare_parameter("control_period", 0.01).value)
-        self.path = make_path(path_cfg, needle.kmax, base_dir)
+        step = declare_config(self, "step", StepParams)
+        dt = step.control_period
+        self.path = make_path(path_cfg, needle.kmax, step.base_dir)
         self.core = HLCStepper(declare_config(self, "hlc", HLCConfig), self.path, needle.v1, needle.kmax,
                                declare_config(self, "safety", SafetyConfig), dt, warn=self.get_logger().warning)
         self.pubs = {t.name: publisher(self, t) for t in (tp.COMMAND_REF, tp.VIRTUAL_TARGET, tp.TRACKING_ERROR)}

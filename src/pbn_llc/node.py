@@ -16,15 +16,14 @@ from __future__ import annotations
 import rclpy.node
 
 from pbn_interfaces_py import topics as tp
+from pbn_interfaces_py.needle import NeedleParams
+from pbn_interfaces_py.step_params import StepParams
 from pbn_ros import msgs
 from pbn_ros.node import publisher, run_node, subscription
-from pbn_ros.ros_params import declare_choice, declare_config
+from pbn_ros.ros_params import declare_config
 from pbn_safety.config import SafetyConfig
-from pbn_interfaces_py.needle import NeedleParams
 
 from .config import LLCConfig
-from pbn_interfaces_py.sync import PAIRINGS
-
 from .stepper import LLCStepper
 
 # the plain values LLCStepper takes, per input
@@ -37,8 +36,8 @@ class LLCNode(rclpy.node.Node):
         needle = declare_config(self, "needle", NeedleParams)
         cfg = declare_config(self, "llc", LLCConfig)
         safety = declare_config(self, "safety", SafetyConfig)
-        dt = float(self.declare_parameter("control_period", 0.01).value)
-        pairing = declare_choice(self, "joints_pairing", "stamp", PAIRINGS)
+        step = declare_config(self, "step", StepParams)
+        dt, pairing = step.control_period, step.joints_pairing
         self.core = LLCStepper(needle, cfg, safety, dt, pairing, warn=self.get_logger().warning)
         self.pub = publisher(self, tp.OFFSET_CMD)
         self.Msg = msgs.msg_class(tp.OFFSET_CMD)

@@ -65,13 +65,3 @@ def declare_config(node, section: str, cls):
             default = [float(x) for x in default]
         data[f.name] = node.declare_parameter(name, default, desc).value
     return build(cls, data, section)
-
-
-def declare_choice(node, name: str, default: str, choices: tuple[str, ...]) -> str:
-    """Declare a string parameter restricted to `choices`; ConfigError names it otherwise."""
-    from pbn_interfaces_py.errors import ConfigError
-
-    value = node.declare_parameter(name, default).value
-    if value not in choices:
-        raise ConfigError(name, value, " or ".join(choices))
-    return value

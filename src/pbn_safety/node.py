@@ -15,6 +15,7 @@ import time
 import rclpy.node
 
 from pbn_interfaces_py import topics as tp
+from pbn_interfaces_py.step_params import StepParams
 from pbn_ros import msgs
 from pbn_ros.node import publisher, run_node, subscription
 from pbn_ros.ros_params import declare_config
@@ -28,8 +29,8 @@ class SafetyNode(rclpy.node.Node):
     def __init__(self, **kwargs):
         super().__init__("safety", **kwargs)
         self.cfg = declare_config(self, "safety", SafetyConfig)
-        self.mode = self.declare_parameter("clock_mode", "sim").value
-        self.duration = float(self.declare_parameter("insertion_duration", float("inf")).value)
+        step = declare_config(self, "step", StepParams)
+        self.mode, self.duration = step.clock_mode, step.duration
         self.sup = SafetySupervisor(self.cfg)
         self.gate = PoseGate(self.cfg)
         self.Bool = msgs.msg_class(tp.HALT)

@@ -19,11 +19,11 @@ import time
 
 import rclpy.node
 
-from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py import topics as tp
-from pbn_ros import msgs
 from pbn_interfaces_py.needle import NeedleParams, project
 from pbn_interfaces_py.rotations import rotation
+from pbn_interfaces_py.step_params import StepParams
+from pbn_ros import msgs
 from pbn_ros.node import publisher, run_node, subscription
 from pbn_ros.ros_params import declare_config
 
@@ -50,11 +50,10 @@ class NeedleSimNode(rclpy.node.Node):
         self.needle = declare_config(self, "needle", NeedleParams)
         self.sim = declare_config(self, "sim", SimConfig)
         self.plant = NeedlePlant(self.needle, declare_config(self, "disturbance", Disturbance))
-        self.x = tuple(self.declare_parameter("initial_state", [0.0] * 6).value)
+        step = declare_config(self, "step", StepParams)
+        self.x = step.initial_state
         self.every = self.sim.control_every
-        self.mode = self.declare_parameter("clock_mode", "sim").value
-        if self.mode not in ("sim", "wall"):
-            raise ConfigError("clock_mode", self.mode, "sim or wall")
+        self.mode = step.clock_mode
         self.pending = None          # wall mode: newest targets (stamp, S) not yet applied
         self.sent_at: dict[int, int] = {}   # stamp -> wall ns when the state was published
         self.latencies: list[int] = []      # pose -> targets, ns

@@ -44,7 +44,7 @@ class SimDriver(ActuatorDriver):
         read through the driver node's `GraphContext`."""
         sim = context.config("sim", SimConfig)
         return cls(context.config("needle", NeedleParams), context.config("disturbance", Disturbance),
-                   tuple(context.param("initial_state", [0.0] * 6)), sim.initial_offsets, sim.dt, **params)
+                   context.step.initial_state, sim.initial_offsets, sim.dt, **params)
 
     def connect(self) -> None:
         pass

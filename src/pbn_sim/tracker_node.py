@@ -18,10 +18,10 @@ import math
 import rclpy.node
 
 from pbn_interfaces_py import topics as tp
+from pbn_interfaces_py.units import MM_PER_M
 from pbn_ros import msgs
 from pbn_ros.node import publisher, run_node, subscription
 from pbn_ros.ros_params import declare_config
-from pbn_interfaces_py.units import MM_PER_M
 
 from .faults import FaultConfig
 from .config import SimConfig

@@ -72,7 +72,7 @@ class TinyRig(ActuatorDriver):
     @classmethod
     def from_graph(cls, context, **params):
         rig = cls(**params)
-        rig.x = tuple(context.param("initial_state", [0.0] * 6))
+        rig.x = context.step.initial_state
         rig.S = tuple(context.config("sim", SimConfig).initial_offsets)
         rig.target = rig.S
         rig.needle = context.config("needle", NeedleParams)

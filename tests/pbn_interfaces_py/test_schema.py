@@ -185,3 +185,15 @@ def test_every_error_is_a_pbn_error_of_the_builtin_kind_callers_expect():
     e = ConfigError("sim.dt", 5.0, "1e-05 <= value <= 0.1 s")
     assert (e.key, e.value, e.allowed) == ("sim.dt", 5.0, "1e-05 <= value <= 0.1 s")
     assert str(e) == "config key 'sim.dt': got 5.0; allowed: 1e-05 <= value <= 0.1 s"
+
+
+def test_step_params_are_validated_by_name():
+    from pbn_interfaces_py.errors import ConfigError
+    from pbn_interfaces_py.schema import build
+    from pbn_interfaces_py.step_params import StepParams
+
+    assert build(StepParams, {"joints_pairing": "latest", "control_period": 0.025}, "step").control_period == 0.025
+    for key, value in (("joints_pairing", "newest"), ("clock_mode", "ros"), ("control_period", 0.0),
+                       ("initial_state", [0.0] * 5)):
+        with pytest.raises(ConfigError, match=f"step.{key}"):
+            build(StepParams, {key: value}, "step")
