@@ -84,18 +84,10 @@ def _finish_errors(fig, axs, metrics_after: float, title: str, any_data: bool, l
             a.legend(loc="upper right", fontsize=8)
 
 
-def write_figures(result, out: Path) -> list[Path]:
-    """Write the four PNG figures of `result` (a pbn.loop.RunResult) into `out`; returns their paths."""
-    out.mkdir(parents=True, exist_ok=True)
-    cfg, path = result.config, result.path
-    log = _decimate(result.log)
-    t = log["t"]
-    title = f"{cfg.name} — LLC {cfg.llc.mode}"
-    files = []
-
+def _path_figure(result, log: dict, title: str):
     fig = plt.figure(figsize=(7, 5.5))
     ax = fig.add_subplot(projection="3d")
-    _reference(ax, path, "k--", 1.5, "reference path")
+    _reference(ax, result.path, "k--", 1.5, "reference path")
     _tip(ax, log, "C0", "needle tip", start=True)
     ax.set_xlabel("x [mm]"), ax.set_ylabel("y [mm]"), ax.set_zlabel("z [mm]")
     ax.set_title(title)
@@ -103,45 +95,66 @@ def write_figures(result, out: Path) -> list[Path]:
         ax.legend(loc="upper left")
     else:
         _not_recorded(ax, "tip pose")
-    files.append(_save(fig, out / "path_3d.png"))
+    return fig
 
+
+def _errors_figure(result, log: dict, title: str):
     pos, ang = _errors(result, log)
     fig, axs = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    ok = _error_axes(axs, t, pos, ang, ("C0", "C1"), None)
-    _finish_errors(fig, axs, cfg.sim.metrics_after, title, ok, legend=False)
-    files.append(_save(fig, out / "errors.png"))
+    ok = _error_axes(axs, log["t"], pos, ang, ("C0", "C1"), None)
+    _finish_errors(fig, axs, result.config.sim.metrics_after, title, ok, legend=False)
+    return fig
 
+
+def _finish_commands(axs, title: str, fontsize: int | None = None, legend_size: int = 8) -> None:
+    for a, ch in zip(axs, ("y", "z")):
+        a.set_ylabel(f"$v_{ch}$ [rad/s]"), a.grid(True, alpha=0.3)
+        if a.lines:
+            a.legend(loc="upper right", fontsize=legend_size)
+        else:
+            _not_recorded(a, "commands")
+    axs[1].set_xlabel("t [s]")
+    axs[0].set_title(title + ": commands vs references", **({"fontsize": fontsize} if fontsize else {}))
+
+
+def _commands_figure(result, log: dict, title: str):
     fig, axs = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+    t = log["t"]
     for a, ch in zip(axs, ("y", "z")):
         if _has(log[f"v{ch}_ref"]):
             a.plot(t, log[f"v{ch}_ref"], "k--", lw=1.2, label=f"$v_{ch}$ reference (HLC)")
         if _has(log[f"v{ch}"]):
             a.plot(t, log[f"v{ch}"], "C0", lw=1.0, label=f"$v_{ch}$ realised")
         if _has(log[f"f{ch}"]):
-            a.plot(t, log[f"f{ch}"] * cfg.needle.v1, "C3", lw=0.8, alpha=0.7,
+            a.plot(t, log[f"f{ch}"] * result.config.needle.v1, "C3", lw=0.8, alpha=0.7,
                    label=f"$f(\\omega)_{ch}\\,v_1$ disturbance")
-        a.set_ylabel(f"$v_{ch}$ [rad/s]"), a.grid(True, alpha=0.3)
-        if a.lines:
-            a.legend(loc="upper right", fontsize=8)
-        else:
-            _not_recorded(a, "commands")
-    axs[1].set_xlabel("t [s]"), axs[0].set_title(title + ": commands vs references")
-    files.append(_save(fig, out / "commands.png"))
+    _finish_commands(axs, title)
+    return fig
 
+
+def _segments_figure(result, log: dict, title: str):
     fig, ax = plt.subplots(figsize=(8, 4))
     for i in range(1, 5):
         if _has(log[f"S{i}"]):
-            ax.plot(t, log[f"S{i}"], lw=1.2, label=f"$S_{i}$")
+            ax.plot(log["t"], log[f"S{i}"], lw=1.2, label=f"$S_{i}$")
     data = bool(ax.lines)
-    _bounds(ax, cfg)
+    _bounds(ax, result.config)
     ax.set_xlabel("t [s]"), ax.set_ylabel("segment offset [mm]"), ax.grid(True, alpha=0.3)
     ax.set_title(title + ": segment offsets")
     if data:
         ax.legend(ncol=4, fontsize=8)
     else:
         _not_recorded(ax, "segment offsets")
-    files.append(_save(fig, out / "segments.png"))
-    return files
+    return fig
+
+
+def write_figures(result, out: Path) -> list[Path]:
+    """Write the four PNG figures of `result` (a pbn.loop.RunResult) into `out`; returns their paths."""
+    out.mkdir(parents=True, exist_ok=True)
+    log = _decimate(result.log)
+    title = f"{result.config.name} — LLC {result.config.llc.mode}"
+    draw = (_path_figure, _errors_figure, _commands_figure, _segments_figure)
+    return [_save(f(result, log, title), out / name) for f, name in zip(draw, FIGURES)]
 
 
 def _bounds(ax, cfg) -> None:
@@ -150,38 +163,32 @@ def _bounds(ax, cfg) -> None:
         ax.axhline(b, color="0.5", ls=":", lw=1)
 
 
-def write_overlay_figures(results: list, labels: list[str], out: Path) -> list[Path]:
-    """The four figures with every run of `results` (pbn.loop.RunResult) overlaid, one colour per
-    run (legend: `labels`); written into `out` under the same names as write_figures."""
-    if len(results) != len(labels):
-        raise ValueError("one label per run")
-    out.mkdir(parents=True, exist_ok=True)
-    logs = [_decimate(r.log) for r in results]
-    colors = [f"C{i % 10}" for i in range(len(results))]
-    title = " vs ".join(labels)
-    files = []
-
+def _overlay_path(runs: list, title: str):
     fig = plt.figure(figsize=(8, 6.5))
     ax = fig.add_subplot(projection="3d")
-    for r, log, c, lab in zip(results, logs, colors, labels):
+    for r, log, c, lab in runs:
         _reference(ax, r.path, "--", 1.0, None, color=c, alpha=0.6)
         _tip(ax, log, c, lab, start=False)
     ax.plot([], [], "k--", lw=1.0, label="reference path (dashed)")
     ax.set_xlabel("x [mm]"), ax.set_ylabel("y [mm]"), ax.set_zlabel("z [mm]")
     ax.set_title(title, fontsize=9), ax.legend(loc="upper left", fontsize=8)
-    files.append(_save(fig, out / "path_3d.png"))
+    return fig
 
+
+def _overlay_errors(runs: list, title: str):
     fig, axs = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     ok = False
-    for r, log, c, lab in zip(results, logs, colors, labels):
+    for r, log, c, lab in runs:
         pos, ang = _errors(r, log)
         ok = _error_axes(axs, log["t"], pos, ang, (c, c), lab) or ok
-    _finish_errors(fig, axs, results[0].config.sim.metrics_after, title, ok, legend=True)
-    files.append(_save(fig, out / "errors.png"))
+    _finish_errors(fig, axs, runs[0][0].config.sim.metrics_after, title, ok, legend=True)
+    return fig
 
+
+def _overlay_commands(runs: list, title: str):
     fig, axs = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
     for a, ch in zip(axs, ("y", "z")):
-        for r, log, c, lab in zip(results, logs, colors, labels):
+        for r, log, c, lab in runs:
             t = log["t"]
             if _has(log[f"v{ch}_ref"]):
                 a.plot(t, log[f"v{ch}_ref"], "--", color=c, lw=1.0, alpha=0.8, label=f"{lab}: reference")
@@ -190,21 +197,18 @@ def write_overlay_figures(results: list, labels: list[str], out: Path) -> list[P
             if _has(log[f"f{ch}"]):
                 a.plot(t, log[f"f{ch}"] * r.config.needle.v1, ":", color=c, lw=0.8, alpha=0.7,
                        label=f"{lab}: $f(\\omega)_{ch}\\,v_1$")
-        a.set_ylabel(f"$v_{ch}$ [rad/s]"), a.grid(True, alpha=0.3)
-        if a.lines:
-            a.legend(loc="upper right", fontsize=7)
-        else:
-            _not_recorded(a, "commands")
-    axs[1].set_xlabel("t [s]"), axs[0].set_title(title + ": commands vs references", fontsize=9)
-    files.append(_save(fig, out / "commands.png"))
+    _finish_commands(axs, title, fontsize=9, legend_size=7)
+    return fig
 
+
+def _overlay_segments(runs: list, title: str):
     fig, axs = plt.subplots(2, 2, figsize=(9, 6), sharex=True)
     for i, a in enumerate(axs.flat, start=1):
-        for log, c, lab in zip(logs, colors, labels):
+        for _r, log, c, lab in runs:
             if _has(log[f"S{i}"]):
                 a.plot(log["t"], log[f"S{i}"], color=c, lw=1.0, label=lab)
         data = bool(a.lines)
-        _bounds(a, results[0].config)
+        _bounds(a, runs[0][0].config)
         a.set_title(f"$S_{i}$", fontsize=9), a.grid(True, alpha=0.3)
         if i % 2:
             a.set_ylabel("segment offset [mm]")
@@ -215,8 +219,19 @@ def write_overlay_figures(results: list, labels: list[str], out: Path) -> list[P
     for a in axs[1]:
         a.set_xlabel("t [s]")
     fig.suptitle(title + ": segment offsets", fontsize=10)
-    files.append(_save(fig, out / "segments.png"))
-    return files
+    return fig
+
+
+def write_overlay_figures(results: list, labels: list[str], out: Path) -> list[Path]:
+    """The four figures with every run of `results` (pbn.loop.RunResult) overlaid, one colour per
+    run (legend: `labels`); written into `out` under the same names as write_figures."""
+    if len(results) != len(labels):
+        raise ValueError("one label per run")
+    out.mkdir(parents=True, exist_ok=True)
+    runs = [(r, _decimate(r.log), f"C{i % 10}", lab) for i, (r, lab) in enumerate(zip(results, labels))]
+    title = " vs ".join(labels)
+    draw = (_overlay_path, _overlay_errors, _overlay_commands, _overlay_segments)
+    return [_save(f(runs, title), out / name) for f, name in zip(draw, FIGURES)]
 
 
 def _save(fig, path: Path) -> Path:

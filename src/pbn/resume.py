@@ -2,7 +2,56 @@
 
 from __future__ import annotations
 
+import os
 import sys
+import time
+
+
+def answer_of(m, sent_at: float) -> tuple[int, str] | None:
+    """(exit code, text) if the /rosout line `m` is the supervisor's answer to a request first
+    sent at `sent_at` (system time, s); None for any other line (latched: old lines come too)."""
+    if m.name != "safety" or m.stamp.sec + m.stamp.nanosec * 1e-9 < sent_at - 1.0:
+        return None
+    if m.msg.startswith("RESUME:"):
+        return 0, "[pbn] resumed: the insertion goes on"
+    if m.msg.startswith("resume request: not halted"):
+        return 0, "[pbn] not halted: nothing to resume"
+    if m.msg.startswith("resume request:"):
+        return 1, "pbn: error: not resumed: " + m.msg[len("resume request:"):].strip()
+    return None
+
+
+def _supervisor_listens(node, pub, deadline: float) -> bool:
+    """Until the supervisor subscribes /pbn/resume (then 0.2 s for the writer to match it)."""
+    import rclpy
+
+    while pub.get_subscription_count() == 0:
+        if time.monotonic() > deadline:
+            return False
+        rclpy.spin_once(node, timeout_sec=0.05)
+    settle = time.monotonic() + 0.2
+    while time.monotonic() < settle:
+        rclpy.spin_once(node, timeout_sec=0.02)
+    return True
+
+
+def _ask(node, pub, state: dict, deadline: float) -> tuple[int, str] | None:
+    """Publish the request every 0.3 s until the supervisor answers (or `deadline`)."""
+    import rclpy
+
+    from pbn_interfaces_py import topics as tp
+    from pbn_ros import msgs
+
+    next_send = 0.0
+    while time.monotonic() < deadline:
+        if "answer" in state:
+            return state["answer"]
+        if time.monotonic() >= next_send:
+            state.setdefault("sent_at", time.time())  # (ROS time of the log stamps: the system clock)
+            pub.publish(msgs.msg_class(tp.RESUME)())
+            next_send = time.monotonic() + 0.3
+        rclpy.spin_once(node, timeout_sec=0.02)
+    return None
 
 
 def request_resume(domain: int | None, timeout: float) -> int:
@@ -13,16 +62,12 @@ def request_resume(domain: int | None, timeout: float) -> int:
     a single request could vanish; and the latched /pbn/halt history cannot be the answer, since
     its old samples may arrive late. Returns the exit code: 0 when resumed (or not halted), 1 when refused or
     unanswered within `timeout` s."""
-    import os
-    import time
-
     if domain is not None:
         os.environ["ROS_DOMAIN_ID"] = str(domain)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # as pbn run's graph
     import rclpy
 
     from pbn_interfaces_py import topics as tp
-
     from pbn_ros import msgs
 
     rclpy.init()
@@ -32,39 +77,20 @@ def request_resume(domain: int | None, timeout: float) -> int:
         state: dict = {}
 
         def on_log(m) -> None:  # the supervisor's answer: a line logged after our first request
-            if (m.name != "safety" or "sent_at" not in state or "answer" in state
-                    or m.stamp.sec + m.stamp.nanosec * 1e-9 < state["sent_at"] - 1.0):  # (latched: old lines)
-                return
-            if m.msg.startswith("RESUME:"):
-                state["answer"] = (0, "[pbn] resumed: the insertion goes on")
-            elif m.msg.startswith("resume request: not halted"):
-                state["answer"] = (0, "[pbn] not halted: nothing to resume")
-            elif m.msg.startswith("resume request:"):
-                state["answer"] = (1, "pbn: error: not resumed: " + m.msg[len("resume request:"):].strip())
+            if "sent_at" in state and "answer" not in state and (a := answer_of(m, state["sent_at"])):
+                state["answer"] = a
 
         node.create_subscription(msgs.msg_class(tp.ROSOUT), tp.ROSOUT.name, on_log, msgs.qos(tp.ROSOUT))
         deadline = time.monotonic() + timeout
         where = f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}"
-        while pub.get_subscription_count() == 0:
-            if time.monotonic() > deadline:
-                print(f"pbn: error: no safety supervisor subscribes {tp.RESUME.name} on {where} "
-                      "(is the graph running? pass --domain)", file=sys.stderr)
-                return 1
-            rclpy.spin_once(node, timeout_sec=0.05)
-        settle = time.monotonic() + 0.2  # the writer matching the reader (see above)
-        while time.monotonic() < settle:
-            rclpy.spin_once(node, timeout_sec=0.02)
-        next_send = 0.0
-        while time.monotonic() < deadline:
-            if "answer" in state:
-                code, text = state["answer"]
-                print(text, file=sys.stderr if code else sys.stdout)
-                return code
-            if time.monotonic() >= next_send:
-                state.setdefault("sent_at", time.time())  # (ROS time of the log stamps: the system clock)
-                pub.publish(msgs.msg_class(tp.RESUME)())
-                next_send = time.monotonic() + 0.3
-            rclpy.spin_once(node, timeout_sec=0.02)
+        if not _supervisor_listens(node, pub, deadline):
+            print(f"pbn: error: no safety supervisor subscribes {tp.RESUME.name} on {where} "
+                  "(is the graph running? pass --domain)", file=sys.stderr)
+            return 1
+        got = _ask(node, pub, state, deadline)
+        if got is not None:
+            print(got[1], file=sys.stderr if got[0] else sys.stdout)
+            return got[0]
         print(f"pbn: error: no answer from the safety supervisor within {timeout:g} s on {where} "
               "(see its /diagnostics and log)", file=sys.stderr)
         return 1
