@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any
 
 from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.schema import spec, to_dict
@@ -45,8 +45,8 @@ class Normal:
 
     mean: float
     std: float = field(metadata=spec(lo=0.0))
-    low: Optional[float] = None  # noqa: UP007 - schema.build reads typing.Optional, not `X | None`
-    high: Optional[float] = None  # noqa: UP007
+    low: float | None = None
+    high: float | None = None
     relative: bool = False
 
     def __post_init__(self) -> None:

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.schema import build, spec
@@ -48,8 +48,8 @@ class Success:
     """A run succeeds if the metric (a dotted key of metrics.json) is below and/or above these."""
 
     metric: str = "position_error_mm.final"
-    below: Optional[float] = None  # noqa: UP007 - schema.build reads typing.Optional
-    above: Optional[float] = None  # noqa: UP007
+    below: float | None = None
+    above: float | None = None
 
     def __post_init__(self) -> None:
         if not self.metric:
