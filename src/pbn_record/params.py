@@ -6,8 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from pbn_interfaces_py.schema import build, spec
-from pbn_ros.ros_params import params_for
+from pbn_interfaces_py.schema import build, spec, to_dict
 
 SECTION = "recorder"
 TOPICS = f"{SECTION}.topics"  # `name:pkg/msg/Type` or `name` (type discovered); none = every topic
@@ -30,4 +29,4 @@ class RecorderParams:
 def recorder_params(output: str, clock_mode: str, topics: list[str], **more) -> dict:
     """{parameter: value} of a recorder params file (validated: ConfigError names recorder.KEY)."""
     p = build(RecorderParams, {"output": output, "clock_mode": clock_mode, **more}, SECTION)
-    return {**params_for(SECTION, p), TOPICS: list(topics)}
+    return {**{f"{SECTION}.{k}": v for k, v in to_dict(p).items()}, TOPICS: list(topics)}
