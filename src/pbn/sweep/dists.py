@@ -21,26 +21,27 @@ def plain(v: Any) -> Any:
     return v
 
 
-def _ordered(lo, hi) -> None:
-    if lo is not None and hi is not None and hi < lo:
-        raise FieldError("high", hi, f">= low ({lo})")
+class _Ordered:
+    """high >= low where both are given."""
+
+    def __post_init__(self) -> None:
+        lo, hi = self.low, self.high
+        if lo is not None and hi is not None and hi < lo:
+            raise FieldError("high", hi, f">= low ({lo})")
 
 
 @dataclass(frozen=True)
-class Uniform:
+class Uniform(_Ordered):
     low: float
     high: float
     relative: bool = False
-
-    def __post_init__(self) -> None:
-        _ordered(self.low, self.high)
 
     def sample(self, rng) -> float:
         return float(rng.uniform(self.low, self.high))
 
 
 @dataclass(frozen=True)
-class Normal:
+class Normal(_Ordered):
     """Clipped to [low, high] where given."""
 
     mean: float
@@ -49,24 +50,18 @@ class Normal:
     high: float | None = None
     relative: bool = False
 
-    def __post_init__(self) -> None:
-        _ordered(self.low, self.high)
-
     def sample(self, rng) -> float:
         x = float(rng.normal(self.mean, self.std))
         return min(max(x, -math.inf if self.low is None else self.low), math.inf if self.high is None else self.high)
 
 
 @dataclass(frozen=True)
-class Randint:
+class Randint(_Ordered):
     """low..high inclusive."""
 
     low: int
     high: int
     relative: bool = False
-
-    def __post_init__(self) -> None:
-        _ordered(self.low, self.high)
 
     def sample(self, rng) -> int:
         return int(rng.integers(self.low, self.high, endpoint=True))
