@@ -12,6 +12,7 @@ a tracker sample arrives, update(t_meas, p, R); or step(t, v1, delta, meas) for 
 
 from __future__ import annotations
 
+import math
 from collections import deque
 
 import numpy as np
@@ -26,7 +27,6 @@ from .measurement import INDEX, noise, residual
 from .result import Counts, TipState, tip_state
 
 _I8 = np.eye(model.N)
-_DIAG8 = np.diag_indices(model.N)
 
 
 class TipStateEstimator:
@@ -138,10 +138,9 @@ class TipStateEstimator:
         """The record after propagating rec to time t with input u held (eqs. 1, 10, 16)."""
         dt = t - rec.t
         omega = model.body_rates(u, rec.f, model.gain(self._efm, u))
-        p, R = model.propagate(rec.p, rec.R, omega, u[0], dt)
-        F = model.transition(rec.R, omega, u, dt)
+        p, R, F = model.step(rec.p, rec.R, omega, u, dt)
         P = F @ rec.P @ F.T
-        P[_DIAG8] += self._q * dt
+        P.flat[::model.N + 1] += self._q * dt
         return Record(t, p, R, rec.f, P, u)
 
     def _place(self, ts: float) -> int | None:
@@ -208,7 +207,7 @@ class TipStateEstimator:
 
 def _vector(x, n: int) -> np.ndarray:
     v = np.array(x, dtype=float).reshape(n)
-    if not np.all(np.isfinite(v)):
+    if not math.isfinite(float(v.sum())):  # a NaN or inf anywhere makes the sum non-finite
         raise StateError(f"non-finite value in {list(v)}: the estimator needs finite poses")
     return v
 

@@ -29,7 +29,7 @@ def vee(M) -> np.ndarray:
     return 0.5 * np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]])
 
 
-def _coefficients(a2: float) -> tuple[float, float, float]:
+def coefficients(a2: float) -> tuple[float, float, float]:
     """(sin a / a, (1 - cos a)/a^2, (a - sin a)/a^3) for a^2 = |phi|^2."""
     if a2 < SMALL * SMALL:
         return 1.0 - a2 / 6.0 * (1.0 - a2 / 20.0), 0.5 - a2 / 24.0 * (1.0 - a2 / 30.0), \
@@ -42,7 +42,7 @@ def _coefficients(a2: float) -> tuple[float, float, float]:
 def exp(phi) -> np.ndarray:
     """Exp(phi): the rotation by |phi| about phi/|phi|."""
     W = skew(phi)
-    A, B, _ = _coefficients(float(phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2))
+    A, B, _ = coefficients(float(phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2))
     return np.eye(3) + A * W + B * (W @ W)
 
 
@@ -68,7 +68,7 @@ def log(R) -> np.ndarray:
 def left_jacobian(phi) -> np.ndarray:
     """J_l(phi) = int_0^1 Exp(s phi) ds."""
     W = skew(phi)
-    _, B, C = _coefficients(float(phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2))
+    _, B, C = coefficients(float(phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2))
     return np.eye(3) + B * W + C * (W @ W)
 
 
@@ -77,7 +77,7 @@ def right_jacobian(phi) -> np.ndarray:
     return left_jacobian(-np.asarray(phi, dtype=float))
 
 
-def _coefficient_rates(a2: float) -> tuple[float, float]:
+def coefficient_rates(a2: float) -> tuple[float, float]:
     """(B'(a)/a, C'(a)/a) of B = (1 - cos a)/a^2, C = (a - sin a)/a^3."""
     if a2 < SMALL * SMALL:
         return -1.0 / 12.0 + a2 / 180.0, -1.0 / 60.0 + a2 / 1260.0
@@ -90,8 +90,8 @@ def left_jacobian_rate(phi, v) -> np.ndarray:
     """d/dphi (J_l(phi) v), 3x3: the derivative of the chord int_0^1 Exp(s phi) v ds."""
     phi = np.asarray(phi, dtype=float)
     v = np.asarray(v, dtype=float)
-    _, B, C = _coefficients(float(phi @ phi))
-    dB, dC = _coefficient_rates(float(phi @ phi))
+    _, B, C = coefficients(float(phi @ phi))
+    dB, dC = coefficient_rates(float(phi @ phi))
     pv = np.cross(phi, v)          # phi x v
     ppv = np.cross(phi, pv)        # phi x (phi x v) = phi (phi.v) - v |phi|^2
     d_ppv = float(phi @ v) * np.eye(3) + np.outer(phi, v) - 2.0 * np.outer(v, phi)

@@ -37,9 +37,12 @@ def _minus(a, b):
     return np.concatenate((a[0] - b[0], so3.log(b[1].T @ a[1]), a[2] - b[2]))
 
 
+def _omega(u, f):
+    return model.body_rates(u, f, model.gain(EFM, u))
+
+
 def _step(p, R, f, u, dt):
-    omega = model.body_rates(u, f, model.gain(EFM, u))
-    return (*model.propagate(p, R, omega, u[0], dt), f)
+    return (*model.step(p, R, _omega(u, f), u, dt)[:2], f)
 
 
 @pytest.mark.parametrize("case", CASES)
@@ -49,7 +52,7 @@ def test_transition_F_matches_finite_differences_of_the_step(case):
     fd = np.column_stack([
         (_minus(_step(*_plus(p, R, f, EPS * e), u, dt), ref) - _minus(_step(*_plus(p, R, f, -EPS * e), u, dt), ref))
         / (2 * EPS) for e in np.eye(model.N)])
-    F = model.transition(R, model.body_rates(u, f, model.gain(EFM, u)), u, dt)
+    F = model.step(p, R, _omega(u, f), u, dt)[2]
     scale = np.abs(fd).max(axis=0)  # per column: each block is checked at its own size
     assert np.all(np.abs(F - fd) <= 1e-7 * scale + 1e-12), np.abs(F - fd) / (scale + 1e-30)
     assert np.abs(fd[0:3, 6:8]).max() > 1e-6 * dt  # the f -> p coupling is really exercised
@@ -58,10 +61,10 @@ def test_transition_F_matches_finite_differences_of_the_step(case):
 @pytest.mark.parametrize("case", CASES)
 def test_continuous_A_is_the_small_step_limit_of_F(case):
     p, R, f, u, _ = _nominal(case)
-    omega = model.body_rates(u, f, model.gain(EFM, u))
+    omega = _omega(u, f)
     h = 1e-7
     A = model.error_dynamics(R, omega, u)
-    assert np.allclose((model.transition(R, omega, u, h) - np.eye(model.N)) / h, A, atol=1e-5 * np.abs(A).max())
+    assert np.allclose((model.step(p, R, omega, u, h)[2] - np.eye(model.N)) / h, A, atol=1e-5 * np.abs(A).max())
     assert np.allclose(A[0:3, 3:6] @ np.array([0, 1.0, 0]), u[0] * R @ np.array([0, 0, -1.0]))  # pitch tilts p' to -z_N
 
 
@@ -76,9 +79,24 @@ def test_the_model_integrates_like_the_plant():
     for k in range(20_000):
         x = plant.step(k * 1e-3, x, *delta, 1e-3)
     for _ in range(40):
-        p, R = model.propagate(p, R, model.body_rates(u, f, model.gain(EFM, u)), u[0], 0.5)
+        p, R, _ = model.step(p, R, _omega(u, f), u, 0.5)
     assert np.allclose(p, x[:3], atol=1e-8)
     assert np.allclose(euler_zyx(tuple(R.ravel())), x[3:], atol=1e-10)
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_the_written_out_step_is_the_general_one(case):
+    # Exp, J_l e1, J_r and d(J_l e1)/d phi of so3 for phi = omega dt, omega_x = 0
+    p, R, f, u, dt = _nominal(case)
+    omega = _omega(u, f)
+    phi, B = omega * dt, model.input_matrix(u)
+    p1, R1, F = model.step(p, R, omega, u, dt)
+    g = so3.left_jacobian(phi) @ model.E1
+    assert np.allclose(R1, R @ so3.exp(phi), atol=1e-15) and np.allclose(p1, p + u[0] * dt * R @ g, atol=1e-13)
+    assert np.allclose(F[0:3, 3:6], -u[0] * dt * R @ so3.skew(g), atol=1e-15)
+    assert np.allclose(F[0:3, 6:8], u[0] * dt * dt * R @ so3.left_jacobian_rate(phi, model.E1) @ B, atol=1e-15)
+    assert np.allclose(F[3:6, 3:6], so3.exp(phi).T, atol=1e-15)
+    assert np.allclose(F[3:6, 6:8], dt * so3.right_jacobian(phi) @ B, atol=1e-15)
 
 
 def _residual_jacobian(dof, p, R, z):
