@@ -193,8 +193,8 @@ def main() -> None:
         if rg is None:  # the baseline, measured between the first graph runs
             rg = ring(2000, env)
             res["ring_5_hops"] = rg
-        # the sim's own step-to-step wall times (pbn run's insertion_wall_s also holds the sim's
-        # 0.5 s linger and its process exit, ~0.8 ms a step on a 10 s run)
+        # the sim's own step-to-step wall times (what the lockstep costs a step, without the
+        # monitor's view of it)
         mean = sd.get("step_wall_mean_ms", float("nan"))
         r = res[label] = {"compose": list(compose), "lockstep": {
             "control_steps": lock["control_steps"], "real_time_factor": 1e3 * base.sim.control_period / mean,

@@ -58,13 +58,13 @@ def main() -> None:
         for rep in range(args.reps):
             for rec in (False, True):
                 bag = Path(d) / f"r{rep}.mcap" if rec else None
-                g = run_graph(cfg, out=Path(d) / f"o{rep}{int(rec)}", quiet=True, figures=False,
-                              record=bag).metrics["graph"]
-                (recorded if rec else plain).append(g["insertion_wall_s"])
+                m = run_graph(cfg, out=Path(d) / f"o{rep}{int(rec)}", quiet=True, figures=False,
+                              record=bag).metrics
+                (recorded if rec else plain).append(m["insertion_wall_time_s"])
                 if rec:
                     sizes.append(bag.stat().st_size)
                     counts.append(len(scan(bag).messages))
-                print(f"rep {rep}: {'recorded' if rec else 'plain   '} {g['insertion_wall_s']:.2f} s", flush=True)
+                print(f"rep {rep}: {'recorded' if rec else 'plain   '} {m['insertion_wall_time_s']:.2f} s", flush=True)
     mp, mr = statistics.median(plain), statistics.median(recorded)
     res = {"duration_s": args.duration, "reps": args.reps, "plain_wall_s": plain, "recorded_wall_s": recorded,
            "slowdown": mr / mp - 1.0, "bag_bytes": statistics.median(sizes), "bag_messages": statistics.median(counts),

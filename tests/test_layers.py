@@ -21,8 +21,8 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 CONTRACT = "pbn_interfaces_py"
 RUNTIME = "pbn_ros"
 APP = "pbn"
-CONTROLLERS = {"pbn_hlc", "pbn_llc", "pbn_allocator"}
-ROLES = CONTROLLERS | {"pbn_sim", "pbn_drivers", "pbn_safety", "pbn_tracking", "pbn_record"}
+CONTROLLERS = {"pbn_hlc", "pbn_llc", "pbn_allocator", "pbn_estimator"}
+ROLES = CONTROLLERS | {"pbn_sim", "pbn_drivers", "pbn_safety", "pbn_tracking", "pbn_record", "pbn_estimator"}
 PACKAGES = {CONTRACT, RUNTIME, APP} | ROLES
 
 

@@ -17,6 +17,7 @@ import numpy as np
 
 from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.errors import PbnError
+from pbn_ros.bag import decoded
 from pbn_ros import msgs
 
 from .config import RunConfig, build_path, parse_config
@@ -82,7 +83,7 @@ def collect_rows(bag, keys: list[str]) -> dict[int, dict]:
     """{stamp ns: {key: message}} of the bag's step topics (ROW_TOPICS), paired by header stamp."""
     rows: dict[int, dict] = {}
     for key in keys:
-        for _, msg in bag.decoded(ROW_TOPICS[key].name):
+        for _, msg in decoded(bag, ROW_TOPICS[key].name):
             rows.setdefault(msgs.stamp_to_ns(msg.header.stamp), {})[key] = msg
     return rows
 
@@ -158,7 +159,7 @@ def reference_path(cfg: RunConfig, bag, from_config: bool, missing: list[str]):
             return build_path(cfg)
         except PbnError as exc:
             notes.append(f"the config's path does not build here ({exc})")
-    recorded = bag.decoded(tp.REFERENCE_PATH.name)
+    recorded = decoded(bag, tp.REFERENCE_PATH.name)
     if recorded:
         path = path_from_message(recorded[-1][1])
         if path is not None:

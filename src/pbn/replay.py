@@ -36,6 +36,7 @@ import numpy as np
 from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.errors import PbnError
 from pbn_interfaces_py.units import MM_PER_M
+from pbn_ros.bag import decoded
 from pbn_ros import msgs
 
 from .chain import StepChain
@@ -76,10 +77,10 @@ def events(bag, pairing: str) -> list[tuple[str, int, object]]:
     (reception) time. /pbn/halt is placed by its log time after the inputs of that time."""
     ev = []
     for key, topic, prio in (("pose", tp.TIP_POSE, 0), ("joints", tp.JOINT_STATES, 1)):
-        for i, (log_ns, msg) in enumerate(bag.decoded(topic.name)):
+        for i, (log_ns, msg) in enumerate(decoded(bag, topic.name)):
             ns = msgs.stamp_to_ns(msg.header.stamp)
             ev.append(((ns if pairing == "stamp" else log_ns), prio, log_ns, i, key, ns, msg))
-    for i, (log_ns, msg) in enumerate(bag.decoded(tp.HALT.name)):
+    for i, (log_ns, msg) in enumerate(decoded(bag, tp.HALT.name)):
         ev.append((log_ns, 2, log_ns, i, "halt", log_ns, msg))
     ev.sort(key=lambda e: e[:4])
     return [(e[4], e[5], e[6]) for e in ev]
@@ -122,7 +123,7 @@ def recorded_series(bag) -> tuple[dict[str, dict[int, tuple]], dict[str, int]]:
     for t in COMPARED:
         series: dict[int, tuple] = {}
         bad = 0
-        for _, msg in bag.decoded(t.name):
+        for _, msg in decoded(bag, t.name):
             ns, v = msgs.stamp_to_ns(msg.header.stamp), _values(t.name, msg)
             if ns in series:
                 bad += series[ns] != v
@@ -162,7 +163,7 @@ def bag_pairing(bag) -> str:
         return "stamp" if mode == "sim" else "latest"
     from .report import WALL_STAMP_NS
 
-    poses = bag.decoded(tp.TIP_POSE.name)
+    poses = decoded(bag, tp.TIP_POSE.name)
     return "latest" if poses and msgs.stamp_to_ns(poses[0][1].header.stamp) >= WALL_STAMP_NS else "stamp"
 
 

@@ -150,19 +150,6 @@ class Bag:
     def raw(self, topic: str) -> list[RawMessage]:
         return [m for m in self.scan.messages if m.topic == topic]
 
-    def decoded(self, topic: str) -> list[tuple[int, object]]:
-        """(log time ns, message) of a topic, in file order; [] if the topic is absent."""
-        typ = self.topics.get(topic)
-        if typ is None:
-            return []
-        from rclpy.serialization import deserialize_message
-
-        from pbn_interfaces_py.topics import Topic
-        from pbn_ros.msgs import msg_class
-
-        cls = msg_class(Topic(topic, typ))
-        return [(m.log_time, deserialize_message(m.data, cls)) for m in self.raw(topic)]
-
 
 def open_bag(path: str | os.PathLike) -> Bag:
     return Bag(scan(path))

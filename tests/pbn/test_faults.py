@@ -12,6 +12,7 @@ import pytest
 from graph_helpers import config
 from pbn.run import GraphError, run_graph
 from pbn_interfaces_py import topics as tp
+from pbn_ros.bag import decoded
 from pbn_ros import msgs
 from pbn_record.reader import open_bag
 
@@ -42,13 +43,13 @@ def assert_actuator_commands_safe(cfg, b) -> None:
     ac = cfg.allocator
     dt_c = cfg.sim.dt * 10
     prev = None
-    for _t, m in b.decoded(tp.SEGMENT_TARGETS.name):
+    for _t, m in decoded(b, tp.SEGMENT_TARGETS.name):
         S = np.array(msgs.joint_positions_mm(m))
         assert np.all(np.isfinite(S)) and np.all(S >= ac.b_lower - 1e-9) and np.all(S <= ac.b_upper + 1e-9), S
         if prev is not None:
             assert np.all(np.abs(S - prev) <= ac.rate_max * dt_c * (1 + 1e-6) + 1e-9)
         prev = S
-    for _t, m in b.decoded(tp.SEGMENT_COMMANDS.name):
+    for _t, m in decoded(b, tp.SEGMENT_COMMANDS.name):
         assert all(math.isfinite(v) and ac.b_lower - 1e-9 <= v * 1000.0 <= ac.b_upper + 1e-9 for v in m.data)
 
 
@@ -82,10 +83,10 @@ def test_tracker_loss_halts_within_a_control_period_and_stays_halted(tmp_path):
     held = {tuple(round(v, 12) for v in msgs.joint_positions_mm(m)) for m in js}
     assert len(held) == 1, f"segments moved during the halt: {sorted(held)[:3]}"
     # the tip did not move either
-    poses = [msgs.read_pose(m)[0] for t, m in b.decoded(tp.TIP_POSE_TRUE.name)][-50:]
+    poses = [msgs.read_pose(m)[0] for t, m in decoded(b, tp.TIP_POSE_TRUE.name)][-50:]
     assert max(math.dist(poses[0], p) for p in poses) < 1e-9
     # reported as an ERROR on /diagnostics
-    levels = [st.level for _t, arr in b.decoded(tp.DIAGNOSTICS.name) for st in arr.status if st.name == "safety"]
+    levels = [st.level for _t, arr in decoded(b, tp.DIAGNOSTICS.name) for st in arr.status if st.name == "safety"]
     assert any((lv[0] if isinstance(lv, bytes) else lv) == 2 for lv in levels)
     assert_actuator_commands_safe(cfg, b)
 
@@ -213,7 +214,7 @@ def test_bad_samples_are_rejected_held_over_and_never_reach_the_actuator(tmp_pat
     assert gr.metrics["graph"]["control_steps"] == 400 - 4
     assert_actuator_commands_safe(cfg, b)
     # the controllers never saw the bad samples: their commands stay finite and close to the neighbours'
-    refs = [msgs.read_command(m) for _t, m in b.decoded(tp.COMMAND_REF.name)]
+    refs = [msgs.read_command(m) for _t, m in decoded(b, tp.COMMAND_REF.name)]
     assert all(math.isfinite(v) for r in refs for v in r)
     assert gr.metrics["position_error_mm"]["final"] < gr.metrics["position_error_mm"]["initial"]
 
@@ -271,7 +272,7 @@ def test_rogue_segment_commands_are_stopped_at_the_last_line(tmp_path):
     d = gr.metrics["graph"]["diagnostics"]["needle_sim"]
     assert d["clamped"] > 10 and d["rejected"] > 10, d
     ac = cfg.allocator
-    S = np.array([msgs.joint_positions_mm(m) for _t, m in b.decoded(tp.JOINT_STATES.name)])
+    S = np.array([msgs.joint_positions_mm(m) for _t, m in decoded(b, tp.JOINT_STATES.name)])
     assert len(S) > 300
     assert S.min() >= ac.b_lower - 1e-9 and S.max() <= ac.b_upper + 1e-9
     assert np.max(np.abs(np.diff(S, axis=0))) <= ac.rate_max * cfg.sim.dt * 10 * (1 + 1e-6) + 1e-9

@@ -21,6 +21,7 @@ from pbn.cli import main as cli_main
 from pbn.metrics import flatten as flat
 from pbn.report import count_steps, labels, load_run, report
 from pbn_interfaces_py import topics as tp
+from pbn_ros.bag import decoded
 from pbn_ros import msgs
 from pbn_interfaces_py.errors import PbnError
 from pbn_record.reader import BagError, open_bag
@@ -174,7 +175,7 @@ def test_a_rig_bag_without_ground_truth_realised_commands_or_provenance(recorded
     assert np.array_equal(run.result.log["pos_err"][:n], full.result.log["pos_err"])
     assert m["segments"]["min_offset_mm"] == full.metrics["segments"]["min_offset_mm"]
     # the tip path is the measured pose, not the ground truth
-    meas = [msgs.read_pose(msg)[0][0] for _, msg in open_bag(bag).decoded(tp.TIP_POSE.name)]
+    meas = [msgs.read_pose(msg)[0][0] for _, msg in decoded(open_bag(bag), tp.TIP_POSE.name)]
     assert np.allclose(run.result.log["x"], meas[:len(run.result.log["x"])], rtol=0, atol=1e-12)
     assert np.all(np.isnan(run.result.log["fy"]))  # no modelled disturbance on a rig
     page = res.html.read_text()

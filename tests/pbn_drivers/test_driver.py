@@ -9,6 +9,7 @@ import textwrap
 
 import pytest
 
+from pbn_ros.bag import decoded
 from pbn_interfaces_py.errors import ConfigError
 from pbn_drivers.driver import ActuatorDriver, load_driver
 from pbn_drivers.limits import LastLineLimits
@@ -120,7 +121,7 @@ def test_a_driver_written_outside_the_package_replaces_the_sim_by_config_only(tm
     assert m["position_error_mm"]["final"] < 0.8 * m["position_error_mm"]["initial"]  # the loop closes on it
     assert "TinyRig" in m["graph"]["diagnostics"]["needle_sim"]["message"]
     b = open_bag(tmp_path / "r.mcap")
-    js = [msgs.joint_positions_mm(msg) for _t, msg in b.decoded(tp.JOINT_STATES.name)]
+    js = [msgs.joint_positions_mm(msg) for _t, msg in decoded(b, tp.JOINT_STATES.name)]
     assert len(js) > 500 and all(0.0 <= s <= 35.0 for S in js for s in S)
 
 
@@ -155,10 +156,10 @@ def test_a_driver_that_stops_answering_ends_the_run_safely_and_is_named(tmp_path
     with pytest.raises(GraphError, match="node 'sim' died with exit code 1") as e:
         run_graph(cfg, out=tmp_path / "out", quiet=True, figures=False, clock="wall", record=tmp_path / "r.mcap")
     b = open_bag(tmp_path / "r.mcap")
-    halts = [msg.data for _t, msg in b.decoded(tp.HALT.name)]
+    halts = [msg.data for _t, msg in decoded(b, tp.HALT.name)]
     assert halts and halts[-1] is True  # pbn run commanded the safe stop
-    logs = " ".join(msg.msg for _t, msg in b.decoded(tp.ROSOUT.name))
+    logs = " ".join(msg.msg for _t, msg in decoded(b, tp.ROSOUT.name))
     assert "a driver call has not returned" in logs and "driver_timeout = 0.3 s" in logs
-    stamps = [msgs.stamp_to_ns(msg.header.stamp) for _t, msg in b.decoded(tp.JOINT_STATES.name)]
+    stamps = [msgs.stamp_to_ns(msg.header.stamp) for _t, msg in decoded(b, tp.JOINT_STATES.name)]
     assert 0.9e9 < max(stamps) < 1.6e9  # the periods stopped with the stuck call (at t ~ 1 s)
     assert "t = " in str(e.value)

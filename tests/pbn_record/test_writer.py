@@ -10,6 +10,7 @@ import pytest
 import yaml
 from mcap.reader import make_reader
 
+from pbn_ros.bag import decoded
 from pbn_record.reader import BagError, open_bag, recover, scan
 from pbn_record.rosbag2 import qos_profile
 from pbn_record.msgdefs import full_text, type_hash
@@ -134,7 +135,7 @@ def test_a_truncated_bag_is_read_up_to_its_last_flushed_chunk_and_recovered(tmp_
         assert sum(1 for c, _t, _r in r.messages() if c.topic == "/pose") == n_pose
     b = open_bag(out)
     assert b.scan.complete and "pbn" in b.metadata and b.metadata["pbn_recovery"]["stopped"]
-    xs = [m.pose.position.x for _t, m in b.decoded("/pose")]
+    xs = [m.pose.position.x for _t, m in decoded(b, "/pose")]
     assert xs == pytest.approx([i * 1e-3 for i in range(n_pose)])  # in order, nothing invented
 
 
