@@ -15,6 +15,7 @@ from pathlib import Path
 import yaml
 
 from pbn_drivers.limits import LastLineLimits
+from pbn_hlc import ReferencePath
 from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.step_params import StepParams
 from pbn_ros.ros_params import params_for
@@ -69,12 +70,13 @@ SECTIONS = {"sim": ("needle", "sim", "disturbance"), "tracker": ("sim", "faults"
             "allocator": ("needle", "allocator"), "safety": ("safety",)}
 
 
-def node_params(cfg: RunConfig, role: str, clock: str = "sim") -> dict:
-    """The ROS parameters of a role (flat `section.key` names)."""
+def node_params(cfg: RunConfig, role: str, clock: str = "sim", path: ReferencePath | None = None) -> dict:
+    """The ROS parameters of a role (flat `section.key` names); `path`: the run's reference path
+    if the caller has built it already."""
     p: dict = {}
     for sec in SECTIONS[role]:
         p.update(params_for(sec, getattr(cfg, sec)))
-    start = initial_state(cfg, build_path(cfg)) if role == "sim" else (0.0,) * 6
+    start = initial_state(cfg, path or build_path(cfg)) if role == "sim" else (0.0,) * 6
     p.update(params_for("step", StepParams(
         control_period=cfg.sim.control_period, clock_mode=clock, joints_pairing="stamp" if clock == "sim" else "latest",
         duration=cfg.sim.duration, base_dir=cfg.base_dir, initial_state=tuple(float(v) for v in start))))
@@ -101,7 +103,7 @@ def write_params(param_dir: Path, name: str, params: dict) -> Path:
     return f
 
 
-def node_specs(cfg: RunConfig, param_dir: Path, clock: str = "sim") -> list[NodeSpec]:
+def node_specs(cfg: RunConfig, param_dir: Path, clock: str = "sim", path: ReferencePath | None = None) -> list[NodeSpec]:
     """Specs of the roles pbn run starts, writing each role's params YAML into param_dir."""
     if cfg.llc.mode == "ideal":
         raise ConfigError("llc.mode", "ideal", "adaptive or pd for `pbn run` (ideal bypasses the segments)")
@@ -111,7 +113,7 @@ def node_specs(cfg: RunConfig, param_dir: Path, clock: str = "sim") -> list[Node
                           "command and the lockstep waits; use pbn simulate, or --clock wall")
     specs = []
     for roles in cfg.graph.processes():
-        params = {role: node_params(cfg, role, clock) for role in roles}
+        params = {role: node_params(cfg, role, clock, path) for role in roles}
         files = {role: write_params(param_dir, role, params[role]) for role in roles}
         if len(roles) == 1:
             role = roles[0]

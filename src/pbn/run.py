@@ -171,7 +171,7 @@ class GraphRun:
         self.env = environment(self.cfg)
         os.environ.update({k: self.env[k] for k in ROS_ENV if k in self.env})
         self.tmp = tempfile.TemporaryDirectory(prefix="pbn-run-")
-        self.specs = node_specs(self.cfg, Path(self.tmp.name), self.clock)
+        self.specs = node_specs(self.cfg, Path(self.tmp.name), self.clock, self.path)
         if self.record is not None:
             self.record.parent.mkdir(parents=True, exist_ok=True)
             self.specs.append(recorder_spec(self.cfg, self.record, Path(self.tmp.name), self.clock, self.argv))

@@ -18,13 +18,14 @@ from pbn_interfaces_py.needle import project
 from pbn_interfaces_py.rotations import euler_zyx
 from pbn_ros import msgs
 
+from .loop import COLUMNS
+
 # row keys -> the topic whose message of that step they hold ("meas" only from bags: the measured
 # pose, used for the tip path when there is no ground truth)
 ROW_TOPICS = {"true": tp.TIP_POSE_TRUE, "err": tp.TRACKING_ERROR, "ref": tp.COMMAND_REF,
               "real": tp.REALISED_COMMAND, "joints": tp.JOINT_STATES, "meas": tp.TIP_POSE}
 LIVE_KEYS = ("true", "err", "ref", "real", "joints")  # what the live monitor pairs
-LOG_COLUMNS = ("t", "x", "y", "z", "phi", "theta", "psi", "s", "vy_ref", "vz_ref", "vy", "vz", "vy_est", "vz_est",
-               "fy", "fz", "dy", "dz", "S1", "S2", "S3", "S4", "hlc_sat", "alloc_limited", "pos_err", "ang_err")
+LOG_COLUMNS = (*COLUMNS, "pos_err", "ang_err")  # the in-process loop's columns, plus the HLC's errors
 _NAN = float("nan")
 
 
