@@ -1,4 +1,5 @@
-"""Needle plant: kinematics eq. (1), EFM eq. (16), disturbances of Sec. III-B."""
+"""The simulation: the needle plant (kinematics eq. 1 with the EFM eq. 16 and the disturbances of
+Sec. III-B), the tracker model, `SimConfig`, the sim and tracker nodes, and the plant as a driver."""
 
 from .disturbance import Disturbance, DisturbanceTerm
 from .config import SimConfig
