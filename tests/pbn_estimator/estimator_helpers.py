@@ -18,6 +18,7 @@ DT = 0.005        # s, plant and filter step (200 Hz)
 EVERY = 5         # steps between tracker samples (40 Hz)
 NEEDLE = NeedleParams()
 AURORA = (0.05, 0.002)  # mm, rad (1-sigma)
+SETTLE = 400      # steps (2 s) before the steady-state figures
 # f_y slowly varying, f_z constant (1/mm), the kind of low-frequency tissue disturbance of Case 1
 TERMS = (DisturbanceTerm("y", "const", 0.003), DisturbanceTerm("y", "sin", 0.001, 0.05),
          DisturbanceTerm("z", "const", -0.004))
@@ -60,6 +61,10 @@ def samples(tr: Truth, sigma_p: float, sigma_theta: float, seed: int, every: int
     rng = np.random.default_rng(seed)
     return [(k, tr.p[k] + rng.normal(0.0, sigma_p, 3), tr.R[k] @ so3.exp(rng.normal(0.0, sigma_theta, 3)))
             for k in range(0, len(tr.t), every)]
+
+
+def rms(x) -> np.ndarray:
+    return np.sqrt(np.mean(np.square(x), axis=0))
 
 
 @dataclass

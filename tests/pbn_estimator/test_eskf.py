@@ -7,18 +7,11 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-from estimator_helpers import AURORA, EVERY, NEEDLE, Run, run, samples, truth
+from estimator_helpers import AURORA, EVERY, NEEDLE, SETTLE, Run, rms, run, samples, truth
 
 from pbn_estimator import EstimatorConfig, TipStateEstimator, so3
 from pbn_estimator.gate import band
 from pbn_llc.estimator import CommandEstimator
-
-SETTLE = 400  # steps (2 s) before the steady-state figures
-
-
-def rms(x) -> np.ndarray:
-    return np.sqrt(np.mean(np.square(x), axis=0))
-
 
 @functools.lru_cache(maxsize=None)
 def aurora_run(seed: int = 1) -> Run:
