@@ -52,7 +52,9 @@ class TipStateEstimator:
         return self._started
 
     def reset(self, t0: float, p_mm, R, f=(0.0, 0.0)) -> None:
-        """Start at time t0 (s) from the pose (p_mm, R row-major) and disturbance f (1/mm)."""
+        """Start at time t0 (s) from the pose (p_mm, R row-major) and disturbance f (1/mm).
+
+        Initial 1-sigma: cfg.p0_*; if five_dof, R's roll is only a prior (cfg.p0_roll_rad)."""
         c = self.cfg
         sd = [c.p0_p_mm] * 3 + [c.p0_theta_rad] * 3 + [c.p0_f] * 2
         if c.five_dof:
@@ -187,7 +189,8 @@ class TipStateEstimator:
         P = IKH @ rec.P @ IKH.T + (W * self._r) @ W.T
         G = _I8.copy()
         G[3:6, 3:6] -= 0.5 * so3.skew(dx[3:6])  # the reset Jacobian of R_hat <- R_hat Exp(dtheta)
-        rec.P = G @ P @ G.T
+        P = G @ P @ G.T
+        rec.P = 0.5 * (P + P.T)  # no asymmetry from rounding builds up over many updates
         rec.p = rec.p + dx[0:3]
         rec.R = rec.R @ so3.exp(dx[3:6])
         rec.f = rec.f + dx[6:8]

@@ -40,27 +40,32 @@ def coefficients(a2: float) -> tuple[float, float, float]:
 
 
 def exp(phi) -> np.ndarray:
-    """Exp(phi): the rotation by |phi| about phi/|phi|."""
-    W = skew(phi)
-    A, B, _ = coefficients(float(phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2))
-    return np.eye(3) + A * W + B * (W @ W)
+    """Exp(phi): the rotation by |phi| about phi/|phi|, I + A [phi]x + B (phi phi^T - |phi|^2 I)."""
+    x, y, z = float(phi[0]), float(phi[1]), float(phi[2])
+    a2 = x * x + y * y + z * z
+    A, B, _ = coefficients(a2)
+    c = 1.0 - B * a2
+    return np.array([[c + B * x * x, B * x * y - A * z, B * x * z + A * y],
+                     [B * x * y + A * z, c + B * y * y, B * y * z - A * x],
+                     [B * x * z - A * y, B * y * z + A * x, c + B * z * z]])
 
 
 def log(R) -> np.ndarray:
     """Log(R): the rotation vector of R (angle in [0, pi]); inverse of exp."""
     R = np.asarray(R, dtype=float)
-    w = vee(R)
-    s = math.sqrt(float(w @ w))
-    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+    wx, wy, wz = 0.5 * (r21 - r12), 0.5 * (r02 - r20), 0.5 * (r10 - r01)  # sin(a) n
+    s = math.sqrt(wx * wx + wy * wy + wz * wz)
+    c = 0.5 * (r00 + r11 + r22 - 1.0)                                     # cos(a)
     angle = math.atan2(s, c)
     if c > -0.99:  # away from pi the antisymmetric part fixes the axis
-        return w * (angle / s if s > 1e-12 else 1.0 + s * s / 6.0)
+        k = angle / s if s > 1e-12 else 1.0
+        return np.array([wx * k, wy * k, wz * k])
     # near pi: the axis from the symmetric part, R + R^T = 2 cos(a) I + 2 (1 - cos a) n n^T
     M = 0.5 * (R + R.T) - c * np.eye(3)
-    k = int(np.argmax(np.diag(M)))
-    n = M[k] / math.sqrt(max(M[k, k], 1e-300))
-    n /= np.linalg.norm(n)
-    if n @ w < 0:
+    i = int(np.argmax(np.diag(M)))
+    n = M[i] / np.linalg.norm(M[i])
+    if n @ (wx, wy, wz) < 0:
         n = -n
     return n * angle
 
