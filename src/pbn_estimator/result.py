@@ -39,7 +39,7 @@ class TipState(NamedTuple):
     pose_cov: tuple[float, ...]            # 6x6, (x, y, z, rot X, rot Y, rot Z) in world axes
     cov: tuple[float, ...]                 # 8x8 error-state covariance (dp, dtheta, df)
     nis: float                             # NIS of the latest measurement (NaN before any)
-    accepted: bool | None                  # outcome of the update(s) since the last predict
+    accepted: bool | None                  # the update(s) since the last predict all accepted; None: none
     counts: Counts
 
 
