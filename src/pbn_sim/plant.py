@@ -23,7 +23,6 @@ it on psi'). phi' is the roll that w_x = 0 implies; eq. (1) drops it. See docs/d
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 from pbn_interfaces_py.errors import StateError
 from pbn_interfaces_py.needle import NeedleParams

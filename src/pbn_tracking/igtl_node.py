@@ -13,7 +13,6 @@ per igtl.stamp (default: ROS clock at reception). /diagnostics at 1 Hz, status `
 
 from __future__ import annotations
 
-from pbn_interfaces_py import topics as tp
 from pbn_ros import msgs
 from pbn_ros.node import run_node
 from pbn_ros.ros_params import declare_config

@@ -16,7 +16,6 @@ published). /diagnostics at 1 Hz, status `em_tracker`.
 
 from __future__ import annotations
 
-from pbn_interfaces_py import topics as tp
 from pbn_ros import msgs
 from pbn_ros.node import run_node
 from pbn_ros.ros_params import declare_config

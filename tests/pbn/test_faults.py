@@ -239,6 +239,7 @@ import math, os, sys, time
 import rclpy
 from std_msgs.msg import Float64MultiArray
 from pbn_interfaces_py import topics as tp
+from pbn_ros import msgs
 rclpy.init()
 n = rclpy.create_node("rogue")
 pub = n.create_publisher(Float64MultiArray, tp.SEGMENT_COMMANDS.name, msgs.qos(tp.SEGMENT_COMMANDS))

@@ -5,7 +5,6 @@ import math
 import numpy as np
 import pytest
 
-from pbn_interfaces_py import topics as tp
 from pbn_ros import msgs
 from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.schema import build

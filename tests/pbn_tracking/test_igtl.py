@@ -15,6 +15,8 @@ import numpy as np
 import pytest
 from graph_helpers import free_port, interrupt
 
+from pbn_interfaces_py.rotations import quaternion_to_rotation
+
 pyigtl = pytest.importorskip("pyigtl")
 
 REG = np.array([[0.0, -1.0, 0.0, 100.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0, 0, 0, 1.0]])  # Rz90 + 100 mm x
