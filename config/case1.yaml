@@ -29,6 +29,12 @@ llc:
   sigma: 0.01            # [rad/s]
   gamma: 15.0            # Gamma = 15 I
   lam: 3.5               # Lambda = 3.5 I [1/s]
+estimator:                # the tip-state filter (docs/derivation.md, "Tip-state estimation"): the HLC and
+  enabled: true           # the LLC use its pose and realised commands instead of raw tracker samples
+  sigma_p_mm: 0.05        # [mm] tracker noise the filter assumes (Aurora-like; robust to a perfect tracker)
+  sigma_theta_rad: 0.002  # [rad]
+  q_f: 5.0e-5             # TUNED (library default 1e-7) [(1/mm)^2/s]: f follows the Sec. III-B terms;
+                          # chosen over 3e-6..3e-4 on both cases, noise-free and Aurora-like (docs/tuning.md)
 allocator:
   b_lower: 0.0           # [mm]
   b_upper: 35.0          # [mm]

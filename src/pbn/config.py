@@ -4,6 +4,7 @@
     needle:      pbn_interfaces_py.needle.NeedleParams
     disturbance: pbn_sim.Disturbance (terms of f(omega))
     hlc:         pbn_hlc.HLCConfig
+    estimator:   pbn_estimator.EstimatorConfig (the tip-state filter; off unless enabled)
     llc:         pbn_llc.LLCConfig
     allocator:   pbn_allocator.AllocatorConfig
     sim:         pbn_sim.config.SimConfig (time step, duration, tracker sampling, initial error)
@@ -19,6 +20,7 @@ cores never read files.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -26,6 +28,7 @@ from typing import Any
 import yaml
 
 from pbn_allocator import AllocatorConfig
+from pbn_estimator.config import EstimatorConfig
 from pbn_hlc import HLCConfig, ReferencePath
 from pbn_hlc.path_config import PathConfig, make_path
 from pbn_hlc.stability import check_eq6
@@ -121,6 +124,7 @@ class RunConfig:
     needle: NeedleParams = field(default_factory=NeedleParams)
     disturbance: Disturbance = field(default_factory=Disturbance)
     hlc: HLCConfig = field(default_factory=HLCConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     llc: LLCConfig = field(default_factory=LLCConfig)
     allocator: AllocatorConfig = field(default_factory=AllocatorConfig)
     sim: SimConfig = field(default_factory=SimConfig)
@@ -198,12 +202,35 @@ def resolve_extends(path: Path, _seen: tuple[Path, ...] = ()) -> dict:
     return base
 
 
+class ConfigLoader(yaml.SafeLoader):
+    """yaml.SafeLoader with YAML 1.2 numbers (`1e-3` is a float, not the string PyYAML's YAML 1.1
+    makes of it) and duplicate keys refused (the later one would silently win)."""
+
+
+ConfigLoader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(
+    r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"), list("-+0123456789"))
+
+
+def _mapping(loader: ConfigLoader, node: yaml.MappingNode) -> dict:
+    seen: dict = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=True)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(None, None, f"duplicate key '{key}' (also on line "
+                                                    f"{seen[key] + 1})", key_node.start_mark)
+        seen[key] = key_node.start_mark.line
+    return loader.construct_mapping(node, deep=True)
+
+
+ConfigLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
+
+
 def read_yaml(path: Path, key: str, what: str) -> Any:
     """The parsed YAML file at `path`; ConfigError(key, path, what) if it is missing or invalid."""
     if not path.is_file():
         raise ConfigError(key, str(path), what)
     try:
-        return yaml.safe_load(path.read_text())
+        return yaml.load(path.read_text(), Loader=ConfigLoader)  # noqa: S506 - a SafeLoader
     except yaml.YAMLError as exc:
         raise ConfigError(key, str(path), f"valid YAML ({exc})") from exc
 

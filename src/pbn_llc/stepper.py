@@ -2,7 +2,9 @@
 loop and `pbn replay` (through `pbn.chain.StepChain`).
 
 Inputs, each with the stamp (ns) of the step it belongs to: "ref" (v_y, v_z) rad/s from the HLC,
-"pose" (position mm, quaternion x, y, z, w) from the tracker, "joints" (S1..S4 mm, the offsets
+"pose" (position mm, quaternion x, y, z, w) from the tracker, or (position, quaternion,
+(v_y, v_z)) from the tip-state estimator, whose realised commands then replace the LLC's own
+estimate from consecutive orientations, "joints" (S1..S4 mm, the offsets
 the segments reached). `add()` returns the `LLCOutput`s (delta_pr commands) to publish:
 - a step whose inputs are complete is stepped through the estimator and `AdaptiveLLC` (eqs. 10-12);
 - a step with a rejected input (pose gate, NaN joints) repeats the last command (zero-order hold);
@@ -74,7 +76,7 @@ class LLCStepper:
         if seen is not None and seen[0] == ns:
             return seen[1]
         if key == "pose":
-            reason = self.gate.check(*value)
+            reason = self.gate.check(value[0], value[1])
         else:
             reason = None if all(map(math.isfinite, value)) else "joints"
             self.rejected_joints += reason is not None
@@ -130,8 +132,11 @@ class LLCStepper:
 
     def step(self, ns: int, d: dict) -> LLCOutput:
         vy_ref, vz_ref = d["ref"]
-        _, q = d["pose"]
-        vy, vz = self.est.update(ns * 1e-9, quaternion_to_rotation(*q))
+        pose = d["pose"]
+        if len(pose) > 2:  # a tip-state estimate with its realised commands (pbn_estimator)
+            vy, vz = self.est.vy, self.est.vz = pose[2]
+        else:
+            vy, vz = self.est.update(ns * 1e-9, quaternion_to_rotation(*pose[1]))
         S = d["joints"]
         off = self.needle.offset_ref
         d_real = project(S, 1.0)  # mm

@@ -375,3 +375,18 @@ def test_the_rig_template_is_valid_and_starts_what_it_says(tmp_path):
     assert "driver:=pbn_drivers.serial_driver:SerialLineDriver" in specs["sim"].argv
     assert specs["tracker"].argv[1:4] == ("-u", "-m", "pbn_tracking.igtl_node")
     assert cfg.graph.realtime_priority == 20 and cfg.igtl.device == "NeedleToTracker"
+
+
+def test_numbers_in_scientific_notation_are_numbers(tmp_path):
+    # PyYAML's YAML 1.1 reads 1e-3 as the string '1e-3'; a config means the number
+    f = tmp_path / "sci.yaml"
+    f.write_text("sim: {dt: 1e-3, duration: 2.0}\nestimator: {q_f: 1e-6}\n")
+    cfg = load_config(f)
+    assert cfg.sim.dt == 0.001 and cfg.estimator.q_f == 1e-6
+
+
+def test_a_duplicate_key_is_an_error_naming_it(tmp_path):
+    f = tmp_path / "dup.yaml"
+    f.write_text("hlc: {kb: 1.0}\nsim: {duration: 2.0}\nhlc: {kb: 2.0}\n")
+    with pytest.raises(ConfigError, match="duplicate key 'hlc'"):
+        load_config(f)
