@@ -19,6 +19,7 @@ from pbn_allocator.stepper import AllocatorStepper
 from pbn_estimator.stepper import EstimateOutput, EstimatorStepper
 from pbn_hlc import ReferencePath
 from pbn_hlc.stepper import HLCOutput, HLCStepper
+from pbn_interfaces_py.units import through_metres
 from pbn_llc.stepper import LLCOutput, LLCStepper
 
 from .config import RunConfig
@@ -63,9 +64,14 @@ class StepChain:
         out = ChainOutputs()
         if self.est is not None:
             for o in self.est.add("pose", ns, None if p_mm is None else (p_mm, q)):
-                self._to_controllers(o.ns, o.state.p, o.state.q, o.state.v, out).estimates.append(o)
+                self._estimate(o, out)
             return out
         return self._to_controllers(ns, p_mm, q, None, out)
+
+    def _estimate(self, o: EstimateOutput, out: ChainOutputs) -> None:
+        """An estimate to the controllers, its position as the nodes read it from /pbn/tip_state."""
+        out.estimates.append(o)
+        self._to_controllers(o.ns, through_metres(o.state.p), o.state.q, o.state.v, out)
 
     def _to_controllers(self, ns: int, p_mm, q, v, out: ChainOutputs) -> ChainOutputs:
         """A tip pose (measured, or estimated with its realised commands v) to the HLC and the LLC."""
@@ -84,7 +90,7 @@ class StepChain:
         out = ChainOutputs()
         if self.est is not None:
             for o in self.est.add("joints", ns, S):
-                self._to_controllers(o.ns, o.state.p, o.state.q, o.state.v, out).estimates.append(o)
+                self._estimate(o, out)
         if not self.ideal:
             self._to_llc("joints", ns, S, out)
             self._to_alloc("joints", ns, S, out)

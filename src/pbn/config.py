@@ -56,6 +56,8 @@ class GraphConfig:
 
     sim: str = field(default="pbn_sim.node", metadata=spec(doc="needle sim or actuator driver"))
     tracker: str = field(default="pbn_sim.tracker_node", metadata=spec(doc="EM tracker source"))
+    estimator: str = field(default="pbn_estimator.node", metadata=spec(
+        doc="the tip-state estimator (started when estimator.enabled)"))
     hlc: str = field(default="pbn_hlc.node", metadata=spec())
     llc: str = field(default="pbn_llc.node", metadata=spec())
     allocator: str = field(default="pbn_allocator.node", metadata=spec())
@@ -104,13 +106,13 @@ class GraphConfig:
     def group_roles(group: str) -> tuple[str, ...]:
         return tuple(r.strip() for r in group.split("+"))
 
-    def processes(self) -> list[tuple[str, ...]]:
+    def processes(self, skip: tuple[str, ...] = ()) -> list[tuple[str, ...]]:
         """The roles pbn run starts, grouped by process, in start order (ROLES order; a group
-        starts where its first role would)."""
+        starts where its first role would); `skip`: roles the run does not have."""
         groups = [self.group_roles(g) for g in self.compose]
         out: list[tuple[str, ...]] = []
         for role in ROLES:
-            if role in self.external or any(role in g for g in out):
+            if role in self.external or role in skip or any(role in g for g in out):
                 continue
             out.append(next((tuple(r for r in ROLES if r in g) for g in groups if role in g), (role,)))
         return out
@@ -139,6 +141,11 @@ class RunConfig:
     description: str = field(default="", metadata=spec())
     base_dir: str = field(default=".", metadata=spec(doc="set by the loader: directory of the file"))
 
+    @property
+    def absent_roles(self) -> tuple[str, ...]:
+        """Roles this run does not have: the estimator unless estimator.enabled."""
+        return () if self.estimator.enabled else ("estimator",)
+
     def with_overrides(self, *, llc_mode: str | None = None, dt: float | None = None) -> RunConfig:
         """A copy with the CLI's overrides applied (re-validated)."""
         cfg = self
@@ -160,6 +167,10 @@ def parse_config(data: Any, *, name: str = "run", base_dir: str = ".") -> RunCon
     data.setdefault("base_dir", base_dir)
     cfg = build(RunConfig, data)
     check_eq6(cfg.hlc)
+    grouped = [r for g in cfg.graph.compose for r in cfg.graph.group_roles(g) if r in cfg.absent_roles]
+    if grouped:
+        raise ConfigError("graph.compose", list(cfg.graph.compose), f"roles this run has ('{grouped[0]}' is "
+                          "not started: estimator.enabled is false)")
     return cfg
 
 

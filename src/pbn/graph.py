@@ -66,6 +66,7 @@ def command_for(role: str, value: str) -> list[str]:
 # the config sections each role's node reads (the real tracker sources of pbn_tracking read
 # tracking/igtl/ndi, the sim's tracker sim/faults); every role also gets the `step` parameters
 SECTIONS = {"sim": ("needle", "sim", "disturbance"), "tracker": ("sim", "faults", "tracking", "igtl", "ndi"),
+            "estimator": ("needle", "estimator", "safety"),
             "hlc": ("needle", "path", "hlc", "safety"), "llc": ("needle", "llc", "safety"),
             "allocator": ("needle", "allocator"), "safety": ("safety",)}
 
@@ -79,7 +80,8 @@ def node_params(cfg: RunConfig, role: str, clock: str = "sim", path: ReferencePa
     start = initial_state(cfg, path or build_path(cfg)) if role == "sim" else (0.0,) * 6
     p.update(params_for("step", StepParams(
         control_period=cfg.sim.control_period, clock_mode=clock, joints_pairing="stamp" if clock == "sim" else "latest",
-        duration=cfg.sim.duration, base_dir=cfg.base_dir, initial_state=tuple(float(v) for v in start))))
+        duration=cfg.sim.duration, base_dir=cfg.base_dir, use_estimate=cfg.estimator.enabled,
+        initial_state=tuple(float(v) for v in start))))
     if role == "sim":  # the driver node's last-line limits: the allocator's bounds
         p.update(params_for("limits", LastLineLimits(cfg.allocator.b_lower, cfg.allocator.b_upper,
                                                      cfg.allocator.rate_max)))
@@ -93,7 +95,8 @@ def pbn_statuses(cfg: RunConfig) -> tuple[str, ...]:
 
     default = GraphConfig()
     return tuple(NODE_NAMES[r] for r in ROLES
-                 if r not in cfg.graph.external and getattr(cfg.graph, r) == getattr(default, r))
+                 if r not in cfg.graph.external and r not in cfg.absent_roles
+                 and getattr(cfg.graph, r) == getattr(default, r))
 
 
 def write_params(param_dir: Path, name: str, params: dict) -> Path:
@@ -112,7 +115,7 @@ def node_specs(cfg: RunConfig, param_dir: Path, clock: str = "sim", path: Refere
                           "0 for the lockstep graph (--clock sim): a missing sample leaves its step without a "
                           "command and the lockstep waits; use pbn simulate, or --clock wall")
     specs = []
-    for roles in cfg.graph.processes():
+    for roles in cfg.graph.processes(cfg.absent_roles):
         params = {role: node_params(cfg, role, clock, path) for role in roles}
         files = {role: write_params(param_dir, role, params[role]) for role in roles}
         if len(roles) == 1:

@@ -36,6 +36,8 @@ from .steplog import LIVE_KEYS, ROW_TOPICS, WALL_TIME_KEY, insertion_wall_time_s
 # (topic, minimum publishers, minimum subscribers besides this monitor) for a connected graph
 EXPECTED = ((tp.JOINT_STATES, 1, 2), (tp.TIP_POSE_TRUE, 1, 1), (tp.TIP_POSE, 1, 2), (tp.COMMAND_REF, 1, 1),
             (tp.OFFSET_CMD, 1, 1), (tp.SEGMENT_TARGETS, 1, 1), (tp.START, 0, 1))
+# with the estimator: it and the safety supervisor read the poses, the HLC and the LLC its states
+EXPECTED_ESTIMATOR = (*EXPECTED, (tp.TIP_STATE, 1, 2))
 
 RECORDER_NODE = "pbn_recorder"
 
@@ -156,7 +158,7 @@ class Monitor(rclpy.node.Node):
 
     def _endpoints_missing(self) -> list[str]:
         out = []
-        for topic, pubs, subs in EXPECTED:
+        for topic, pubs, subs in (EXPECTED_ESTIMATOR if self.cfg.estimator.enabled else EXPECTED):
             np_, ns_ = self.count_publishers(topic.name), self.count_subscribers(topic.name)
             own_subs = sum(s.topic_name == topic.name for s in [*self.subscriptions, *self.log_node.subscriptions])
             own_pubs = sum(p.topic_name == topic.name for p in self.publishers)

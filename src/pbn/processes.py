@@ -20,7 +20,7 @@ from pbn_interfaces_py.errors import ConfigError, PbnError
 from .config import RunConfig
 from .graph import NodeSpec
 
-CHAIN_ROLES = ("sim", "tracker", "hlc", "llc", "allocator")  # the pose -> command path
+CHAIN_ROLES = ("sim", "tracker", "estimator", "hlc", "llc", "allocator")  # the pose -> command path
 RECORDER = "recorder"
 
 

@@ -23,13 +23,15 @@ from .loop import COLUMNS
 # row keys -> the topic whose message of that step they hold ("meas" only from bags: the measured
 # pose, used for the tip path when there is no ground truth)
 ROW_TOPICS = {"true": tp.TIP_POSE_TRUE, "err": tp.TRACKING_ERROR, "ref": tp.COMMAND_REF,
-              "real": tp.REALISED_COMMAND, "joints": tp.JOINT_STATES, "meas": tp.TIP_POSE}
-LIVE_KEYS = ("true", "err", "ref", "real", "joints")  # what the live monitor pairs
+              "real": tp.REALISED_COMMAND, "joints": tp.JOINT_STATES, "meas": tp.TIP_POSE,
+              "vt": tp.VIRTUAL_TARGET}
+REQUIRED = ("true", "err", "ref", "real", "joints")  # a step's row needs these
+LIVE_KEYS = (*REQUIRED, "vt")  # what the live monitor pairs
 LOG_COLUMNS = (*COLUMNS, "pos_err", "ang_err")  # the in-process loop's columns, plus the HLC's errors
 _NAN = float("nan")
 
 
-def rows_to_log(cfg, rows: dict[int, dict], require: tuple[str, ...] | frozenset[str] = LIVE_KEYS,
+def rows_to_log(cfg, rows: dict[int, dict], require: tuple[str, ...] | frozenset[str] = REQUIRED,
                 disturbance: bool = True) -> dict[str, np.ndarray]:
     """Log columns (as pbn.loop.COLUMNS, plus pos_err/ang_err) from messages paired by stamp.
 
@@ -63,7 +65,9 @@ def _row(cfg, ns: int, d: dict, next_joints: dict, disturbance: bool) -> dict[st
         p, R = msgs.read_pose(pose)
         vals.update(x=p[0], y=p[1], z=p[2])
         vals["phi"], vals["theta"], vals["psi"] = euler_zyx(R)
-    if "err" in d:
+    if "true" in d and "vt" in d:  # the true tip against the virtual target (as `pbn simulate` measures)
+        vals["pos_err"], vals["ang_err"] = _true_errors(pose, d["vt"])
+    elif "err" in d:  # the HLC's own error (of the measured or estimated pose: a rig has no truth)
         r, Re = msgs.read_pose(d["err"])
         vals.update(pos_err=math.sqrt(sum(v * v for v in r)), ang_err=math.acos(max(-1.0, min(1.0, Re[0]))))
     if "ref" in d:
@@ -80,6 +84,13 @@ def _row(cfg, ns: int, d: dict, next_joints: dict, disturbance: bool) -> dict[st
     if disturbance:
         vals["fy"], vals["fz"] = cfg.disturbance(t)
     return vals
+
+
+def _true_errors(true, target) -> tuple[float, float]:
+    """(|p_N - p_P| mm, angle between the tip's and the path's tangents rad) of two PoseStamped."""
+    (p, R), (pp, Rp) = msgs.read_pose(true), msgs.read_pose(target)
+    c = R[0] * Rp[0] + R[3] * Rp[3] + R[6] * Rp[6]  # x axes: columns 0
+    return math.dist(p, pp), math.acos(max(-1.0, min(1.0, c)))
 
 
 # The insertion's wall time: from the first to the last control step's /pbn/tracking_error (the

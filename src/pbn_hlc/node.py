@@ -1,6 +1,6 @@
 """hlc node: tip pose in, reference commands out (eqs. 3-5), plus the virtual target and errors.
 
-Sub /pbn/tip_pose; pub /pbn/command_ref, /pbn/virtual_target, /pbn/tracking_error (all with the
+Sub /pbn/tip_pose (or the estimator's /pbn/tip_state, step.use_estimate); pub /pbn/command_ref, /pbn/virtual_target, /pbn/tracking_error (all with the
 pose's stamp) and, once, /pbn/reference_path (transient-local). Every pose passes the
 pbn_safety pose gate first (NaN/Inf, non-unit quaternion, outside the workspace, jump from the
 last accepted pose; `safety.*` params): a rejected one is dropped and counted per reason on
@@ -43,12 +43,18 @@ class HLCNode(rclpy.node.Node):
         self.pub_markers = publisher(self, tp.PATH_MARKERS)
         self.publish_path()
         self.sub_halt = subscription(self, tp.HALT, lambda m: self.core.on_halt(m.data))
-        self.sub = subscription(self, tp.TIP_POSE, self.on_pose)
+        # the estimator's filtered tip state when there is one, else the tracker's poses
+        if step.use_estimate:
+            self.read = lambda m: msgs.read_odometry(m)[:2]
+            self.sub = subscription(self, tp.TIP_STATE, self.on_pose)
+        else:
+            self.read = msgs.read_pose_quaternion
+            self.sub = subscription(self, tp.TIP_POSE, self.on_pose)
         self.diag_timer = self.create_timer(1.0, self.publish_diagnostics)
 
     def on_pose(self, msg) -> None:
         ns = msgs.stamp_to_ns(msg.header.stamp)
-        out = self.core.on_pose(ns, *msgs.read_pose_quaternion(msg))
+        out = self.core.on_pose(ns, *self.read(msg))
         if out is None:
             return
         # the command first (the LLC waits for it); the views only if someone listens

@@ -10,6 +10,7 @@ paper's millimetres; messages are converted only in `pbn_ros.msgs`.
 | /pbn/tip_pose_true | geometry_msgs/PoseStamped | needle sim | ground-truth tip pose (frame `world`) |
 | /pbn/realised_command | geometry_msgs/TwistStamped | needle sim | realised commands: angular.z = v_y, angular.y = v_z (rad/s), linear.x = v1 (m/s) |
 | /pbn/tip_pose | geometry_msgs/PoseStamped | EM tracker source | measured tip pose (frame `world`) |
+| /pbn/tip_state | nav_msgs/Odometry | estimator | filtered tip pose (frame `world`, child `tip`) with covariance; twist in `tip`: linear.x = v1 (m/s), angular.y = v_z, angular.z = v_y (rad/s) with covariance |
 | /pbn/command_ref | geometry_msgs/TwistStamped | HLC | reference commands (same layout as realised) |
 | /pbn/virtual_target | geometry_msgs/PoseStamped | HLC | the frame {P}(s) (frame `world`) |
 | /pbn/tracking_error | geometry_msgs/PoseStamped | HLC | the tip pose expressed in {P}: position = (x_e, y_e, z_e), orientation = R_e (frame `virtual_target`) |
@@ -49,6 +50,7 @@ JOINT_STATES = Topic("/joint_states", "sensor_msgs/msg/JointState")
 TIP_POSE_TRUE = Topic("/pbn/tip_pose_true", "geometry_msgs/msg/PoseStamped")
 REALISED_COMMAND = Topic("/pbn/realised_command", "geometry_msgs/msg/TwistStamped")
 TIP_POSE = Topic("/pbn/tip_pose", "geometry_msgs/msg/PoseStamped")
+TIP_STATE = Topic("/pbn/tip_state", "nav_msgs/msg/Odometry")  # the estimator's, robot_localization style
 COMMAND_REF = Topic("/pbn/command_ref", "geometry_msgs/msg/TwistStamped")
 VIRTUAL_TARGET = Topic("/pbn/virtual_target", "geometry_msgs/msg/PoseStamped")
 TRACKING_ERROR = Topic("/pbn/tracking_error", "geometry_msgs/msg/PoseStamped")
@@ -64,13 +66,14 @@ ROSOUT = Topic("/rosout", "rcl_interfaces/msg/Log", latched=True)  # every node'
 HALT = Topic("/pbn/halt", "std_msgs/msg/Bool", latched=True)  # true: stop inserting, hold the segments
 RESUME = Topic("/pbn/resume", "std_msgs/msg/Empty")  # a user's request to leave a halt
 
-ALL = (CLOCK, JOINT_STATES, TIP_POSE_TRUE, REALISED_COMMAND, TIP_POSE, COMMAND_REF, VIRTUAL_TARGET,
+ALL = (CLOCK, JOINT_STATES, TIP_POSE_TRUE, REALISED_COMMAND, TIP_POSE, TIP_STATE, COMMAND_REF, VIRTUAL_TARGET,
        TRACKING_ERROR, REFERENCE_PATH, OFFSET_CMD, SEGMENT_COMMANDS, SEGMENT_TARGETS, DIAGNOSTICS, PATH_MARKERS, NEEDLE_MARKERS, START,
        HALT, RESUME)
 RECORDED_EXTRA = (ROSOUT,)
 RECORDED = ALL + RECORDED_EXTRA  # what `pbn run --record` records
 
 # the graph's roles, in start order, and the node name each role's pbn node has (its /diagnostics status name)
-ROLES = ("sim", "tracker", "hlc", "llc", "allocator", "safety")
-NODE_NAMES = {"sim": "needle_sim", "tracker": "em_tracker", "hlc": "hlc", "llc": "llc", "allocator": "allocator",
-              "safety": "safety"}
+ROLES = ("sim", "tracker", "estimator", "hlc", "llc", "allocator", "safety")
+NODE_NAMES = {"sim": "needle_sim", "tracker": "em_tracker", "estimator": "estimator", "hlc": "hlc", "llc": "llc",
+              "allocator": "allocator", "safety": "safety"}
+TIP_FRAME = "tip"  # the child frame of /pbn/tip_state (the needle tip {N})

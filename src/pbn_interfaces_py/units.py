@@ -17,3 +17,9 @@ def m_to_mm(x: float) -> float:
 def per_mm_to_per_m(k: float) -> float:
     """Curvature in 1/mm -> 1/m."""
     return k * MM_PER_M
+
+
+def through_metres(p_mm) -> tuple[float, ...]:
+    """A position in mm as it comes back from a message in metres: exactly what a node reads of
+    what another published (so that the in-process chain sees the nodes' doubles)."""
+    return tuple((v / MM_PER_M) * MM_PER_M for v in p_mm)

@@ -1,6 +1,7 @@
 """llc node: reference commands + tip pose + joint states in, projected-offset command out (eqs. 10-12).
 
-Sub /pbn/command_ref, /pbn/tip_pose (for the estimate of the realised commands), /joint_states
+Sub /pbn/command_ref, /pbn/tip_pose (for the estimate of the realised commands; with the
+estimator, step.use_estimate, its /pbn/tip_state, which carries them), /joint_states
 (the offsets the segments reached) and /pbn/halt. Pub /pbn/projected_offset_cmd (Vector3Stamped:
 y, z = delta_pr, dimensionless). The per-message logic (pairing, pose gate, zero-order hold on a
 rejected input, halts) is `LLCStepper`, on plain values, which the in-process loop and `pbn replay`
@@ -44,12 +45,14 @@ class LLCNode(rclpy.node.Node):
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
         self.diag_timer = self.create_timer(1.0, self.publish_diagnostics)
         self.sub_halt = subscription(self, tp.HALT, lambda m: self.core.on_halt(m.data))
+        pose_topic = tp.TIP_STATE if step.use_estimate else tp.TIP_POSE
+        self.read = {**READ, "pose": msgs.read_odometry} if step.use_estimate else READ
         self.subs = [subscription(self, tp.COMMAND_REF, lambda m: self.add("ref", m)),
-                     subscription(self, tp.TIP_POSE, lambda m: self.add("pose", m)),
+                     subscription(self, pose_topic, lambda m: self.add("pose", m)),
                      subscription(self, tp.JOINT_STATES, lambda m: self.add("joints", m))]
 
     def add(self, key: str, msg) -> None:
-        value = READ[key](msg)
+        value = self.read[key](msg)
         for out in self.core.add(key, msgs.stamp_to_ns(msg.header.stamp), value):
             cmd = self.Msg()
             msgs.ns_to_stamp(out.ns, cmd.header.stamp)

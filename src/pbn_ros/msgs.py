@@ -10,7 +10,7 @@ import math
 
 from pbn_interfaces_py.needle import JOINT_NAMES
 from pbn_interfaces_py.rotations import quaternion_to_rotation, rotation_to_quaternion
-from pbn_interfaces_py.topics import WORLD_FRAME, Topic
+from pbn_interfaces_py.topics import TIP_FRAME, WORLD_FRAME, Topic
 from pbn_interfaces_py.units import MM_PER_M
 
 
@@ -60,6 +60,35 @@ def read_pose_quaternion(msg) -> tuple[tuple[float, float, float], tuple[float, 
     """(position in mm, quaternion x, y, z, w as sent) of a PoseStamped: what the pose gate checks."""
     p, q = msg.pose.position, msg.pose.orientation
     return (p.x * MM_PER_M, p.y * MM_PER_M, p.z * MM_PER_M), (q.x, q.y, q.z, q.w)
+
+
+# the pose covariance's rows and columns in SI: position mm -> m, rotation rad
+_POSE_SCALE = (1.0 / MM_PER_M,) * 3 + (1.0,) * 3
+
+
+def fill_odometry(msg, p_mm, q, v, v1_mm_s: float, pose_cov_mm, v_cov, stamp_ns: int):
+    """nav_msgs/Odometry of a tip-state estimate (robot_localization's convention): the pose of
+    `tip` in `world` with its 6x6 covariance (x, y, z, rotations about X, Y, Z; pose_cov_mm in mm
+    and rad, row-major), the twist in `tip`: linear.x = v1 (m/s), angular.y = v_z, angular.z = v_y
+    (rad/s), with the 2x2 covariance v_cov of (v_y, v_z) in its angular block."""
+    ns_to_stamp(stamp_ns, msg.header.stamp)
+    msg.header.frame_id, msg.child_frame_id = WORLD_FRAME, TIP_FRAME
+    pos, o = msg.pose.pose.position, msg.pose.pose.orientation
+    pos.x, pos.y, pos.z = (c / MM_PER_M for c in p_mm)
+    o.x, o.y, o.z, o.w = q
+    msg.pose.covariance = [pose_cov_mm[6 * i + j] * _POSE_SCALE[i] * _POSE_SCALE[j] for i in range(6) for j in range(6)]
+    t = msg.twist.twist
+    t.linear.x, t.angular.y, t.angular.z = v1_mm_s / MM_PER_M, v[1], v[0]
+    c = [0.0] * 36
+    c[5 * 6 + 5], c[4 * 6 + 4], c[4 * 6 + 5], c[5 * 6 + 4] = v_cov[0], v_cov[3], v_cov[1], v_cov[2]
+    msg.twist.covariance = c
+    return msg
+
+
+def read_odometry(msg):
+    """(position mm, quaternion x, y, z, w, (v_y, v_z) rad/s) of a tip-state estimate."""
+    p, o, w = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist.angular
+    return (p.x * MM_PER_M, p.y * MM_PER_M, p.z * MM_PER_M), (o.x, o.y, o.z, o.w), (w.z, w.y)
 
 
 def fill_command(msg, vy: float, vz: float, v1_mm_s: float, stamp_ns: int, frame: str = "tip"):
