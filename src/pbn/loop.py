@@ -26,7 +26,8 @@ import numpy as np
 
 from pbn_hlc import ReferencePath
 from pbn_interfaces_py.needle import project
-from pbn_interfaces_py.rotations import euler_zyx, rotation, rotation_to_quaternion
+from pbn_interfaces_py.rotations import euler_zyx, quaternion_to_rotation, rotation, rotation_to_quaternion
+from pbn_interfaces_py.units import through_metres
 from pbn_sim import NeedlePlant
 from pbn_sim.plant import rk4_commands
 from pbn_sim.tracker import TrackerModel
@@ -48,6 +49,7 @@ class RunResult:
     log: dict[str, np.ndarray]
     wall_time_s: float
     steps: int
+    estimator: dict | None = None  # the tip-state filter's summary (ESTIMATOR_KEYS), when it ran
 
 
 def initial_state(cfg: RunConfig, path: ReferencePath) -> tuple[float, ...]:
@@ -78,12 +80,11 @@ def run(cfg: RunConfig, *, path: ReferencePath | None = None,
     for kc in range(n_ctrl):
         k = kc * every
         t = k * dt
-        sample = tracker.measure(x[:3], rotation(*x[3:6]))
-        pose = None if sample is None else (sample[0], rotation_to_quaternion(sample[1]))
-        out = chain.step(round(t * 1e9), pose, S)
+        # (the segments' offsets and the targets travel in metres in the graph, as the poses do)
+        out = chain.step(round(t * 1e9), _tracker_sample(tracker, x), through_metres(S))
         cmd = out.commands[-1] if out.commands else None
         if out.targets:
-            S = out.targets[-1][1]
+            S = through_metres(out.targets[-1][1])
         if cmd is not None and cmd.s is not None:
             s_virtual = cmd.s
         row, x = _period(plant, chain, cmd, x, S, k, min(every, sc.steps - k), dt)
@@ -93,7 +94,32 @@ def run(cfg: RunConfig, *, path: ReferencePath | None = None,
     wall = time.perf_counter() - t0
     arr = np.array(rows, dtype=float)
     log = {c: arr[:, i] for i, c in enumerate(COLUMNS)}
-    return RunResult(cfg, path, log, wall, sc.steps)
+    return RunResult(cfg, path, log, wall, sc.steps, estimator_summary(chain))
+
+
+ESTIMATOR_KEYS = ("updates", "rejected_gate", "rejected_stale", "predicted_only", "rejected_poses", "nis_in_95")
+
+
+def estimator_summary(chain: StepChain) -> dict | None:
+    """The filter's counters and the share of its recent NIS inside their 95 % band (None without it)."""
+    est = chain.est
+    if est is None or not est.filter.initialised:
+        return None
+    log = est.filter.log()
+    d = {**log, "predicted_only": est.predicted_only, "rejected_poses": est.gate.rejected_total}
+    return {k: d[k] for k in ESTIMATOR_KEYS}
+
+
+def _tracker_sample(tracker: TrackerModel, x):
+    """The pose (p mm, q) the chain gets for the true state x, with the doubles the graph's nodes
+    get: the sim publishes the true pose in metres (the tracker node reads it back), the
+    tracker's sample travels in metres too, and a perfect tracker passes the message on as it is.
+    (Round-off, but a filter can amplify it: so the graph equals this loop to the last digit.)"""
+    q_true = rotation_to_quaternion(rotation(*x[3:6]))
+    if tracker.perfect:
+        return through_metres(x[:3]), q_true
+    sample = tracker.measure(through_metres(x[:3]), quaternion_to_rotation(*q_true))
+    return None if sample is None else (through_metres(sample[0]), rotation_to_quaternion(sample[1]))
 
 
 def _period(plant: NeedlePlant, chain: StepChain, cmd, x, S, k: int, steps: int, dt: float):

@@ -94,6 +94,7 @@ def compute_metrics(result) -> dict:
         "sim_time_s": float(result.steps * dt),
         "insertion_wall_time_s": float(result.wall_time_s),
         "real_time_factor": float(result.steps * dt / result.wall_time_s) if result.wall_time_s > 0 else None,
+        **({"estimator": result.estimator} if getattr(result, "estimator", None) else {}),
     }
 
 

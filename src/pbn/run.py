@@ -31,7 +31,7 @@ from pbn_sim.config import SimConfig
 from .analysis import count_steps
 from .config import RunConfig, build_path
 from .graph import NodeSpec, node_specs, pbn_statuses, write_params
-from .loop import RunResult
+from .loop import ESTIMATOR_KEYS, RunResult
 from .metrics import compute_metrics
 from .outputs import show, write_outputs
 from .processes import (RECORDER, GraphError, Proc, check_realtime, environment, start_processes,  # noqa: F401
@@ -349,8 +349,10 @@ class GraphRun:
         """(metrics, RunResult, None) from the monitor's log; Nones if no step was logged."""
         if len(self.log["t"]) <= 1:
             return None, None, None
+        est = self.diagnostics.get("estimator")
         result = RunResult(self.cfg, self.path, self.log, self.insertion_wall,
-                           count_steps(self.cfg, float(self.log["t"][-1])))
+                           count_steps(self.cfg, float(self.log["t"][-1])),
+                           {k: est[k] for k in ESTIMATOR_KEYS if k in est} if est else None)
         return compute_metrics(result), result, None
 
     def _from_bag(self):

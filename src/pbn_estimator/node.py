@@ -56,11 +56,13 @@ class EstimatorNode(rclpy.node.Node):
             self.get_logger().warning(line)
         st = c.last_out.state if c.last_out is not None else None
         counts = st.counts._asdict() if st is not None else {}
+        gate = c.gate.log()
+        gate.pop("accepted"), gate.pop("rejected")
         rejected = c.gate.rejected_total + counts.get("rejected_gate", 0)
         msgs.publish_diagnostics(self.pub_diag, self, "estimator", 1 if rejected else 0,
                                  "filtering" if st is not None else "waiting for the first pose", {
                                      "steps": c.steps, "predicted_only": c.predicted_only, **counts,
-                                     "rejected_poses": c.gate.rejected_total, "halted": int(c.halted),
+                                     "rejected_poses": c.gate.rejected_total, **gate, "halted": int(c.halted),
                                      "nis": st.nis if st is not None else float("nan"),
                                      "nis_in_95": log["nis_in_95"],
                                      "f_y": st.f[0] if st is not None else 0.0, "f_z": st.f[1] if st is not None else 0.0})

@@ -15,6 +15,8 @@ from pbn.config import load_config
 from pbn.loop import run
 from pbn.metrics import compute_metrics
 
+pytestmark = pytest.mark.slow
+
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 
 

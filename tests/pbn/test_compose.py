@@ -41,15 +41,17 @@ def test_an_external_role_cannot_be_composed():
 
 def test_processes_group_roles_in_start_order():
     g = GraphConfig(compose=("allocator + hlc+llc",), external=("safety",))
-    assert g.processes() == [("sim",), ("tracker",), ("hlc", "llc", "allocator")]
-    assert GraphConfig().processes() == [(r,) for r in ("sim", "tracker", "hlc", "llc", "allocator", "safety")]
+    assert g.processes(skip=("estimator",)) == [("sim",), ("tracker",), ("hlc", "llc", "allocator")]
+    assert g.processes() == [("sim",), ("tracker",), ("estimator",), ("hlc", "llc", "allocator")]
+    assert GraphConfig().processes() == [(r,) for r in ("sim", "tracker", "estimator", "hlc", "llc", "allocator",
+                                                       "safety")]
 
 
 def test_a_composed_process_is_the_container_with_each_role_s_own_params(tmp_path):
     cfg = config(1.0, compose=("hlc+llc+allocator",))
     specs = node_specs(cfg, tmp_path)
-    assert [s.role for s in specs] == ["sim", "tracker", "hlc+llc+allocator", "safety"]
-    c = specs[2]
+    assert [s.role for s in specs] == ["sim", "tracker", "estimator", "hlc+llc+allocator", "safety"]
+    c = specs[3]
     assert c.argv[1:4] == ("-u", "-m", "pbn_ros.container")
     assert c.argv[4:] == tuple(f"pbn_{r}.node={tmp_path / (r + '.yaml')}" for r in ("hlc", "llc", "allocator"))
     assert set(c.params) == {"hlc", "llc", "allocator"} and c.plays("llc") and not c.plays("sim")
@@ -63,6 +65,7 @@ def test_a_command_line_role_cannot_be_composed(tmp_path):
     assert "graph.llc" in str(e.value) and "its own process" in str(e.value)
 
 
+@pytest.mark.graph
 def test_the_container_rejects_a_module_without_node_and_bad_arguments():
     for args, msg in ((["pbn_hlc.config=x.yaml"], "sets NODE ="), (["pbn_hlc.node"], "MODULE=PARAMS.yaml"),
                       (["no_such_module_xyz=x.yaml"], "an importable node module")):
@@ -72,6 +75,7 @@ def test_the_container_rejects_a_module_without_node_and_bad_arguments():
         assert msg in p.stderr and "Traceback" not in p.stderr
 
 
+@pytest.mark.graph
 def test_composed_controllers_give_the_same_trajectory_as_the_in_process_loop(tmp_path):
     cfg = config(5.0, compose=("sim+tracker", "hlc+llc+allocator"))
     gr = run_graph(cfg, out=tmp_path, quiet=True, figures=False)
@@ -87,6 +91,7 @@ def test_composed_controllers_give_the_same_trajectory_as_the_in_process_loop(tm
         assert np.max(np.abs(r.log[f"S{i}"] - glog[f"S{i}"])) < 1e-6
 
 
+@pytest.mark.graph
 def test_a_killed_composed_process_stops_the_run_and_is_named(tmp_path):
     p = start_pbn_run(tmp_path, sections={"graph": {"compose": ["hlc+llc+allocator"]}})
     head = read_until(p, "insertion starts")
@@ -120,6 +125,7 @@ def _may_use_fifo() -> bool:
         return False
 
 
+@pytest.mark.graph
 @pytest.mark.skipif(not _may_use_fifo(), reason="this user may not use SCHED_FIFO")
 def test_realtime_priority_puts_the_control_chain_under_sched_fifo(tmp_path):
     p = start_pbn_run(tmp_path, "--clock", "wall", duration=3.0,

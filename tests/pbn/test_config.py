@@ -371,7 +371,7 @@ def test_the_rig_template_is_valid_and_starts_what_it_says(tmp_path):
     case1 = load_config(ROOT / "config/case1.yaml")
     assert cfg.hlc == case1.hlc and cfg.llc == case1.llc and cfg.allocator == case1.allocator
     specs = {s.role: s for s in node_specs(cfg, tmp_path, clock="wall")}
-    assert set(specs) == {"sim", "tracker", "hlc+llc+allocator", "safety", "slicer"}
+    assert set(specs) == {"sim", "tracker", "estimator+hlc+llc+allocator", "safety", "slicer"}
     assert "driver:=pbn_drivers.serial_driver:SerialLineDriver" in specs["sim"].argv
     assert specs["tracker"].argv[1:4] == ("-u", "-m", "pbn_tracking.igtl_node")
     assert cfg.graph.realtime_priority == 20 and cfg.igtl.device == "NeedleToTracker"

@@ -61,6 +61,7 @@ def halts(b) -> list[tuple[int, bool]]:
     return [(m.publish_time, deserialize_message(m.data, cls).data) for m in b.raw(tp.HALT.name)]
 
 
+@pytest.mark.graph
 def test_tracker_loss_halts_within_a_control_period_and_stays_halted(tmp_path):
     cfg = faulty(5.0, tracker_dropout_at=2.0, tracker_dropout_for=0.5)
     _, err, b = run(cfg, tmp_path, clock="wall", expect="ended HALTED.*tracker loss")
@@ -91,6 +92,7 @@ def test_tracker_loss_halts_within_a_control_period_and_stays_halted(tmp_path):
     assert_actuator_commands_safe(cfg, b)
 
 
+@pytest.mark.graph
 def test_with_resume_auto_the_insertion_goes_on_when_poses_return(tmp_path):
     cfg = faulty(5.0, {"resume": "auto"}, tracker_dropout_at=2.0, tracker_dropout_for=0.3)
     gr, _, b = run(cfg, tmp_path, clock="wall")
@@ -103,6 +105,7 @@ def test_with_resume_auto_the_insertion_goes_on_when_poses_return(tmp_path):
     assert gr.metrics["bound_violations"] == 0
 
 
+@pytest.mark.graph
 @pytest.mark.parametrize("role", ["llc", "tracker"])
 def test_a_hung_node_is_named_and_the_graph_stops_safely(tmp_path, role):
     cfg = faulty(30.0, {"heartbeat_timeout": 2.0}, hang_role=role, hang_at=1.0)
@@ -115,6 +118,7 @@ def test_a_hung_node_is_named_and_the_graph_stops_safely(tmp_path, role):
     assert_actuator_commands_safe(cfg, b)
 
 
+@pytest.mark.graph
 def test_a_crashed_node_is_named_and_the_graph_stops_safely(tmp_path):
     cfg = faulty(30.0, crash_role="allocator", crash_at=1.0)
     _, err, b = run(cfg, tmp_path, expect="node 'allocator' died with exit code -6")
@@ -129,6 +133,7 @@ def test_tracker_dropout_in_lockstep_is_a_config_error(tmp_path):
         run_graph(faulty(2.0, tracker_dropout_at=1.0), out=tmp_path, quiet=True, figures=False)
 
 
+@pytest.mark.graph
 def test_pbn_resume_leaves_a_manual_halt_once_poses_are_back(tmp_path):
     import subprocess
     import sys
@@ -163,6 +168,7 @@ def test_pbn_resume_leaves_a_manual_halt_once_poses_are_back(tmp_path):
                                       f"tip pose was published {(t_halt2 - last) / 1e6:.0f} ms before: a false halt")
 
 
+@pytest.mark.graph
 def test_pbn_resume_says_when_the_supervisor_refuses(tmp_path):
     import os
     import signal
@@ -185,6 +191,7 @@ def test_pbn_resume_says_when_the_supervisor_refuses(tmp_path):
         p.communicate(timeout=60)
 
 
+@pytest.mark.graph
 def test_pbn_resume_without_a_graph_says_so():
     import subprocess
     import sys
@@ -194,24 +201,32 @@ def test_pbn_resume_without_a_graph_says_so():
     assert r.returncode == 1 and "no safety supervisor" in r.stderr
 
 
-def test_bad_samples_are_rejected_held_over_and_never_reach_the_actuator(tmp_path):
+@pytest.mark.graph
+@pytest.mark.parametrize("estimator", [False, True])
+def test_bad_samples_are_rejected_held_over_and_never_reach_the_actuator(tmp_path, estimator):
     """NaN, a non-unit quaternion, a 10 mm jump and a pose outside the workspace, one each, in
-    lockstep: each is rejected by the HLC's and the LLC's pose gate and counted; the step holds
-    the last command (zero-order hold), so the insertion goes on to its end."""
+    lockstep: each is rejected by the pose gate of every node that reads raw poses and counted.
+    Without the estimator (the HLC and the LLC gate them) the step holds the last command
+    (zero-order hold); with it, the estimator predicts through the bad sample and the controllers
+    step on its state. Either way the insertion goes on to its end."""
     cfg = faulty(4.0, tracker_nan_at=1.0, tracker_bad_quaternion_at=1.5, tracker_jump_at=2.0,
                  tracker_outside_at=2.5)
+    cfg = dataclasses.replace(cfg, estimator=dataclasses.replace(cfg.estimator, enabled=estimator))
     gr, _, b = run(cfg, tmp_path)
     d = gr.metrics["graph"]["diagnostics"]
-    for node in ("hlc", "llc"):
+    for node in ("estimator",) if estimator else ("hlc", "llc"):
         for reason in ("nan", "quaternion", "jump", "workspace"):
             assert d[node][f"rejected_{reason}"] == 1, (node, reason, d[node])
-        assert d[node]["held_steps"] == 4
+    if estimator:
+        assert d["estimator"]["predicted_only"] == 4 and d["hlc"]["held_steps"] == d["llc"]["held_steps"] == 0
+    else:
+        assert d["hlc"]["held_steps"] == d["llc"]["held_steps"] == 4
     # every control step still got its targets (the lockstep never stalled), all of them safe;
-    # the 4 held steps have no tracking error (the HLC did not step), so their rows are absent
+    # held steps have no tracking error (the HLC did not step), so their rows are absent
     assert d["needle_sim"]["step"] == d["needle_sim"]["steps"] == 4000
     n = b.scan.counts()
     assert n[tp.SEGMENT_TARGETS.name] == n[tp.TIP_POSE_TRUE.name] == 401  # (the final state is answered too)
-    assert gr.metrics["graph"]["control_steps"] == 400 - 4
+    assert gr.metrics["graph"]["control_steps"] == (400 if estimator else 400 - 4)
     assert_actuator_commands_safe(cfg, b)
     # the controllers never saw the bad samples: their commands stay finite and close to the neighbours'
     refs = [msgs.read_command(m) for _t, m in decoded(b, tp.COMMAND_REF.name)]
@@ -253,6 +268,7 @@ while time.monotonic() < end:
 """
 
 
+@pytest.mark.graph
 def test_rogue_segment_commands_are_stopped_at_the_last_line(tmp_path):
     """A second publisher on /segment_controller/commands sends out-of-range, NaN and malformed
     targets during a run on the driver node: the driver's offsets stay within the offset and

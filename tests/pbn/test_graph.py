@@ -25,6 +25,7 @@ from pbn_interfaces_py.errors import ConfigError
 from graph_helpers import config, gone, pids, read_until, start_pbn_run
 
 
+@pytest.mark.graph
 def test_graph_gives_the_same_trajectory_as_the_in_process_loop(tmp_path):
     cfg = config(10.0)
     gr = run_graph(cfg, out=tmp_path, quiet=True, figures=False)
@@ -49,6 +50,7 @@ def test_graph_gives_the_same_trajectory_as_the_in_process_loop(tmp_path):
                           equal_nan=True), key  # (rms, max: NaN, the run is shorter than metrics_after)
 
 
+@pytest.mark.graph
 def test_a_node_that_dies_stops_the_run_and_is_named(tmp_path):
     cfg = config(3.0, llc=f"{sys.executable} -c 'import sys; sys.exit(3)'")
     with pytest.raises(GraphError, match="'llc' exited with code 3"):
@@ -61,6 +63,7 @@ def test_unknown_node_module_is_a_config_error(tmp_path):
         run_graph(cfg, out=tmp_path, quiet=True, figures=False)
 
 
+@pytest.mark.graph
 def test_a_killed_node_stops_the_run_within_a_second(tmp_path):
     p = start_pbn_run(tmp_path)
     head = read_until(p, "insertion starts")
@@ -76,6 +79,7 @@ def test_a_killed_node_stops_the_run_within_a_second(tmp_path):
     assert all(gone(p_) for p_ in pid.values())
 
 
+@pytest.mark.graph
 def test_ctrl_c_stops_the_graph_in_order_and_exits_0(tmp_path):
     p = start_pbn_run(tmp_path)
     head = read_until(p, "insertion starts")
@@ -87,10 +91,11 @@ def test_ctrl_c_stops_the_graph_in_order_and_exits_0(tmp_path):
     m = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert m["graph"]["interrupted"] is True and m["graph"]["control_steps"] > 10
     assert "Traceback" not in text, text[max(0, text.find("Traceback") - 300):][:3000]
-    assert set(pids(head)) == {"sim", "tracker", "hlc", "llc", "allocator", "safety"}
+    assert set(pids(head)) == {"sim", "tracker", "estimator", "hlc", "llc", "allocator", "safety"}
     assert all(gone(p_) for p_ in pids(head).values())  # no orphans
 
 
+@pytest.mark.graph
 def test_with_tracker_noise_the_graph_still_converges(tmp_path):
     # 10 um and 0.1 mrad (1 sigma) per sample at 100 Hz, the command estimate low-passed (0.1 s)
     cfg = config(40.0)
@@ -112,6 +117,7 @@ def test_graph_config_rejects_unknown_roles():
         GraphConfig(external=("needle",))
 
 
+@pytest.mark.graph
 def test_wall_clock_mode_runs_in_real_time_and_reports_latency(tmp_path):
     cfg = config(4.0)
     t0 = time.monotonic()
@@ -126,6 +132,7 @@ def test_wall_clock_mode_runs_in_real_time_and_reports_latency(tmp_path):
     assert m["bound_violations"] == 0
 
 
+@pytest.mark.graph
 def test_the_rig_template_without_hardware_stops_at_once_naming_the_missing_port(tmp_path):
     import subprocess
 
@@ -149,3 +156,22 @@ slicer: {{port: {free_port()}}}
     assert "node 'sim' exited with code 1 before the graph was connected" in out
     assert "Traceback" not in out, out  # the other nodes, stopped while starting, stay quiet
     assert time.monotonic() - t0 < 30
+
+
+@pytest.mark.graph
+def test_an_aurora_like_tracker_through_the_graph_meets_the_bounds_and_equals_the_loop(tmp_path):
+    # 40 Hz, 0.05 mm / 0.002 rad, 25 ms late, 5-DOF, through the estimator node: the whole insertion
+    from pbn.config import load_config
+
+    from graph_helpers import ROOT, next_domain
+
+    cfg = load_config(ROOT / "config" / "case2_aurora.yaml")
+    cfg = dataclasses.replace(cfg, graph=dataclasses.replace(cfg.graph, domain_id=next_domain()))
+    gr = run_graph(cfg, out=tmp_path, quiet=True, figures=False)
+    m = gr.metrics
+    assert m["graph"]["control_steps"] == 4800 and m["bound_violations"] == 0
+    assert m["position_error_mm"]["final"] <= 0.1 and m["position_error_mm"]["rms"] <= 0.3, m["position_error_mm"]
+    assert m["estimator"]["nis_in_95"] > 0.9 and m["graph"]["diagnostics"]["estimator"]["updates"] > 4700
+    r = run(cfg)  # the same seeded tracker, latency and 5-DOF roll in the loop
+    for c in ("x", "y", "z", "S1", "S4"):
+        assert np.max(np.abs(r.log[c] - gr.result.log[c])) < 1e-6, c

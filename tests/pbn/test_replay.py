@@ -19,6 +19,8 @@ from pbn_interfaces_py.errors import PbnError
 from pbn_record.reader import scan
 from pbn_record.writer import BagWriter
 
+pytestmark = pytest.mark.graph
+
 DURATION = 3.0
 
 

@@ -100,6 +100,7 @@ def synthetic_bag(dst: Path, *, n: int = 50, t0_ns: int = 1_700_000_000 * 10**9,
 
 
 # ------------------------------------------------------------------ a recorded run
+@pytest.mark.graph
 def test_report_of_a_recorded_run_equals_the_runs_own_metrics(recorded, tmp_path):
     bag, run_metrics = recorded
     res = report([bag], tmp_path / "rep")
@@ -142,6 +143,7 @@ def test_report_and_run_give_the_same_insertion_wall_time(recorded, tmp_path):
     assert "wall_time_s" not in run and "wall_time_s" not in rep  # one name for one quantity
 
 
+@pytest.mark.graph
 def test_html_page_is_self_contained_and_escaped(recorded, tmp_path):
     bag, _ = recorded
     res = report([bag], tmp_path)
@@ -155,6 +157,7 @@ def test_html_page_is_self_contained_and_escaped(recorded, tmp_path):
 
 
 # ------------------------------------------------------------------ rig bags and gaps
+@pytest.mark.graph
 def test_a_rig_bag_without_ground_truth_realised_commands_or_provenance(recorded, tmp_path):
     bag, _ = recorded
     full = load_run(bag)
@@ -169,10 +172,14 @@ def test_a_rig_bag_without_ground_truth_realised_commands_or_provenance(recorded
     m = json.loads((tmp_path / "rep" / "metrics.json").read_text())
     assert m["bag"]["missing"] == res.missing[0] and m["bag"]["provenance"] == {}
     assert all(math.isnan(v) for v in m["command_error"].values())
-    # the HLC's errors and the segments are still there, and are the full bag's
-    # (one more row: the last step, which has no realised command, now counts)
-    n = len(full.result.log["t"])
-    assert np.array_equal(run.result.log["pos_err"][:n], full.result.log["pos_err"])
+    # without ground truth the errors are the HLC's own (of the pose it was given), one per step
+    # (one more row than the full bag's: the last step, which has no realised command, now counts)
+    hlc = {msgs.stamp_to_ns(m.header.stamp) * 1e-9: math.dist(msgs.read_pose(m)[0], (0, 0, 0))
+           for _, m in decoded(open_bag(bag), tp.TRACKING_ERROR.name)}
+    t = run.result.log["t"]
+    assert len(t) == len(full.result.log["t"]) + 1
+    assert np.allclose(run.result.log["pos_err"], [hlc[min(hlc, key=lambda s: abs(s - ti))] for ti in t],
+                       rtol=0, atol=1e-12)
     assert m["segments"]["min_offset_mm"] == full.metrics["segments"]["min_offset_mm"]
     # the tip path is the measured pose, not the ground truth
     meas = [msgs.read_pose(msg)[0][0] for _, msg in decoded(open_bag(bag), tp.TIP_POSE.name)]
@@ -223,6 +230,7 @@ def test_provenance_text_is_escaped_in_the_page(tmp_path):
     assert "<b>" not in page and "<rev>" not in page
 
 
+@pytest.mark.graph
 def test_two_runs_are_overlaid(recorded, tmp_path, monkeypatch):
     from pbn import plots
 
@@ -247,6 +255,7 @@ def test_two_runs_are_overlaid(recorded, tmp_path, monkeypatch):
     assert page.count("<details>") == 2 and "case1/adaptive" in page and "rig/adaptive" in page
 
 
+@pytest.mark.graph
 def test_labels_fall_back_to_bag_stems_when_configs_clash(recorded, tmp_path):
     bag, _ = recorded
     twin = shutil.copy(bag, tmp_path / "twin.mcap")

@@ -37,6 +37,7 @@ def _strip(rows: dict[str, dict]) -> dict[str, dict]:
     return {k: {c: v for c, v in r.items() if c not in TIMING_COLUMNS} for k, r in rows.items()}
 
 
+@pytest.mark.graph
 def test_executors_give_identical_rows(tmp_path):
     from dask.distributed import LocalCluster
 

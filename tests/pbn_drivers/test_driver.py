@@ -103,6 +103,7 @@ class TinyRig(ActuatorDriver):
 '''
 
 
+@pytest.mark.graph
 def test_a_driver_written_outside_the_package_replaces_the_sim_by_config_only(tmp_path, monkeypatch):
     from graph_helpers import config
     from pbn.run import run_graph
@@ -140,6 +141,7 @@ class StuckRig(TinyRig):
 '''
 
 
+@pytest.mark.graph
 def test_a_driver_that_stops_answering_ends_the_run_safely_and_is_named(tmp_path, monkeypatch):
     from graph_helpers import config
     from pbn.run import GraphError, run_graph

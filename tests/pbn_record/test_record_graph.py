@@ -45,9 +45,10 @@ def recorded(tmp_path_factory):
     return cfg, gr, tmp / "run.mcap", published, sorted(f.stem for f in counts_dir.glob("*.json"))
 
 
+@pytest.mark.graph
 def test_every_published_message_is_in_the_bag(recorded):
     cfg, gr, bag, published, nodes = recorded
-    assert nodes == ["allocator", "em_tracker", "hlc", "llc", "needle_sim", "safety"]
+    assert nodes == ["allocator", "em_tracker", "estimator", "hlc", "llc", "needle_sim", "safety"]
     counts = scan(bag).counts()
     expected = {t: n for t, n in published.items() if n > 0}
     expected[tp.START.name] = 1  # published by pbn run itself
@@ -62,6 +63,7 @@ def test_every_published_message_is_in_the_bag(recorded):
     assert set(counts) == {t.name for t in tp.RECORDED}  # every contract topic has its channel
 
 
+@pytest.mark.graph
 def test_rosbags_decodes_every_message_of_every_topic(recorded):
     from rosbags.highlevel import AnyReader
 
@@ -74,6 +76,7 @@ def test_rosbags_decodes_every_message_of_every_topic(recorded):
     assert dict(n) == {t: c for t, c in scan(bag).counts().items() if c}
 
 
+@pytest.mark.graph
 def test_mcap_ros2_decodes_every_message(recorded):
     from mcap_ros2.decoder import DecoderFactory
 
@@ -84,6 +87,7 @@ def test_mcap_ros2_decodes_every_message(recorded):
     assert n == sum(scan(bag).counts().values())
 
 
+@pytest.mark.graph
 def test_the_bag_has_rosbag2s_layout(recorded):
     _, _, bag, _, _ = recorded
     with open(bag, "rb") as f:
@@ -111,6 +115,7 @@ def test_the_bag_has_rosbag2s_layout(recorded):
     assert {t["topic_metadata"]["name"] for t in bm["topics_with_message_count"]} == set(by_topic)
 
 
+@pytest.mark.graph
 def test_the_bag_says_how_it_was_made(recorded):
     cfg, _, bag, _, _ = recorded
     md = open_bag(bag).metadata["pbn"]
@@ -120,6 +125,7 @@ def test_the_bag_says_how_it_was_made(recorded):
     assert "git_revision" in md
 
 
+@pytest.mark.graph
 def test_sim_clock_log_times_are_sim_time(recorded):
     cfg, _, bag, _, _ = recorded
     s = scan(bag)
@@ -136,6 +142,7 @@ def test_sim_clock_log_times_are_sim_time(recorded):
     assert max(m.log_time for m in s.messages) == pytest.approx(cfg.sim.duration * 1e9, abs=10 * dt_c)
 
 
+@pytest.mark.graph
 def test_ctrl_c_leaves_a_complete_indexed_bag(tmp_path):
     bag = tmp_path / "c.mcap"
     p = start_pbn_run(tmp_path, "--record", str(bag))
@@ -151,6 +158,7 @@ def test_ctrl_c_leaves_a_complete_indexed_bag(tmp_path):
         assert make_reader(f).get_summary().statistics.message_count == len(s.messages)
 
 
+@pytest.mark.graph
 def test_a_killed_recorder_loses_at_most_a_second_and_the_bag_recovers(tmp_path):
     from rosbags.highlevel import AnyReader
 
@@ -186,6 +194,7 @@ def test_graph_error_type_is_exported():
     assert issubclass(GraphError, Exception)
 
 
+@pytest.mark.graph
 def test_pbn_record_beside_a_running_graph_records_every_topic_it_discovers(tmp_path):
     """The standalone recorder (`pbn record`, no topic list) on the graph's domain: it discovers
     the topics, records them with their types, and Ctrl-C leaves a complete bag."""
