@@ -17,13 +17,14 @@ import numpy as np
 
 from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.errors import PbnError
+from pbn_interfaces_py.topics import NODE_NAMES
 from pbn_ros.bag import decoded
 from pbn_ros import msgs
 
 from .config import RunConfig, build_path, parse_config
-from .loop import RunResult
+from .loop import ESTIMATOR_KEYS, RunResult
 from .metrics import compute_metrics
-from .steplog import ROW_TOPICS, WALL_TIME_KEY, insertion_wall_time_s, rows_to_log
+from .steplog import ROW_TOPICS, WALL_TIME_KEY, insertion_wall_time_s, number, rows_to_log
 
 WALL_STAMP_NS = 86_400 * 10**9  # stamps later than one day are wall-clock (epoch) times, not sim time
 NEEDED = ("err", "true", "meas", "ref", "real", "joints")  # any one of these makes a report
@@ -268,10 +269,22 @@ def load_run(path: Path) -> Run:
         cfg = step_config(cfg, log["t"], missing)
     missing += step_gaps(cfg, rows, tuple(present), log["t"], sim_clock=not rebased and from_bag)
     result = RunResult(cfg, reference_path(cfg, bag, from_bag, missing), log,
-                       bag_insertion_wall_time_s(bag, present), count_steps(cfg, float(log["t"][-1])))
+                       bag_insertion_wall_time_s(bag, present), count_steps(cfg, float(log["t"][-1])),
+                       estimator_status(bag))
     metrics = _mask(compute_metrics(result), present)
     metrics["bag"] = {"path": str(path), "missing": list(missing), "provenance": dict(prov)}
     return Run(Path(path), cfg, prov, cfg_yaml, result, metrics, missing)
+
+
+def estimator_status(bag) -> dict | None:
+    """The estimator's counters (ESTIMATOR_KEYS) from its last recorded /diagnostics, as `pbn run` reports them."""
+    last = None
+    for _, msg in decoded(bag, tp.DIAGNOSTICS.name):
+        last = next((st for st in msg.status if st.name == NODE_NAMES["estimator"]), last)
+    if last is None:
+        return None
+    values = {kv.key: number(kv.value) for kv in last.values}
+    return {k: values[k] for k in ESTIMATOR_KEYS if k in values} or None
 
 
 def labels(runs: list[Run]) -> list[str]:

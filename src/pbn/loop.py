@@ -37,7 +37,8 @@ from .config import RunConfig, build_path
 
 # columns of the log: one row per control step
 COLUMNS = ("t", "x", "y", "z", "phi", "theta", "psi", "s", "vy_ref", "vz_ref", "vy", "vz",
-           "vy_est", "vz_est", "fy", "fz", "dy", "dz", "S1", "S2", "S3", "S4", "hlc_sat", "alloc_limited")
+           "vy_est", "vz_est", "fy", "fz", "dy", "dz", "S1", "S2", "S3", "S4", "hlc_sat", "alloc_limited",
+           "est_err", "est_sd")  # the estimate's position error |p_est - p_true| and its 1-sigma radius, mm
 
 
 @dataclass
@@ -87,8 +88,9 @@ def run(cfg: RunConfig, *, path: ReferencePath | None = None,
             S = through_metres(out.targets[-1][1])
         if cmd is not None and cmd.s is not None:
             s_virtual = cmd.s
+        est = _estimate_error(out, x)
         row, x = _period(plant, chain, cmd, x, S, k, min(every, sc.steps - k), dt)
-        rows.append((t, *row[:6], s_virtual, *row[6:]))
+        rows.append((t, *row[:6], s_virtual, *row[6:], *est))
         if progress is not None and kc % report == 0 and cmd is not None and cmd.errors is not None:
             progress(t, math.sqrt(sum(e * e for e in cmd.errors[:3])))
     wall = time.perf_counter() - t0
@@ -108,6 +110,15 @@ def estimator_summary(chain: StepChain) -> dict | None:
     log = est.filter.log()
     d = {**log, "predicted_only": est.predicted_only, "rejected_poses": est.gate.rejected_total}
     return {k: d[k] for k in ESTIMATOR_KEYS}
+
+
+def _estimate_error(out, x) -> tuple[float, float]:
+    """(|p_est - p_true|, sqrt(trace of the position covariance)) in mm of this step's estimate (NaN without)."""
+    if not out.estimates:
+        return math.nan, math.nan
+    st = out.estimates[-1].state
+    c = st.pose_cov
+    return math.dist(st.p, x[:3]), math.sqrt(c[0] + c[7] + c[14])
 
 
 def _tracker_sample(tracker: TrackerModel, x):

@@ -94,8 +94,21 @@ def compute_metrics(result) -> dict:
         "sim_time_s": float(result.steps * dt),
         "insertion_wall_time_s": float(result.wall_time_s),
         "real_time_factor": float(result.steps * dt / result.wall_time_s) if result.wall_time_s > 0 else None,
-        **({"estimator": result.estimator} if getattr(result, "estimator", None) else {}),
+        **_estimator_metrics(result, w),
     }
+
+
+def _estimator_metrics(result, w: np.ndarray) -> dict:
+    """{"estimator": the filter's summary and its position error against the truth (t >= metrics_after):
+    rms, max, and the share of steps inside 3 sigma} when the run had the estimator, else {}."""
+    summary = dict(getattr(result, "estimator", None) or {})
+    err, sd = result.log.get("est_err"), result.log.get("est_sd")
+    if err is not None and np.isfinite(err[w]).any():
+        e, s = err[w], sd[w]
+        ok = np.isfinite(e)
+        summary["position_error_mm"] = {"rms": _rms(e[ok]), "max": float(e[ok].max())}
+        summary["within_3_sigma"] = float(np.mean(e[ok] <= 3.0 * s[ok]))
+    return {"estimator": summary} if summary else {}
 
 
 def format_table(metrics: dict | list[dict]) -> str:

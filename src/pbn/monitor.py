@@ -31,7 +31,7 @@ from pbn_ros import msgs
 from pbn_ros.node import publisher, subscription
 from pbn_ros.take import RawTaker
 
-from .steplog import LIVE_KEYS, ROW_TOPICS, WALL_TIME_KEY, insertion_wall_time_s, rows_to_log
+from .steplog import LIVE_KEYS, ROW_TOPICS, WALL_TIME_KEY, insertion_wall_time_s, number, rows_to_log
 
 # (topic, minimum publishers, minimum subscribers besides this monitor) for a connected graph
 EXPECTED = ((tp.JOINT_STATES, 1, 2), (tp.TIP_POSE_TRUE, 1, 1), (tp.TIP_POSE, 1, 2), (tp.COMMAND_REF, 1, 1),
@@ -40,16 +40,6 @@ EXPECTED = ((tp.JOINT_STATES, 1, 2), (tp.TIP_POSE_TRUE, 1, 1), (tp.TIP_POSE, 1, 
 EXPECTED_ESTIMATOR = (*EXPECTED, (tp.TIP_STATE, 1, 2))
 
 RECORDER_NODE = "pbn_recorder"
-
-
-def _num(v: str):
-    try:
-        return int(v)
-    except ValueError:
-        try:
-            return float(v)
-        except ValueError:
-            return v
 
 
 class Monitor(rclpy.node.Node):
@@ -128,7 +118,7 @@ class Monitor(rclpy.node.Node):
             self.heard[st.name] = time.monotonic()
             level = int.from_bytes(st.level, "little") if isinstance(st.level, bytes) else int(st.level)
             self.diagnostics[st.name] = {"level": level, "message": st.message,
-                                         **{kv.key: _num(kv.value) for kv in st.values}}
+                                         **{kv.key: number(kv.value) for kv in st.values}}
 
     def missing(self) -> list[str]:
         """What the graph still lacks (empty when connected)."""

@@ -24,6 +24,7 @@ import numpy as np
 from .metrics import tracking_errors
 
 FIGURES = ("path_3d.png", "errors.png", "commands.png", "segments.png")
+ESTIMATE_FIGURE = "estimate.png"
 
 
 def _decimate(log: dict, n: int = 4000) -> dict:
@@ -148,13 +149,37 @@ def _segments_figure(result, log: dict, title: str):
     return fig
 
 
+def _estimate_figure(result, log: dict, title: str):
+    """The tip-state estimate against the truth: its position error with 3 sigma, and the realised
+    commands it estimated against the realised ones."""
+    fig, axs = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    t = log["t"]
+    axs[0].plot(t, log["est_err"], "C0", lw=0.8, label="|estimate - true tip|")
+    axs[0].plot(t, 3.0 * log["est_sd"], "k--", lw=0.8, label="3 sigma (the filter's own)")
+    axs[0].set_ylabel("position [mm]"), axs[0].set_yscale("log"), axs[0].legend(loc="upper right", fontsize=8)
+    for a, ch in zip(axs[1:], ("y", "z")):
+        if _has(log[f"v{ch}"]):
+            a.plot(t, log[f"v{ch}"], "C0", lw=1.0, label=f"$v_{ch}$ realised")
+        a.plot(t, log[f"v{ch}_est"], "C1", lw=0.8, label=f"$v_{ch}$ estimated")
+        a.set_ylabel(f"$v_{ch}$ [rad/s]"), a.legend(loc="upper right", fontsize=8)
+    for a in axs:
+        a.grid(True, alpha=0.3)
+    axs[-1].set_xlabel("t [s]")
+    axs[0].set_title(title + ": tip-state estimate vs truth")
+    return fig
+
+
 def write_figures(result, out: Path) -> list[Path]:
-    """Write the four PNG figures of `result` (a pbn.loop.RunResult) into `out`; returns their paths."""
+    """Write the PNG figures of `result` (a pbn.loop.RunResult) into `out` (the four of FIGURES,
+    and estimate.png when the run had the estimator and a ground truth); returns their paths."""
     out.mkdir(parents=True, exist_ok=True)
     log = _decimate(result.log)
     title = f"{result.config.name} — LLC {result.config.llc.mode}"
     draw = (_path_figure, _errors_figure, _commands_figure, _segments_figure)
-    return [_save(f(result, log, title), out / name) for f, name in zip(draw, FIGURES)]
+    paths = [_save(f(result, log, title), out / name) for f, name in zip(draw, FIGURES)]
+    if "est_err" in log and _has(log["est_err"]):
+        paths.append(_save(_estimate_figure(result, log, title), out / ESTIMATE_FIGURE))
+    return paths
 
 
 def _bounds(ax, cfg) -> None:

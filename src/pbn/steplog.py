@@ -24,9 +24,9 @@ from .loop import COLUMNS
 # pose, used for the tip path when there is no ground truth)
 ROW_TOPICS = {"true": tp.TIP_POSE_TRUE, "err": tp.TRACKING_ERROR, "ref": tp.COMMAND_REF,
               "real": tp.REALISED_COMMAND, "joints": tp.JOINT_STATES, "meas": tp.TIP_POSE,
-              "vt": tp.VIRTUAL_TARGET}
+              "vt": tp.VIRTUAL_TARGET, "est": tp.TIP_STATE}
 REQUIRED = ("true", "err", "ref", "real", "joints")  # a step's row needs these
-LIVE_KEYS = (*REQUIRED, "vt")  # what the live monitor pairs
+LIVE_KEYS = (*REQUIRED, "vt", "est")  # what the live monitor pairs
 LOG_COLUMNS = (*COLUMNS, "pos_err", "ang_err")  # the in-process loop's columns, plus the HLC's errors
 _NAN = float("nan")
 
@@ -70,6 +70,8 @@ def _row(cfg, ns: int, d: dict, next_joints: dict, disturbance: bool) -> dict[st
     elif "err" in d:  # the HLC's own error (of the measured or estimated pose: a rig has no truth)
         r, Re = msgs.read_pose(d["err"])
         vals.update(pos_err=math.sqrt(sum(v * v for v in r)), ang_err=math.acos(max(-1.0, min(1.0, Re[0]))))
+    if "est" in d:
+        _estimate(vals, d.get("true"), d["est"])
     if "ref" in d:
         vy_ref, vz_ref = msgs.read_command(d["ref"])
         vals.update(vy_ref=vy_ref, vz_ref=vz_ref,
@@ -84,6 +86,15 @@ def _row(cfg, ns: int, d: dict, next_joints: dict, disturbance: bool) -> dict[st
     if disturbance:
         vals["fy"], vals["fz"] = cfg.disturbance(t)
     return vals
+
+
+def _estimate(vals: dict, true, est) -> None:
+    """The estimate's realised commands and, against the truth, its position error and 1-sigma radius."""
+    p_est, _, v = msgs.read_odometry(est)
+    vals["vy_est"], vals["vz_est"] = v
+    vals["est_sd"] = msgs.odometry_position_sd_mm(est)
+    if true is not None:
+        vals["est_err"] = math.dist(p_est, msgs.read_pose(true)[0])
 
 
 def _true_errors(true, target) -> tuple[float, float]:
@@ -104,3 +115,14 @@ def insertion_wall_time_s(publish_ns) -> float:
     """Seconds from the first to the last of these publish times (ns); NaN for fewer than two."""
     pub = list(publish_ns)
     return (max(pub) - min(pub)) * 1e-9 if len(pub) > 1 else float("nan")
+
+
+def number(v: str):
+    """A /diagnostics value as it was published: int, float, or the text."""
+    try:
+        return int(v)
+    except ValueError:
+        try:
+            return float(v)
+        except ValueError:
+            return v

@@ -91,6 +91,12 @@ def read_odometry(msg):
     return (p.x * MM_PER_M, p.y * MM_PER_M, p.z * MM_PER_M), (o.x, o.y, o.z, o.w), (w.z, w.y)
 
 
+def odometry_position_sd_mm(msg) -> float:
+    """sqrt of the trace of an Odometry's position covariance, in mm (the 1-sigma radius)."""
+    c = msg.pose.covariance
+    return math.sqrt(c[0] + c[7] + c[14]) * MM_PER_M
+
+
 def fill_command(msg, vy: float, vz: float, v1_mm_s: float, stamp_ns: int, frame: str = "tip"):
     """TwistStamped of commands: angular.z = v_y, angular.y = v_z (rad/s), linear.x = v1 (m/s)."""
     ns_to_stamp(stamp_ns, msg.header.stamp)

@@ -116,7 +116,7 @@ def test_report_of_a_recorded_run_equals_the_runs_own_metrics(recorded, tmp_path
     diff = {k: (want[k], have.get(k)) for k in keys if not same(want[k], have.get(k))}
     assert not diff, f"report vs run: {diff}"
     assert set(have) - set(want) >= {"bag.path"}  # the run's keys plus "bag", nothing renamed
-    assert [f.name for f in res.figures] == ["path_3d.png", "errors.png", "commands.png", "segments.png"]
+    assert [f.name for f in res.figures] == ["path_3d.png", "errors.png", "commands.png", "segments.png", "estimate.png"]
     assert all(f.stat().st_size > 10_000 for f in res.figures)
 
 
@@ -148,7 +148,9 @@ def test_html_page_is_self_contained_and_escaped(recorded, tmp_path):
     bag, _ = recorded
     res = report([bag], tmp_path)
     page = res.html.read_text()
-    assert len(re.findall(r'<img [^>]*src="data:image/png;base64,', page)) == 4
+    # the four figures and, the run having the estimator and a ground truth, the estimate's
+    assert [f.name for f in res.figures][-1] == "estimate.png"
+    assert len(re.findall(r'<img [^>]*src="data:image/png;base64,', page)) == len(res.figures) == 5
     assert not re.search(r"<script|<link|(src|href)=\"(https?:|//|[^d#])", page)
     md = open_bag(bag).metadata["pbn"]
     assert md["git_revision"] in page and "<details>" in page
