@@ -8,11 +8,13 @@ repeats; the garbage collector is off inside the component timings, as in ``time
    ``PathFollowingHLC.step``, ``AdaptiveLLC.step`` (mode adaptive and pd), and
    ``SegmentAllocator.solve`` with backend ``qpsolvers`` (DAQP) and ``closed_form``, beside a
    bare ``daqp.solve`` and a bare ``qpsolvers.solve_qp`` on the same problem, for a rate-feasible
-   and a rate-infeasible allocation (S_prev inside [0, 35] mm, dt = 1 ms, rate_max = 2 mm/s).
+   and a rate-infeasible allocation (S_prev inside [0, 35] mm, dt = 1 ms, rate_max = 2 mm/s), and
+   the tip-state estimator's prediction and prediction + update.
 2. The in-process closed loop ``pbn.loop.run`` on config/case1.yaml shortened to ``--duration``
    seconds: microseconds per 1 kHz control step and the real-time factor
    (RTF = simulated seconds / wall seconds), for llc.mode adaptive, pd and ideal and for
-   allocator.backend qpsolvers and closed_form. Note: in the first ~20 s of Case 1 the segments
+   allocator.backend qpsolvers and closed_form, with the tip-state estimator off (the baseline has
+   none) and, once, on (a tracker sample every step: its worst case). Note: in the first ~20 s of Case 1 the segments
    are rate-limited on every step (column "QP limited"), so there the anti-windup freezes the
    adaptation; pass e.g. --duration 40 to
    include unlimited steps.
@@ -354,9 +356,11 @@ def run_baseline(cfg: RunConfig, path: ReferencePath) -> dict:
 
 # ======================================================================= configs and problems
 def make_config(data: dict, *, duration: float, mode: str = "adaptive", backend: str = "qpsolvers",
-                base_dir: str = ".", name: str = "case1") -> RunConfig:
-    """Case 1 with overrides, re-validated through pbn.config.parse_config."""
+                base_dir: str = ".", name: str = "case1", estimator: bool = False) -> RunConfig:
+    """Case 1 with overrides, re-validated through pbn.config.parse_config (the tip-state estimator
+    off unless asked: the numpy baseline has none)."""
     d = copy.deepcopy(data)
+    d.setdefault("estimator", {})["enabled"] = estimator
     d.setdefault("sim", {})["duration"] = duration
     d["sim"]["tracker_rate"] = 0.0  # controllers at the plant rate: the 1 kHz control step of the goal
     d.setdefault("llc", {})["mode"] = mode
@@ -514,35 +518,59 @@ def bench_components(data: dict, base_dir: str, path: ReferencePath, repeat: int
                 note="detects infeasibility only")
             add(g, "bare daqp.solve x2 (eq. 8 + LS fallback)", with_fb)
         add(g, "bare qpsolvers.solve_qp" + (" x2 (+ LS fallback)" if label != "feasible" else ""), qps)
+    add_estimator(add, cfg, x0, dy, dz)
     return rows, checks
+
+
+def add_estimator(add, cfg: RunConfig, x0, dy: float, dz: float) -> None:
+    """The tip-state estimator: a prediction over one 1 kHz step, an update with a 6-DOF pose, and
+    both with the output record (what the chain calls once per tracker sample)."""
+    from pbn_estimator import EstimatorConfig, TipStateEstimator
+
+    est = TipStateEstimator(EstimatorConfig(enabled=True), cfg.needle)
+    R0 = rotation(x0[3], x0[4], x0[5])
+    est.reset(0.0, x0[:3], R0)
+    clock = {"t": 0.0}
+
+    def predict():
+        clock["t"] += cfg.sim.dt
+        est.predict(clock["t"], cfg.needle.v1, (dy, dz))
+
+    def step():
+        predict()
+        est.update(clock["t"], x0[:3], R0)
+        return est.state()
+
+    add("estimator", "TipStateEstimator.predict (one step)", predict)
+    add("estimator", "TipStateEstimator predict + update + state", step)
 
 
 def bench_loop(data: dict, base_dir: str, path: ReferencePath, duration: float, repeat: int) -> tuple[list, dict]:
     """pbn.loop.run variants and the numpy baseline; repeats are interleaved round-robin so slow
     drifts of the machine (frequency, neighbours) spread evenly over all variants."""
     variants = [("pbn", "adaptive", "qpsolvers"), ("pbn", "adaptive", "closed_form"), ("pbn", "pd", "qpsolvers"),
-                ("pbn", "pd", "closed_form"), ("pbn", "ideal", "-"),
+                ("pbn", "pd", "closed_form"), ("pbn", "ideal", "-"), ("pbn+estimator", "adaptive", "qpsolvers"),
                 ("numpy", "adaptive", "numpy+qpsolvers"), ("numpy", "pd", "numpy+qpsolvers"),
                 ("numpy", "ideal", "-")]
     cfgs, walls, logs, steps = {}, {}, {}, {}
     for v in variants:
         kind, mode, backend = v
-        cfg = make_config(data, duration=duration, mode=mode,
+        cfg = make_config(data, duration=duration, mode=mode, estimator=kind == "pbn+estimator",
                           backend=backend if backend == "closed_form" else "qpsolvers", base_dir=base_dir)
         cfgs[v] = cfg
         walls[v] = []
         warm = replace(cfg, sim=replace(cfg.sim, duration=min(0.2, duration)))  # warm-up run
-        loop.run(warm, path=path) if kind == "pbn" else run_baseline(warm, path)
+        loop.run(warm, path=path) if kind != "numpy" else run_baseline(warm, path)
     for rep in range(repeat):
         for v in variants:
-            if v[0] == "pbn":
+            if v[0] != "numpy":
                 res = loop.run(cfgs[v], path=path)
                 walls[v].append(res.wall_time_s)
                 logs[v], steps[v] = res.log, res.steps
             else:
                 res = run_baseline(cfgs[v], path)
                 walls[v].append(res["wall_s"])
-                logs[v] = {c: res["log"][:, i] for i, c in enumerate(loop.COLUMNS)}
+                logs[v] = {c: res["log"][:, i] for i, c in enumerate(loop.COLUMNS[:res["log"].shape[1]])}
                 steps[v] = res["steps"]
         print(f"  round {rep + 1}/{repeat} (us/step): " + ", ".join(
             f"{v[0]}/{v[1]}/{v[2]} {walls[v][-1] / steps[v] * 1e6:.0f}" for v in variants), flush=True)
@@ -556,8 +584,9 @@ def bench_loop(data: dict, base_dir: str, path: ReferencePath, duration: float, 
         b = base[mode]
         b_med = statistics.median(walls[b]) / steps[b] * 1e6
         name = (f"pbn.loop.run (llc {mode}, alloc {backend})" if kind == "pbn"
+                else f"pbn.loop.run (llc {mode}, alloc {backend}, estimator)" if kind == "pbn+estimator"
                 else f"numpy + qpsolvers loop (llc {mode})")
-        rows.append({"group": "pbn.loop" if kind == "pbn" else "baseline", "name": name, "mode": mode,
+        rows.append({"group": "baseline" if kind == "numpy" else "pbn.loop", "name": name, "mode": mode,
                      "backend": backend, "median_us": med, "min_us": min(us), "max_us": max(us),
                      "steps": steps[v], "repeats": repeat, "rtf": duration / statistics.median(walls[v]),
                      "baseline_name": f"numpy + qpsolvers loop (llc {mode})", "baseline_median_us": b_med,
@@ -610,7 +639,8 @@ def report(comp: list, loops: list, checks: dict, meta: dict) -> str:
     rr = []
     for r in loops:
         is_b = r["group"] == "baseline"
-        rr.append(["numpy baseline" if is_b else "pbn.loop.run", r["mode"], r["backend"],
+        run = "numpy baseline" if is_b else "pbn.loop.run" + (" +estimator" if "estimator" in r["name"] else "")
+        rr.append([run, r["mode"], r["backend"],
                    f"{r['median_us']:.1f}", f"{r['min_us']:.1f}", f"{r['max_us']:.1f}", f"{r['rtf']:.1f}x",
                    "1.0x (ref)" if is_b else f"{r['speedup']:.2f}x",
                    "ok" if r["meets_goal"] else "miss",
