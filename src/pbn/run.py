@@ -253,7 +253,7 @@ class GraphRun:
         runs = [bag_run] if bag_run is not None else []
         done = write_outputs(self.out, metrics, [result], labels=[r.label for r in runs], figures=self.figures,
                              html_runs=runs)
-        timing = timing_line(self.clock, self.diagnostics.get("needle_sim", {}))
+        timing = timing_line(self.clock, self.diagnostics.get(NODE_NAMES["sim"], {}))
         show(metrics, done, [timing] if timing else [])
         return GraphResult(metrics, result)
 

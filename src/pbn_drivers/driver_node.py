@@ -62,7 +62,7 @@ class GraphContext:
 
 class DriverNode(rclpy.node.Node):
     def __init__(self, **kwargs):
-        super().__init__("needle_sim", **kwargs)
+        super().__init__(tp.NODE_NAMES["sim"], **kwargs)
         self.graph_context = GraphContext(self)  # (the sections a simulated driver reads too)
         self.needle = self.graph_context.config("needle", NeedleParams)
         self.limits = declare_config(self, "limits", LastLineLimits)
@@ -180,7 +180,7 @@ class DriverNode(rclpy.node.Node):
     def publish_diagnostics(self) -> None:
         level = 2 if self.exit_code else 1 if (self.halted or (self.stale and self.started)) else 0
         w = self.worker
-        msgs.publish_diagnostics(self.pub_diag, self, "needle_sim", level,
+        msgs.publish_diagnostics(self.pub_diag, self, tp.NODE_NAMES["sim"], level,
                                f"driver {type(self.driver).__name__}, step {self.k}/{self.n}"
                                + (", HALTED" if self.halted else ", stale" if self.stale and self.started else ""),
                                {"step": self.k, "steps": self.n, "clock_mode": "wall", "halted": int(self.halted),

@@ -46,7 +46,7 @@ def summary_ms(samples_ns: list[int]) -> dict[str, float]:
 
 class NeedleSimNode(rclpy.node.Node):
     def __init__(self, **kwargs):
-        super().__init__("needle_sim", **kwargs)
+        super().__init__(tp.NODE_NAMES["sim"], **kwargs)
         self.needle = declare_config(self, "needle", NeedleParams)
         self.sim = declare_config(self, "sim", SimConfig)
         self.plant = NeedlePlant(self.needle, declare_config(self, "disturbance", Disturbance))
@@ -106,7 +106,7 @@ class NeedleSimNode(rclpy.node.Node):
         if self.trail:
             self.pub_markers.publish(msgs.line_marker_array(self.trail, "needle", (0.0, 0.45, 0.85, 1.0)))
         lat, sw = summary_ms(self.latencies), summary_ms(self.step_walls)
-        msgs.publish_diagnostics(self.pub_diag, self, "needle_sim", 2 if self.halted else 0 if self.late == 0 else 1,
+        msgs.publish_diagnostics(self.pub_diag, self, tp.NODE_NAMES["sim"], 2 if self.halted else 0 if self.late == 0 else 1,
                                ("HALTED, " if self.halted else "") + f"step {self.k}/{self.n}, {self.mode} clock", {
                                    "step": self.k, "steps": self.n, "clock_mode": self.mode,
                                    "halted": int(self.halted), "halted_steps": self.halted_steps,

@@ -30,7 +30,7 @@ from .tracker import TrackerModel
 
 class TrackerNode(rclpy.node.Node):
     def __init__(self, **kwargs):
-        super().__init__("em_tracker", **kwargs)
+        super().__init__(tp.NODE_NAMES["tracker"], **kwargs)
         self.sim = declare_config(self, "sim", SimConfig)
         self.model = TrackerModel(self.sim)
         self.faults = declare_config(self, "faults", FaultConfig)
@@ -48,7 +48,7 @@ class TrackerNode(rclpy.node.Node):
         self.samples = 0
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
         self.diag_timer = self.create_timer(1.0, lambda: msgs.publish_diagnostics(
-            self.pub_diag, self, "em_tracker", 0, "simulated" + (" (fault injection)" if self.faults.any else ""),
+            self.pub_diag, self, tp.NODE_NAMES["tracker"], 0, "simulated" + (" (fault injection)" if self.faults.any else ""),
             {"samples": self.samples, "dropped_samples": self.dropped,
              **({"injected_faults": self.injected} if self.faults.any else {})}))
 

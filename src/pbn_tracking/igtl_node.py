@@ -13,6 +13,7 @@ per igtl.stamp (default: ROS clock at reception). /diagnostics at 1 Hz, status `
 
 from __future__ import annotations
 
+from pbn_interfaces_py import topics as tp
 from pbn_ros import msgs
 from pbn_ros.node import run_node
 from pbn_ros.ros_params import declare_config
@@ -34,7 +35,7 @@ def _pyigtl():
 
 class IGTLTrackerNode(PollingSourceNode):
     def __init__(self, **kwargs):
-        super().__init__("em_tracker", **kwargs)
+        super().__init__(tp.NODE_NAMES["tracker"], **kwargs)
         self.cfg = declare_config(self, "tracking", TrackerSourceConfig)
         self.icfg = declare_config(self, "igtl", IGTLConfig)
         pyigtl = _pyigtl()
@@ -50,7 +51,7 @@ class IGTLTrackerNode(PollingSourceNode):
         level, message = self.poller.core.status()
         if not self.poller.connected():
             level, message = 1, f"connecting to {self.icfg.host}:{self.icfg.port}; " + message
-        msgs.publish_diagnostics(self.pub_diag, self, "em_tracker", level, f"OpenIGTLink: {message}",
+        msgs.publish_diagnostics(self.pub_diag, self, tp.NODE_NAMES["tracker"], level, f"OpenIGTLink: {message}",
                                self.poller.values())
 
     def destroy_node(self):

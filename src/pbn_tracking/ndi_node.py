@@ -16,6 +16,7 @@ published). /diagnostics at 1 Hz, status `em_tracker`.
 
 from __future__ import annotations
 
+from pbn_interfaces_py import topics as tp
 from pbn_ros import msgs
 from pbn_ros.node import run_node
 from pbn_ros.ros_params import declare_config
@@ -28,7 +29,7 @@ from .source_node import PollingSourceNode
 
 class NDITrackerNode(PollingSourceNode):
     def __init__(self, adapter=None, **kwargs):
-        super().__init__("em_tracker", **kwargs)
+        super().__init__(tp.NODE_NAMES["tracker"], **kwargs)
         self.cfg = declare_config(self, "tracking", TrackerSourceConfig)
         self.ncfg = declare_config(self, "ndi", NDIConfig)
         if adapter is None:
@@ -45,7 +46,7 @@ class NDITrackerNode(PollingSourceNode):
         level, message = self.poller.core.status()
         if not self.poller.adapter.is_open:
             level, message = 2, f"NDI {self.ncfg.tracker_type} not open ({self.poller.last_error or 'opening'})"
-        msgs.publish_diagnostics(self.pub_diag, self, "em_tracker", level, f"NDI: {message}", self.poller.values())
+        msgs.publish_diagnostics(self.pub_diag, self, tp.NODE_NAMES["tracker"], level, f"NDI: {message}", self.poller.values())
 
     def destroy_node(self):
         try:
