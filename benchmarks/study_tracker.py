@@ -11,6 +11,7 @@ with and without the tip-state estimator; every noisy run seeded, the worst seed
    lockstep graph): the worst final, the worst RMS, the most bound violations.
 3. Three times the Aurora noise (the filter told so): the worst final error and the smallest share
    of NIS inside its 95 % band.
+4. The evidence for the shipped estimator.q_f: a grid on the four configs.
 Writes benchmarks/results/study_tracker.json (and with --docs docs/tracker_study.md).
 """
 
@@ -55,7 +56,7 @@ def write_docs(args, wall: float) -> Path:
 
 
 def configure(name: str, *, seed: int = 1, llc: str | None = None, noise=None, estimator: bool | None = None,
-              scale: float = 1.0, duration: float | None = None):
+              scale: float = 1.0, duration: float | None = None, q_f: float | None = None):
     cfg = load_config(ROOT / "config" / f"{name}.yaml")
     sim, est = cfg.sim, cfg.estimator
     sim = dataclasses.replace(sim, seed=seed, **({"duration": duration} if duration else {}))
@@ -67,6 +68,8 @@ def configure(name: str, *, seed: int = 1, llc: str | None = None, noise=None, e
         est = dataclasses.replace(est, sigma_p_mm=est.sigma_p_mm * scale, sigma_theta_rad=est.sigma_theta_rad * scale)
     if estimator is not None:
         est = dataclasses.replace(est, enabled=estimator)
+    if q_f is not None:
+        est = dataclasses.replace(est, q_f=q_f)
     cfg = dataclasses.replace(cfg, sim=sim, estimator=est)
     return cfg.with_overrides(llc_mode=llc) if llc else cfg
 
@@ -134,6 +137,22 @@ def triple(pool, seeds, duration) -> list:
     return rows
 
 
+Q_F = (3e-6, 1e-5, 3e-5, 5e-5, 1e-4, 3e-4)
+
+
+def q_f_grid(pool, duration) -> list:
+    """The evidence for estimator.q_f (the random walk of f) in the shipped configs."""
+    jobs = [("sim", dict(name=c, q_f=q, seed=1, duration=duration)) for c in ("case1", "case2", "case1_aurora",
+                                                                               "case2_aurora") for q in Q_F]
+    rows = list(pool.imap(_job, jobs))
+    say("\n4. estimator.q_f [(1/mm)^2/s], adaptive LLC, seed 1: final / RMS t >= 20 s [mm]")
+    say(f"{'config':>14}  " + "  ".join(f"{q:>15g}" for q in Q_F))
+    for c in ("case1", "case2", "case1_aurora", "case2_aurora"):
+        cells = [f"{s['final']:.4f} / {s['rms']:.4f}" for _, kw, s in rows if kw["name"] == c]
+        say(f"{c:>14}  " + "  ".join(f"{x:>15}" for x in cells))
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, default=10)
@@ -145,7 +164,7 @@ def main() -> None:
     t0 = time.perf_counter()
     with Pool(2) as pool:
         out = {"noise_table": noise_table(pool, duration), "aurora": aurora(pool, seeds, ("sim",), duration),
-               "triple_noise": triple(pool, seeds, duration)}
+               "triple_noise": triple(pool, seeds, duration), "q_f": q_f_grid(pool, duration)}
     if args.graph:  # one graph at a time: each is six processes
         with Pool(1) as pool:
             out["aurora_graph"] = aurora(pool, seeds, ("graph",), duration)
