@@ -28,6 +28,7 @@ from typing import Any
 import yaml
 
 from pbn_allocator import AllocatorConfig
+from pbn_drivers.limits import LastLineLimits
 from pbn_estimator.config import EstimatorConfig
 from pbn_hlc import HLCConfig, ReferencePath
 from pbn_hlc.path_config import PathConfig, make_path
@@ -140,6 +141,12 @@ class RunConfig:
     name: str = field(default="run", metadata=spec())
     description: str = field(default="", metadata=spec())
     base_dir: str = field(default=".", metadata=spec(doc="set by the loader: directory of the file"))
+
+    @property
+    def limits(self) -> LastLineLimits:
+        """The last-line limits of the actuator side (the sim, a driver): the allocator's bounds."""
+        a = self.allocator
+        return LastLineLimits(a.b_lower, a.b_upper, a.rate_max)
 
     @property
     def absent_roles(self) -> tuple[str, ...]:

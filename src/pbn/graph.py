@@ -14,7 +14,6 @@ from pathlib import Path
 
 import yaml
 
-from pbn_drivers.limits import LastLineLimits
 from pbn_hlc import ReferencePath
 from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.step_params import StepParams
@@ -83,8 +82,7 @@ def node_params(cfg: RunConfig, role: str, clock: str = "sim", path: ReferencePa
         duration=cfg.sim.duration, base_dir=cfg.base_dir, use_estimate=cfg.estimator.enabled,
         initial_state=tuple(float(v) for v in start))))
     if role == "sim":  # the driver node's last-line limits: the allocator's bounds
-        p.update(params_for("limits", LastLineLimits(cfg.allocator.b_lower, cfg.allocator.b_upper,
-                                                     cfg.allocator.rate_max)))
+        p.update(params_for("limits", cfg.limits))
     return p
 
 

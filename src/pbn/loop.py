@@ -70,6 +70,7 @@ def run(cfg: RunConfig, *, path: ReferencePath | None = None,
     plant = NeedlePlant(nd, cfg.disturbance)
     chain = StepChain(cfg, path)
     tracker = TrackerModel(sc)
+    limits = cfg.limits
     x = initial_state(cfg, path)
     S = tuple(float(v) for v in sc.initial_offsets)
     every, dt = sc.control_every, sc.dt
@@ -84,8 +85,8 @@ def run(cfg: RunConfig, *, path: ReferencePath | None = None,
         # (the segments' offsets and the targets travel in metres in the graph, as the poses do)
         out = chain.step(round(t * 1e9), _tracker_sample(tracker, x), through_metres(S))
         cmd = out.commands[-1] if out.commands else None
-        if out.targets:
-            S = through_metres(out.targets[-1][1])
+        if out.targets:  # the sim's last-line limits, as the sim node applies them
+            S = limits.apply(through_metres(out.targets[-1][1]), S, sc.control_period)[0] or S
         if cmd is not None and cmd.s is not None:
             s_virtual = cmd.s
         est = _estimate_error(out, x)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from typing import Callable
 
+from pbn_interfaces_py.bounds import within_bounds
 from pbn_interfaces_py.needle import NeedleParams
 from pbn_interfaces_py.sync import StampSync
 
@@ -61,8 +62,7 @@ class AllocatorStepper:
             self.limited_now = bool(sol.limited)
             self.steps += 1
             ac = self.alloc.config
-            if not all(math.isfinite(x) and ac.b_lower - 1e-9 <= x <= ac.b_upper + 1e-9
-                       and abs(x - p) <= ac.rate_max * self.dt * (1 + 1e-6) + 1e-9 for x, p in zip(sol.S, prev)):
+            if not within_bounds(sol.S, prev, self.dt, ac.b_lower, ac.b_upper, ac.rate_max):
                 self.blocked += 1  # never reaches the actuator (cannot happen for a finite request)
                 if self.error is not None:
                     self.error(f"blocked an out-of-bounds allocation {sol.S} (from {prev})")

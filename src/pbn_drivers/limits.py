@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from pbn_interfaces_py.bounds import within_bounds
 from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.schema import spec
 
@@ -31,6 +32,8 @@ class LastLineLimits:
         Non-finite commands give (None, True): hold, write nothing."""
         if len(S_cmd) != len(S_last) or not all(math.isfinite(v) for v in S_cmd):
             return None, True
+        if within_bounds(S_cmd, S_last, dt, self.b_lower, self.b_upper, self.rate_max):
+            return tuple(S_cmd), False  # (an allocator's output on a bound, to round-off, passes as it is)
         step = self.rate_max * max(dt, 0.0)
         out = []
         for c, last in zip(S_cmd, S_last):

@@ -19,6 +19,7 @@ import time
 
 import rclpy.node
 
+from pbn_drivers.limits import LastLineLimits
 from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.needle import NeedleParams, project
 from pbn_interfaces_py.rotations import rotation
@@ -49,6 +50,8 @@ class NeedleSimNode(rclpy.node.Node):
         super().__init__(tp.NODE_NAMES["sim"], **kwargs)
         self.needle = declare_config(self, "needle", NeedleParams)
         self.sim = declare_config(self, "sim", SimConfig)
+        self.limits = declare_config(self, "limits", LastLineLimits)  # the driver node's, the same rule
+        self.target_counts = {"clamped_targets": 0, "rejected_targets": 0}
         self.plant = NeedlePlant(self.needle, declare_config(self, "disturbance", Disturbance))
         step = declare_config(self, "step", StepParams)
         self.x = step.initial_state
@@ -111,6 +114,7 @@ class NeedleSimNode(rclpy.node.Node):
                                    "step": self.k, "steps": self.n, "clock_mode": self.mode,
                                    "halted": int(self.halted), "halted_steps": self.halted_steps,
                                    "late_periods": self.late, "latency_samples": len(self.latencies),
+                                   **self.target_counts,
                                    "latency_p50_ms": lat["p50"], "latency_p99_ms": lat["p99"],
                                    "latency_max_ms": lat["max"], "step_wall_p50_ms": sw["p50"],
                                    "step_wall_p99_ms": sw["p99"], "step_wall_mean_ms": sw["mean"]})
@@ -154,15 +158,18 @@ class NeedleSimNode(rclpy.node.Node):
             self.latencies.append(self.get_clock().now().nanoseconds - sent)
         if self.mode == "wall":
             if self.pending is None or ns > self.pending[0]:
-                self.pending = (ns, msgs.joint_positions_mm(msg))
+                self.pending = (ns, msgs.joint_positions_or_nan(msg))
             return
         if ns != self.t_ns() or self.halted:
             return
+        S = self.within_limits(msgs.joint_positions_or_nan(msg))
+        if S is None:
+            return  # (the step waits for valid targets; the allocator's come too)
         now = time.perf_counter_ns()
         if self.last_advance_ns is not None:
             self.step_walls.append(now - self.last_advance_ns)
         self.last_advance_ns = now
-        self.advance(msgs.joint_positions_mm(msg))
+        self.advance(S)
 
     def tick(self) -> None:
         """Wall mode: one control period of real time has passed."""
@@ -176,9 +183,20 @@ class NeedleSimNode(rclpy.node.Node):
             self.late += 1  # the targets answering the last published pose did not arrive in time
         S = self.pending[1] if self.pending is not None else self.S  # else hold the last targets
         self.pending = None
+        S = self.within_limits(S) or self.S
         for old in [s for s in self.sent_at if s < self.t_ns() - 10 * self.every * int(self.sim.dt * 1e9)]:
             del self.sent_at[old]
         self.advance(S)
+
+    def within_limits(self, S_cmd):
+        """Targets clamped to the offset bounds and the rate per control period from the offsets
+        now held (pbn_drivers.limits, as on the rig); None for non-finite or malformed ones. Counted."""
+        S, clamped = self.limits.apply(S_cmd, self.S, self.every * self.sim.dt)
+        if S is None:
+            self.target_counts["rejected_targets"] += 1
+        else:
+            self.target_counts["clamped_targets"] += clamped
+        return S
 
     def advance(self, S, halted: bool = False) -> None:
         """Realise offsets S (mm) and integrate one control period (halted: time passes, the tip

@@ -294,3 +294,48 @@ def test_rogue_segment_commands_are_stopped_at_the_last_line(tmp_path):
     assert S.min() >= ac.b_lower - 1e-9 and S.max() <= ac.b_upper + 1e-9
     assert np.max(np.abs(np.diff(S, axis=0))) <= ac.rate_max * cfg.sim.dt * 10 * (1 + 1e-6) + 1e-9
     assert gr.metrics["bound_violations"] == 0
+
+
+ROGUE_TARGETS = """
+import itertools, math, sys, time
+import rclpy
+from sensor_msgs.msg import JointState
+from pbn_interfaces_py import topics as tp
+from pbn_ros import msgs
+rclpy.init()
+n = rclpy.create_node("rogue_targets")
+pub = n.create_publisher(JointState, tp.SEGMENT_TARGETS.name, msgs.qos(tp.SEGMENT_TARGETS))
+bad = itertools.cycle([[100.0] * 4, [-50.0, 0.0, 0.0, 0.0], [math.nan, 0.0, 0.0, 0.0]])
+def on_state(m):  # a target for the step just published, with its stamp: 100 mm, -50 mm, NaN
+    pub.publish(msgs.fill_joint_state(JointState(), next(bad), msgs.stamp_to_ns(m.header.stamp)))
+n.create_subscription(JointState, tp.JOINT_STATES.name, on_state, msgs.qos(tp.JOINT_STATES))
+end = time.monotonic() + float(sys.argv[1])
+while time.monotonic() < end:
+    rclpy.spin_once(n, timeout_sec=0.05)
+"""
+
+
+@pytest.mark.graph
+def test_rogue_stamped_targets_to_the_sim_are_stopped_at_the_last_line(tmp_path):
+    """A second publisher answers every step on /pbn/segment_targets with 100 mm, -50 mm or NaN
+    targets carrying the step's stamp, racing the allocator: the sim node applies the driver
+    node's last-line limits, so the offsets it realises (its /joint_states) stay within the
+    bounds and the rate, the NaN ones are refused, and both are counted on /diagnostics."""
+    import os
+    import subprocess
+    import sys
+
+    cfg = faulty(4.0)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(cfg.graph.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    rogue = subprocess.Popen([sys.executable, "-c", ROGUE_TARGETS, "60"], env=env)
+    try:
+        gr, _, b = run(cfg, tmp_path)
+    finally:
+        rogue.kill()
+        rogue.wait()
+    d = gr.metrics["graph"]["diagnostics"]["needle_sim"]
+    assert d["clamped_targets"] > 0 and d["rejected_targets"] > 0, d
+    ac = cfg.allocator
+    S = np.array([msgs.joint_positions_mm(m) for _t, m in decoded(b, tp.JOINT_STATES.name)])
+    assert np.all(np.isfinite(S)) and S.min() >= ac.b_lower - 1e-9 and S.max() <= ac.b_upper + 1e-9
+    assert np.max(np.abs(np.diff(S, axis=0))) <= ac.rate_max * cfg.sim.control_period * (1 + 1e-6) + 1e-9
