@@ -37,6 +37,21 @@ def run(cfg, tmp_path, clock: str = "sim", expect: str | None = None):
     return gr, err, b
 
 
+def run_beside(script: str, seconds: float, cfg, tmp_path, clock: str = "sim"):
+    """run(cfg) with a second process on the graph's domain running `script` (argv[1] = seconds)."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(cfg.graph.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    intruder = subprocess.Popen([sys.executable, "-c", script, str(seconds)], env=env)
+    try:
+        return run(cfg, tmp_path, clock=clock)
+    finally:
+        intruder.kill()
+        intruder.wait()
+
+
 def assert_actuator_commands_safe(cfg, b) -> None:
     """Every segment command in the bag is finite, within the offset bounds and (stamped targets)
     within the rate bound of the previous one."""
@@ -273,19 +288,9 @@ def test_rogue_segment_commands_are_stopped_at_the_last_line(tmp_path):
     """A second publisher on /segment_controller/commands sends out-of-range, NaN and malformed
     targets during a run on the driver node: the driver's offsets stay within the offset and
     rate bounds, and the clamped/rejected commands are counted on /diagnostics."""
-    import os
-    import subprocess
-    import sys
-
     cfg = faulty(6.0)
     cfg = dataclasses.replace(cfg, graph=dataclasses.replace(cfg.graph, sim="pbn_drivers.driver_node"))
-    env = dict(os.environ, ROS_DOMAIN_ID=str(cfg.graph.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    rogue = subprocess.Popen([sys.executable, "-c", ROGUE, "20"], env=env)
-    try:
-        gr, _, b = run(cfg, tmp_path, clock="wall")
-    finally:
-        rogue.kill()
-        rogue.wait()
+    gr, _, b = run_beside(ROGUE, 20.0, cfg, tmp_path, clock="wall")
     d = gr.metrics["graph"]["diagnostics"]["needle_sim"]
     assert d["clamped"] > 10 and d["rejected"] > 10, d
     ac = cfg.allocator
@@ -321,18 +326,8 @@ def test_rogue_stamped_targets_to_the_sim_are_stopped_at_the_last_line(tmp_path)
     targets carrying the step's stamp, racing the allocator: the sim node applies the driver
     node's last-line limits, so the offsets it realises (its /joint_states) stay within the
     bounds and the rate, the NaN ones are refused, and both are counted on /diagnostics."""
-    import os
-    import subprocess
-    import sys
-
     cfg = faulty(4.0)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(cfg.graph.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    rogue = subprocess.Popen([sys.executable, "-c", ROGUE_TARGETS, "60"], env=env)
-    try:
-        gr, _, b = run(cfg, tmp_path)
-    finally:
-        rogue.kill()
-        rogue.wait()
+    gr, _, b = run_beside(ROGUE_TARGETS, 60.0, cfg, tmp_path)
     d = gr.metrics["graph"]["diagnostics"]["needle_sim"]
     assert d["clamped_targets"] > 0 and d["rejected_targets"] > 0, d
     ac = cfg.allocator
