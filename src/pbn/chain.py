@@ -4,8 +4,9 @@ allocator -> segment targets, composed from the per-role steppers on plain value
 The nodes run the same steppers, one per process, and convert messages at the ROS boundary;
 the in-process loop (`pbn simulate`, `pbn sweep`) and `pbn replay` run them through this chain,
 so each per-step rule exists once. Inputs arrive as they would at the nodes: a tip pose
-(`on_pose`: to the HLC, then its command and the pose to the LLC) and the joint states
-(`on_joints`: to the LLC and the allocator). `step()` is one lockstep control step.
+(`on_pose`: to the estimator, or straight to the HLC, then its command and the pose to the LLC)
+and the joint states (`on_joints`: to the estimator, the LLC and the allocator); each estimate
+goes on to the HLC and the LLC. `step()` is one lockstep control step.
 
 Units: the cores' (mm, rad, rad/s, s; stamps in ns). With llc.mode = ideal only the HLC runs:
 the plant is to realise v = v_ref itself.

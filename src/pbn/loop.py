@@ -6,8 +6,9 @@ against. Per control period (one tracker sample: sim.tracker_rate, or every plan
 at t_k:
 
  1. the tracker model samples the true tip pose (optional noise);
- 2. the chain steps on that pose and the offsets S the segments hold: HLC (eqs. 3-5), LLC with
-    its command estimate (eqs. 10-12), allocator (eqs. 8-9) -> new segment targets S;
+ 2. the chain steps on that pose and the offsets S the segments hold: the tip-state estimator
+    (when estimator.enabled), HLC (eqs. 3-5), LLC (eqs. 10-12), allocator (eqs. 8-9) -> new
+    segment targets S, which pass the sim's last-line limits;
  3. the plant integrates eq. (1) over the control period in steps of sim.dt, S held.
 
 One log row per control step, the values at t_k, as the graph's monitor logs them: the true
