@@ -151,3 +151,15 @@ def test_study_spec_and_cli(tmp_path, capsys):
                  "--workers", "0", "--quiet", "--no-figures"]) == 0
     assert "llc pd" in capsys.readouterr().out
     assert parse_spec({"grid": {"llc.mode": ["pd"]}}).metric == "position_error_mm.final"
+
+
+def test_workers_without_dask_name_the_extra_to_install(monkeypatch):
+    import sys
+
+    from pbn._optional import MissingExtraError
+    from pbn.sweep.study import _executor
+
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)  # as if the sweep extra were not installed
+    with pytest.raises(MissingExtraError, match=r"pbn\[sweep\]"):
+        _executor("local", 2, None)
+    assert _executor("serial", 0, None) == "serial"  # serial runs need no dask

@@ -12,6 +12,7 @@ from typing import Any
 
 from pbn_interfaces_py.errors import ConfigError
 
+from .._optional import require
 from .execute import EXECUTORS, execute, probe_columns
 from .figures import write_figures
 from .plan import PlannedRun, plan
@@ -44,6 +45,9 @@ def _executor(executor: str | None, workers: int | None, scheduler: str | None) 
         raise ConfigError("--scheduler", scheduler, "a scheduler address (tcp://HOST:PORT) for executor dask")
     if workers is not None and workers < 0:
         raise ConfigError("--workers", workers, "an integer >= 0 (0 = serial in-process)")
+    if executor != "serial":  # before any run starts or runs.csv is written
+        require("dask.distributed", "sweep", "pbn sweep on worker processes or a dask cluster "
+                "(--workers 0 runs serially without it)")
     return executor
 
 
