@@ -144,7 +144,7 @@ def _period(plant: NeedlePlant, chain: StepChain, cmd, x, S, k: int, steps: int,
     f = plant.disturbance(t)
     vy_ref, vz_ref = (cmd.vy, cmd.vz) if cmd is not None else (0.0, 0.0)
     dy, dz = project(S, nd.offset_ref)
-    est = chain.llc.est
+    v_est = chain.llc.v_used
     if chain.ideal:
         vy, vz = vy_ref, vz_ref
         for _ in range(steps):
@@ -155,4 +155,4 @@ def _period(plant: NeedlePlant, chain: StepChain, cmd, x, S, k: int, steps: int,
             x = plant.step((k + j) * dt, x, dy, dz, dt)
     limited = chain.alloc.limited_now and not chain.ideal
     sat = bool(cmd is not None and cmd.saturated)
-    return (*x0, vy_ref, vz_ref, vy, vz, est.vy, est.vz, *f, dy, dz, *S, sat, limited), x
+    return (*x0, vy_ref, vz_ref, vy, vz, *v_est, *f, dy, dz, *S, sat, limited), x

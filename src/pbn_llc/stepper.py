@@ -46,6 +46,7 @@ class LLCStepper:
         self.llc = AdaptiveLLC(cfg, needle.efm.mean, needle.v1)
         self.dt = dt
         self.est = CommandEstimator(cfg.estimator_tau)
+        self.v_used = (0.0, 0.0)  # the realised commands (v_y, v_z) the last step used
         self.gate = PoseGate(safety)
         self.rejected_joints = 0
         self.rejection_log = RejectionLog(1.0)
@@ -134,9 +135,10 @@ class LLCStepper:
         vy_ref, vz_ref = d["ref"]
         pose = d["pose"]
         if len(pose) > 2:  # a tip-state estimate with its realised commands (pbn_estimator)
-            vy, vz = self.est.vy, self.est.vz = pose[2]
+            vy, vz = pose[2]
         else:
             vy, vz = self.est.update(ns * 1e-9, quaternion_to_rotation(*pose[1]))
+        self.v_used = (vy, vz)
         S = d["joints"]
         off = self.needle.offset_ref
         d_real = project(S, 1.0)  # mm
