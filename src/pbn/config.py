@@ -193,10 +193,15 @@ def resolve_extends(path: Path, _seen: tuple[Path, ...] = ()) -> dict:
     Sections merge key by key, the extending file winning; lists and values are replaced whole.
     A csv path (`path.file`) of the extended file stays relative to that file. The result has no
     `extends` key: the resolved config is what runs, and what a bag's provenance records."""
-    data = read_yaml(path, "--config" if not _seen else "extends", "an existing YAML file (see config/)")
+    key = "--config" if not _seen else "extends"
+    data = read_yaml(path, key, "an existing YAML file (see config/)")
     if data is None:
-        data = {}
+        raise ConfigError(key, str(path), "a config with at least one section; this file is empty (it would run "
+                          "every default): write e.g. `extends: case1.yaml`, or `{}` to run the defaults on purpose")
     if not isinstance(data, dict):
+        if _seen:  # e.g. extends: /etc/passwd, a YAML scalar
+            raise ConfigError(key, str(path), f"a run config YAML file (a mapping of sections); it holds a "
+                              f"{type(data).__name__}")
         return data  # parse_config names the problem
     parent = data.pop("extends", None)
     if parent is None:
@@ -244,13 +249,33 @@ ConfigLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _ma
 
 
 def read_yaml(path: Path, key: str, what: str) -> Any:
-    """The parsed YAML file at `path`; ConfigError(key, path, what) if it is missing or invalid."""
+    """The parsed YAML file at `path`; ConfigError(key, path, what) if it is missing, unreadable,
+    not UTF-8 text or invalid YAML."""
     if not path.is_file():
         raise ConfigError(key, str(path), what)
     try:
-        return yaml.load(path.read_text(), Loader=ConfigLoader)  # noqa: S506 - a SafeLoader
+        return yaml.load(read_text(path, key), Loader=ConfigLoader)  # noqa: S506 - a SafeLoader
     except yaml.YAMLError as exc:
         raise ConfigError(key, str(path), f"valid YAML ({exc})") from exc
+
+
+def read_text(path: Path, key: str) -> str:
+    """The UTF-8 text of `path` (a BOM allowed); ConfigError naming `key` if it cannot be read or
+    is not UTF-8 text (binary, or UTF-16: the message says which)."""
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(key, str(path), f"a readable file ({exc.strerror or exc})") from exc
+    if raw[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        raise ConfigError(key, str(path), "a UTF-8 text file; this one is UTF-16: save it as UTF-8")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(key, str(path), f"a UTF-8 text file; byte {exc.start} is not UTF-8 "
+                          "(a binary file?)") from None
+    if "\x00" in text:
+        raise ConfigError(key, str(path), "a text file; it holds NUL bytes (a binary file?)")
+    return text
 
 
 def build_path(cfg: RunConfig) -> ReferencePath:

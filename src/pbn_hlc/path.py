@@ -291,18 +291,31 @@ def from_points(points: np.ndarray, *, smoothing: float = 0.05, ds: float = 0.1,
 
 
 def read_points_csv(path: str | FsPath) -> np.ndarray:
-    """Read x, y, z columns (mm) from a CSV; a header row (any non-numeric first row) is skipped."""
-    rows = []
-    with open(path, newline="") as fh:
-        for i, row in enumerate(csv.reader(fh)):
-            if not row or row[0].lstrip().startswith("#"):
-                continue
-            try:
-                rows.append([float(v) for v in row[:3]])
-            except ValueError:
-                if i == 0 or not rows:
-                    continue  # header
-                raise PathError(f"{path}: row {i + 1} is not three numbers: {row}") from None
+    """Read x, y, z columns (mm) from a CSV; a header row (any non-numeric first row) is skipped.
+    PathError if the file is not UTF-8 text (a binary file) or a row is not three numbers."""
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            rows = _csv_rows(path, fh)
+    except UnicodeDecodeError as exc:
+        raise PathError(f"{path}: not a CSV text file (byte {exc.start} is not UTF-8); expected rows of "
+                        "x, y, z in mm") from None
+    except csv.Error as exc:
+        raise PathError(f"{path}: not a CSV text file ({exc}); expected rows of x, y, z in mm") from None
     if not rows or any(len(r) != 3 for r in rows):
         raise PathError(f"{path}: expected rows of x, y, z in mm")
     return np.array(rows)
+
+
+def _csv_rows(path, fh) -> list[list[float]]:
+    """The numeric rows of an open CSV (comments, blank lines and a leading header skipped)."""
+    rows: list[list[float]] = []
+    for i, row in enumerate(csv.reader(fh)):
+        if not row or row[0].lstrip().startswith("#"):
+            continue
+        try:
+            rows.append([float(v) for v in row[:3]])
+        except ValueError:
+            if i == 0 or not rows:
+                continue  # header
+            raise PathError(f"{path}: row {i + 1} is not three numbers: {row}") from None
+    return rows

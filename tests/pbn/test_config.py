@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 from pathlib import Path
 
 import pytest
@@ -390,3 +391,42 @@ def test_a_duplicate_key_is_an_error_naming_it(tmp_path):
     f.write_text("hlc: {kb: 1.0}\nsim: {duration: 2.0}\nhlc: {kb: 2.0}\n")
     with pytest.raises(ConfigError, match="duplicate key 'hlc'"):
         load_config(f)
+
+
+# ------------------------------------------------------------------ bad input files (issue 17)
+@pytest.mark.parametrize(("body", "text"), [
+    (b"\x7fELF\x02\x01\x01\x00\x00\xd0\xff\x00binary", "not UTF-8 (a binary file?)"),
+    ("sim: {dt: 0.001}\n".encode("utf-16"), "UTF-16: save it as UTF-8"),
+    (b"sim: {dt: 0.001}\x00\n", "NUL bytes"),
+])
+def test_a_binary_or_utf16_config_is_a_config_error_naming_the_file(tmp_path, body, text):
+    f = tmp_path / "bad.yaml"
+    f.write_bytes(body)
+    with pytest.raises(ConfigError, match="'--config'") as e:
+        load_config(f)
+    assert text in str(e.value) and "bad.yaml" in str(e.value)
+
+
+@pytest.mark.parametrize(("target", "text"), [
+    ("/etc/passwd", "a run config YAML file (a mapping of sections); it holds a str"),
+    (sys.executable, "not UTF-8"),
+])
+def test_extends_naming_a_system_file_that_is_not_a_config_is_a_config_error(tmp_path, target, text):
+    if not Path(target).is_file():
+        pytest.skip(f"no {target} here")
+    f = tmp_path / "c.yaml"
+    f.write_text(f"extends: {target}\n")
+    with pytest.raises(ConfigError, match="'extends'") as e:
+        load_config(f)
+    assert text in str(e.value)
+
+
+@pytest.mark.parametrize("body", ["", "# only a comment\n"])
+def test_an_empty_config_file_is_an_error_naming_the_file(tmp_path, body):
+    f = tmp_path / "empty.yaml"
+    f.write_text(body)
+    with pytest.raises(ConfigError, match="'--config'") as e:
+        load_config(f)
+    assert "empty.yaml" in str(e.value) and "is empty" in str(e.value)
+    f.write_text("{}\n")  # the defaults on purpose
+    assert load_config(f).sim == SimConfig()

@@ -383,3 +383,10 @@ def test_csv_path_follows_points(csv_path):
     assert csv_path.length == pytest.approx(100.0, rel=1e-3)
     assert np.allclose(csv_path.frame(0.0).p, pts[0], atol=1e-2)
     assert np.allclose(csv_path.frame(csv_path.length).p, pts[-1], atol=1e-2)
+
+
+def test_read_points_csv_of_a_binary_file_is_a_path_error(tmp_path):
+    f = tmp_path / "plan.csv"
+    f.write_bytes(b"\x7fELF\x02\x01\x01\x00\xd0\xff\xfe" * 20)
+    with pytest.raises(PathError, match="not a CSV text file"):
+        read_points_csv(f)
