@@ -224,7 +224,10 @@ def from_points(points: np.ndarray, *, smoothing: float = 0.05, ds: float = 0.1,
                 margin: float = 30.0, name: str = "points") -> ReferencePath:
     """Path through 3D points (mm), e.g. a planner's output: smoothing spline, arc-length reparametrisation.
 
-    `smoothing` is the mean squared deviation (mm^2) allowed between the spline and the points.
+    `smoothing` is the mean squared deviation (mm^2) allowed between the spline and the points;
+    the spline uses no more of it than 4x the points' own scatter (`scatter`), so a smooth input
+    (a planner's) is followed as given, its curvature at the ends included, and a noisy one
+    (a tracked or digitised path) is smoothed by what its noise needs.
     The Bishop frame is propagated by rotation-minimising double reflection (Wang et al. 2008),
     starting with N1 = the component of +y normal to T(0); k1, k2 are the curvature vector's
     components on N1, N2.
@@ -241,7 +244,12 @@ def from_points(points: np.ndarray, *, smoothing: float = 0.05, ds: float = 0.1,
     if len(pts) < 4:
         raise PathError("need at least 4 distinct path points")
     chord = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
-    tck, _ = splprep(pts.T, u=chord / chord[-1], s=smoothing * len(pts), k=5)
+    # the deviation the spline may use: `smoothing`, but no more than the points' own scatter needs
+    # (4x: a margin for correlated error, e.g. coordinates rounded to a grid). A larger budget
+    # than the scatter is spent at the ends, where the spline is least constrained, and bends them.
+    spread = 4 * scatter(pts)
+    budget = min(smoothing, spread) * len(pts) if spread > 1e-10 else 0.0  # (below: interpolate)
+    tck, _ = splprep(pts.T, u=chord / chord[-1], s=budget, k=min(5, len(pts) - 1))
     # arc length of the spline by dense quadrature, then uniform resampling in s
     u_dense = np.linspace(0, 1, 20 * len(pts) + 2000)
     d1 = np.array(splev(u_dense, tck, der=1)).T
@@ -288,6 +296,18 @@ def from_points(points: np.ndarray, *, smoothing: float = 0.05, ds: float = 0.1,
     K1 = np.concatenate([np.zeros(n_m), k1, np.zeros(n_m)])
     K2 = np.concatenate([np.zeros(n_m), k2, np.zeros(n_m)])
     return ReferencePath(s, P, RR, K1, K2, length, name)
+
+
+def scatter(pts: np.ndarray) -> float:
+    """The points' own scatter about a smooth curve: the mean squared distance (mm^2, all axes)
+    of the white noise that explains their fifth differences. A smooth curve's fifth differences
+    are tiny (h^5 times its fifth derivative); noise of variance v per axis adds 252 v per axis
+    (the sum of the squared binomial coefficients), and coordinates rounded to a grid count as
+    such noise. 0 for fewer than 8 points."""
+    if len(pts) < 8:
+        return 0.0
+    d5 = np.diff(pts, n=5, axis=0)
+    return float(np.mean(np.sum(d5 * d5, axis=1)) / 252)
 
 
 def read_points_csv(path: str | FsPath) -> np.ndarray:

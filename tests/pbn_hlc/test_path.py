@@ -390,3 +390,43 @@ def test_read_points_csv_of_a_binary_file_is_a_path_error(tmp_path):
     f.write_bytes(b"\x7fELF\x02\x01\x01\x00\xd0\xff\xfe" * 20)
     with pytest.raises(PathError, match="not a CSV text file"):
         read_points_csv(f)
+
+
+def _arc(K: float, length: float, spacing: float) -> np.ndarray:
+    th = np.linspace(0.0, length * K, int(round(length / spacing)) + 1)
+    return np.stack([np.sin(th) / K, (1 - np.cos(th)) / K, 0 * th], axis=1)
+
+
+def _curvature(path: ReferencePath) -> np.ndarray:
+    inside = (path.s >= 0) & (path.s <= path.length)
+    return np.hypot(path.k1, path.k2)[inside]
+
+
+@pytest.mark.parametrize(("K", "length", "spacing"), [(0.004, 120.0, 1.0), (0.02, 300.0, 1.0), (0.04, 120.0, 5.0)])
+def test_from_points_default_smoothing_keeps_an_arc_s_curvature_at_the_ends(K, length, spacing):
+    # the default smoothing (0.05 mm^2) used to be spent at the ends: the 300 mm arc of 0.02 1/mm
+    # came out at 0.031 1/mm there and failed a Kmax of 0.025
+    path = from_points(_arc(K, length, spacing))
+    k = _curvature(path)
+    assert k[0] == pytest.approx(K, rel=0.02) and k[-1] == pytest.approx(K, rel=0.02)
+    assert k.max() <= K * 1.03 and path.length == pytest.approx(length, abs=0.05)
+    path.check_curvature(K * 1.05)
+
+
+def test_from_points_keeps_a_planned_path_s_curvature_at_the_ends():
+    # a smooth path whose curvature is 0.004 1/mm at s = 0 and 0.0105 1/mm at its end
+    ref = from_curvatures(lambda s: (0.004 + 0.008 * np.sin(0.01 * np.pi * s), 0.011 * np.sin(0.02 * np.pi * s)), 120.0)
+    inside = (ref.s >= 0) & (ref.s <= 120.0)
+    k_true = np.hypot(ref.k1, ref.k2)[inside]
+    k = _curvature(from_points(ref.p[inside][::10]))  # points every mm
+    assert k[0] == pytest.approx(k_true[0], rel=0.02) and k[-1] == pytest.approx(k_true[-1], rel=0.02)
+    assert k.max() == pytest.approx(k_true.max(), rel=0.02)
+
+
+@pytest.mark.parametrize(("noise", "decimals"), [(0.05, None), (0.0, 1)])
+def test_from_points_still_smooths_noisy_or_rounded_points(noise, decimals):
+    pts = _arc(0.004, 120.0, 0.5) + np.random.default_rng(3).normal(0.0, noise, (241, 3))
+    if decimals is not None:  # a CSV written with 0.1 mm resolution at 0.1 mm spacing
+        pts = np.round(_arc(0.004, 120.0, 0.1), decimals)
+    k = _curvature(from_points(pts))
+    assert k.max() < 0.0047 and abs(k[0] - 0.004) < 0.0012 and abs(k[-1] - 0.004) < 0.0012  # no spike
