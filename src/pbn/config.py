@@ -20,6 +20,8 @@ cores never read files.
 
 from __future__ import annotations
 
+import math
+import os
 import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -279,5 +281,50 @@ def read_text(path: Path, key: str) -> str:
 
 
 def build_path(cfg: RunConfig) -> ReferencePath:
-    """The reference path of a run, checked against the needle's Kmax."""
-    return make_path(cfg.path, cfg.needle.kmax, cfg.base_dir)
+    """The reference path of a run, checked against the needle's Kmax, and the run checked
+    against it (`check_insertion`: not past the path's end, a log that fits in memory)."""
+    path = make_path(cfg.path, cfg.needle.kmax, cfg.base_dir)
+    check_insertion(cfg, path)
+    return path
+
+
+# a control step's log row while a run is in memory: 26 Python floats in a tuple (the loop) or in
+# lists (the graph's monitor), then the numpy row they become (measured: ~1.1 kB)
+LOG_BYTES_PER_STEP = 1100
+
+
+def memory_limit_bytes() -> int:
+    """The most a run's log may take: half of this machine's physical memory."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 2
+    except (ValueError, OSError, AttributeError):
+        return 4 << 30
+
+
+def longest_insertion(cfg: RunConfig, path: ReferencePath) -> float:
+    """The longest sim.duration (s) on `path`: the path's length at needle.v1, plus the time the
+    tip needs to make up its initial offset from {P}(0) (|sim.initial_error[:3]|), so that the
+    HLC's virtual target can reach the end. Past the end the HLC follows a straight extension
+    of path.s_max - path.length mm (30), then its target stops while the needle goes on."""
+    offset = math.sqrt(sum(e * e for e in cfg.sim.initial_error[:3]))
+    return (path.length + offset) / cfg.needle.v1
+
+
+def check_insertion(cfg: RunConfig, path: ReferencePath) -> None:
+    """ConfigError naming sim.duration if the insertion runs past the path's end
+    (`longest_insertion`) or if the run's log would not fit in memory (`memory_limit_bytes`)."""
+    sc, longest = cfg.sim, longest_insertion(cfg, path)
+    if sc.duration > longest * (1 + 1e-9) + sc.dt:
+        raise ConfigError("sim.duration", sc.duration, f"<= {math.floor(longest * 1000) / 1000:g} s: the "
+                          f"{path.length:g} mm path ends after {path.length / cfg.needle.v1:g} s at needle.v1 = "
+                          f"{cfg.needle.v1:g} mm/s, plus {longest - path.length / cfg.needle.v1:.3g} s for the tip's "
+                          "initial offset |sim.initial_error[:3]|; beyond, the needle would leave the path (the "
+                          "virtual target stops at its straight extension). Shorten sim.duration (or --duration), "
+                          "or lengthen the path")
+    steps = -(-sc.steps // sc.control_every)
+    need, limit = steps * LOG_BYTES_PER_STEP, memory_limit_bytes()
+    if need > limit:
+        raise ConfigError("sim.duration", sc.duration, f"a run whose log fits in memory: {steps:.3g} control steps "
+                          f"(sim.duration / the control period {sc.control_period:g} s) log ~{need / 1e9:.3g} GB, "
+                          f"more than the limit of {limit / 1e9:.3g} GB (half this machine's memory). Shorten "
+                          "sim.duration, or lengthen the control period (sim.tracker_rate, sim.dt)")

@@ -184,7 +184,7 @@ def test_build_path_csv(tmp_path):
     pts = "\n".join(f"{x},{0.001 * x * x},0" for x in range(0, 50, 2))
     (tmp_path / "p.csv").write_text("x,y,z\n" + pts + "\n")
     f = tmp_path / "c.yaml"
-    f.write_text("path:\n  kind: csv\n  file: p.csv\n")
+    f.write_text("path:\n  kind: csv\n  file: p.csv\nsim:\n  duration: 48.0\n")
     path = build_path(load_config(f))
     assert path.length == pytest.approx(48.0, rel=0.01)
     bad = parse_config({"path": {"kind": "csv", "file": "missing.csv"}}, base_dir=str(tmp_path))
@@ -197,7 +197,7 @@ def test_build_path_csv(tmp_path):
 def test_build_path_checks_kmax():
     with pytest.raises(PathError, match="Kmax"):
         build_path(parse_config({"path": {"kind": "helix", "curvature": 0.05, "torsion": 0.0}}))
-    assert build_path(parse_config({"path": {"kind": "straight", "length": 50}})).length == 50.0
+    assert build_path(parse_config({"path": {"kind": "straight", "length": 50}, "sim": {"duration": 50}})).length == 50.0
     assert PathConfig().kind == "paper"
 
 
@@ -430,3 +430,39 @@ def test_an_empty_config_file_is_an_error_naming_the_file(tmp_path, body):
     assert "empty.yaml" in str(e.value) and "is empty" in str(e.value)
     f.write_text("{}\n")  # the defaults on purpose
     assert load_config(f).sim == SimConfig()
+
+
+# ------------------------------------------------------------------ runs the path or the memory cannot hold
+def test_an_insertion_past_the_path_s_end_is_a_config_error_naming_the_longest_duration():
+    from pbn.config import longest_insertion
+
+    cfg = load_config(REPO / "config/case1.yaml")
+    longest = longest_insertion(cfg, build_path(cfg))  # 120 mm at 1 mm/s + the 2.78 mm initial offset
+    assert longest == pytest.approx(120.0 + math.dist(cfg.sim.initial_error[:3], (0, 0, 0)))
+    for duration, text in ((200.0, "<= 122.782 s"), (longest + 0.5, "<= 122.782 s")):
+        with pytest.raises(ConfigError, match=r"'sim\.duration'") as e:
+            build_path(dataclasses.replace(
+                cfg, sim=dataclasses.replace(cfg.sim, duration=duration)))
+        assert text in str(e.value) and "the 120 mm path ends after 120 s at needle.v1 = 1 mm/s" in str(e.value)
+    build_path(dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, duration=longest)))
+
+
+def test_a_run_whose_log_does_not_fit_in_memory_is_refused_with_the_estimate(monkeypatch):
+    from pbn import config
+
+    data = {"path": {"kind": "straight", "length": 10000}, "needle": {"v1": 0.1},
+            "sim": {"duration": 1e5, "tracker_rate": 0.0}}  # 1e8 control steps: ~110 GB of log
+    monkeypatch.setattr(config, "memory_limit_bytes", lambda: 8 << 30)
+    with pytest.raises(ConfigError, match=r"'sim\.duration'") as e:
+        build_path(parse_config(data))
+    assert "1e+08 control steps" in str(e.value) and "~110 GB" in str(e.value) and "8.59 GB" in str(e.value)
+    data["sim"]["tracker_rate"] = 10.0  # 1e6 control steps, ~1 GB: runs
+    assert build_path(parse_config(data)).length == 10000.0
+
+
+def test_pbn_simulate_past_the_path_s_end_exits_2_before_running(tmp_path, capsys):
+    f = tmp_path / "long.yaml"
+    f.write_text(f"extends: {REPO / 'config/case1.yaml'}\nsim: {{duration: 200}}\n")
+    assert cli_main(["simulate", "--config", str(f), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "sim.duration" in err and "<= 122.782 s" in err and not (tmp_path / "out").exists()
