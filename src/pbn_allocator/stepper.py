@@ -42,7 +42,9 @@ class AllocatorStepper:
         self.halted = bool(data)
 
     def add(self, key: str, ns: int, value) -> list[tuple[int, tuple[float, ...]]]:
-        if ns == self.last_ns and self.last_S is not None:  # the sim re-sent the step: repeat our output
+        if ns == self.last_ns and self.last_S is not None and not (key == "joints" and self.pairing == "latest"):
+            # the sim re-sent the step: repeat our output (not for a joint state in real time, which
+            # only updates the newest offsets)
             return [] if self.halted else [(self.last_ns, self.last_S)]
         if key == "joints" and self.pairing == "latest":
             if all(math.isfinite(v) for v in value):

@@ -60,9 +60,15 @@ class EstimatorStepper:
             self.gate.reset()
         self.halted = bool(data)
 
+    def _latest_joints(self, key: str) -> bool:
+        """A joint state in real time (`latest`): it only updates the newest offsets, never repeats
+        an output (it comes with the stamp of the pose just answered; repeating for it sent every
+        step twice down the chain)."""
+        return key == "joints" and self.pairing == "latest"
+
     def add(self, key: str, ns: int, value) -> list[EstimateOutput]:
         """The outputs for one input of stamp ns (ns)."""
-        if self.last_out is not None and ns <= self.last_out.ns:
+        if self.last_out is not None and ns <= self.last_out.ns and not self._latest_joints(key):
             return [self.last_out] if ns == self.last_out.ns and not self.halted else []
         if key == "joints" and self.pairing == "latest":
             self.latest_joints = value

@@ -104,7 +104,9 @@ class LLCStepper:
         """The outputs for one input of stamp ns (ns)."""
         if self.halted:
             return []
-        if ns == self.last_ns and self.last_out is not None:  # the sim re-sent the step: repeat our output
+        if ns == self.last_ns and self.last_out is not None and not (key == "joints" and self.pairing == "latest"):
+            # the sim re-sent the step: repeat our output (not for a joint state in real time: it
+            # only updates the newest offsets; repeating for it sent every step twice down the chain)
             return [self.last_out]
         if self.rejected_input(key, ns, value) is not None:
             value = None  # the step completes without it and holds the last command
