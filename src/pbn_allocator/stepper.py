@@ -5,7 +5,10 @@ Inputs: "cmd" (delta_pr = (dy, dz) from the LLC) and "joints" (S1..S4 mm, the pr
 S_prev), paired by stamp in lockstep, or the newest finite joint state (`latest`, real time).
 `add()` returns the (stamp ns, S in mm) targets to publish: the eq. (8)-(9) solution when it is
 finite and within the offset and rate bounds (else it is blocked and counted: it never reaches
-the actuator), the last output again for a re-sent step, and nothing while halted.
+the actuator), the last output again for a re-sent step, and nothing while halted. An input whose
+stamp fails the stamp check (pbn_safety.stamps, per input) is dropped and counted (`stamps`);
+it changes nothing. `clock`: the node's monotonic clock (ns) in real time, None in lockstep and
+in-process; `safety`: the stamp check's limits (defaults without it).
 No rclpy and no messages: the node converts at the ROS boundary (pbn_ros.msgs).
 """
 
@@ -17,6 +20,8 @@ from typing import Callable
 from pbn_interfaces_py.bounds import within_bounds
 from pbn_interfaces_py.needle import NeedleParams
 from pbn_interfaces_py.sync import StampSync
+from pbn_safety.config import SafetyConfig
+from pbn_safety.stamps import StampCheck
 
 from .allocator import AllocationProblem, SegmentAllocator
 from .config import AllocatorConfig
@@ -24,12 +29,14 @@ from .config import AllocatorConfig
 
 class AllocatorStepper:
     def __init__(self, needle: NeedleParams, cfg: AllocatorConfig, dt: float, pairing: str = "stamp",
-                 error: Callable[[str], None] | None = None):
+                 error: Callable[[str], None] | None = None, clock: Callable[[], int] | None = None,
+                 safety: SafetyConfig | None = None):
         self.needle = needle
         self.alloc = SegmentAllocator(cfg)
         self.dt = dt
         self.pairing = pairing
         self.error = error
+        self.stamps = StampCheck(safety or SafetyConfig(), clock)
         self.latest_joints = None
         self.sync = StampSync(["cmd", "joints"] if pairing == "stamp" else ["cmd"])
         self.last_ns: int | None = None
@@ -46,10 +53,14 @@ class AllocatorStepper:
             # the sim re-sent the step: repeat our output (not for a joint state in real time, which
             # only updates the newest offsets)
             return [] if self.halted else [(self.last_ns, self.last_S)]
+        if self.stamps.check(key, ns, commit=False) is not None:
+            return []  # an implausible stamp: not a step of ours
         if key == "joints" and self.pairing == "latest":
             if all(math.isfinite(v) for v in value):
+                self.stamps.accept()
                 self.latest_joints = value
             return []
+        self.stamps.accept()
         out = []
         for step_ns, d in self.sync.add(key, ns, value):
             if self.pairing == "latest":

@@ -11,7 +11,12 @@ with the newest joint state, `latest`) advances `TipStateEstimator` to the stamp
   controllers still get a state and the lockstep goes on; the safety supervisor still halts on
   a tracker loss.
 - While halted the needle does not move: the filter goes on with v1 = 0 and nothing is output.
+- An input whose stamp fails the stamp check (pbn_safety.stamps, per input: before the last
+  accepted one, ahead of the node's clock or too far behind it) is dropped and counted: the
+  filter never sees it. A pose whose stamp passes is a step (its stamp is the stream's new
+  reference), a prediction if its content fails a gate.
 - A re-sent step repeats its output; an older stamp gives nothing.
+`clock`: the node's monotonic clock (ns) in real time, None in lockstep and in-process.
 No rclpy and no messages: the node converts at the ROS boundary (pbn_ros.msgs).
 """
 
@@ -25,6 +30,7 @@ from pbn_interfaces_py.rotations import quaternion_to_rotation
 from pbn_interfaces_py.sync import StampSync
 from pbn_safety.config import SafetyConfig
 from pbn_safety.gate import PoseGate, RejectionLog
+from pbn_safety.stamps import StampCheck
 
 from .config import EstimatorConfig
 from .eskf import TipStateEstimator
@@ -40,10 +46,12 @@ class EstimateOutput(NamedTuple):
 
 class EstimatorStepper:
     def __init__(self, cfg: EstimatorConfig, needle: NeedleParams, safety: SafetyConfig,
-                 pairing: str = "stamp", warn: Callable[[str], None] | None = None):
+                 pairing: str = "stamp", warn: Callable[[str], None] | None = None,
+                 clock: Callable[[], int] | None = None):
         self.needle = needle
         self.filter = TipStateEstimator(cfg, needle)
         self.gate = PoseGate(safety)
+        self.stamps = StampCheck(safety, clock)
         self.rejection_log = RejectionLog(1.0)
         self.warn = warn
         self.pairing = pairing
@@ -70,6 +78,10 @@ class EstimatorStepper:
         """The outputs for one input of stamp ns (ns)."""
         if self.last_out is not None and ns <= self.last_out.ns and not self._latest_joints(key):
             return [self.last_out] if ns == self.last_out.ns and not self.halted else []
+        reason = self.stamps.check(key, ns)
+        if reason is not None:
+            self._warn(f"rejected {key} input at t = {ns * 1e-9:.3f} s ({reason})")
+            return []
         if key == "joints" and self.pairing == "latest":
             self.latest_joints = value
             return []
@@ -108,7 +120,16 @@ class EstimatorStepper:
         if reason is None:
             return quaternion_to_rotation(*q)
         line = self.rejection_log.note(f"rejected tip pose at t = {ns * 1e-9:.3f} s ({reason}): p = "
-                                       f"({p_mm[0]:.4g}, {p_mm[1]:.4g}, {p_mm[2]:.4g}) mm", self.gate.rejected)
+                                       f"({p_mm[0]:.4g}, {p_mm[1]:.4g}, {p_mm[2]:.4g}) mm", self.rejection_counts())
         if line and self.warn is not None:
             self.warn(line)
         return None
+
+    def _warn(self, text: str) -> None:
+        line = self.rejection_log.note(text, self.rejection_counts())
+        if line and self.warn is not None:
+            self.warn(line)
+
+    def rejection_counts(self) -> dict[str, int]:
+        """Rejected inputs per reason: the pose gate's and the stamp check's."""
+        return {**self.gate.rejected, **self.stamps.rejected}

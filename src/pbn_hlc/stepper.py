@@ -4,10 +4,16 @@ loop and `pbn replay` (through `pbn.chain.StepChain`).
 Input: tip poses (stamp ns, position mm, quaternion x, y, z, w as measured). `on_pose()` returns
 an `HLCOutput` (or None):
 - a new pose that passes the pose gate steps `PathFollowingHLC` (eqs. 3-5);
-- a rejected pose repeats the last command with its own stamp (zero-order hold, `held`), so
-  that the step still gets its command and the lockstep goes on; the HLC does not step;
-- a re-sent step repeats the last output; an older stamp, or a re-sent rejected one, gives
-  None; nothing is produced while halted.
+- a pose whose stamp fails the stamp check (pbn_safety.stamps: before the last accepted one,
+  ahead of the node's clock or too far behind it) gives None and is counted;
+- a pose the pose gate rejects repeats the last command with its own stamp (zero-order hold,
+  `held`), so that the step still gets its command and the lockstep goes on; the HLC does not
+  step;
+- a rejected pose changes nothing: not the last stamp, nor the stamp check's or the gate's
+  references;
+- a re-sent step repeats the last output, a re-sent rejected one its answer (the held command,
+  or None); nothing is produced while halted.
+`clock`: the node's monotonic clock (ns) in real time, None in lockstep and in-process.
 No rclpy and no messages: the node converts at the ROS boundary (pbn_ros.msgs).
 """
 
@@ -19,6 +25,7 @@ from typing import NamedTuple
 from pbn_interfaces_py.rotations import quaternion_to_rotation, rotation
 from pbn_safety.config import SafetyConfig
 from pbn_safety.gate import PoseGate, RejectionLog
+from pbn_safety.stamps import REASONS as STAMP_REASONS, StampCheck
 
 from .config import HLCConfig
 from .hlc import PathFollowingHLC, TipPose
@@ -47,15 +54,17 @@ class HLCOutput(NamedTuple):
 
 class HLCStepper:
     def __init__(self, cfg: HLCConfig, path: ReferencePath, v1: float, kmax: float, safety: SafetyConfig,
-                 dt: float, warn: Callable[[str], None] | None = None):
+                 dt: float, warn: Callable[[str], None] | None = None, clock: Callable[[], int] | None = None):
         self.path = path
         self.hlc = PathFollowingHLC(cfg, path, v1, kmax)
         self.v1 = v1
         self.dt = dt
         self.gate = PoseGate(safety)
+        self.stamps = StampCheck(safety, clock)
         self.rejection_log = RejectionLog(1.0)
         self.warn = warn
         self.last_rejected_ns: int | None = None
+        self.last_held: HLCOutput | None = None  # the answer to the last rejected pose
         self.last_ns: int | None = None
         self.last_out: HLCOutput | None = None
         self.halted = False
@@ -69,26 +78,30 @@ class HLCStepper:
         self.halted = bool(data)
 
     def hold(self, ns: int) -> HLCOutput | None:
-        """The last command again with stamp ns (None before the first command)."""
+        """The last command again with stamp ns (None before the first command); the last stamp and
+        the last output stay those of the last accepted pose."""
         if self.last_out is None:
             return None
         last = self.last_out
-        self.last_ns, self.last_out = ns, HLCOutput(ns, last.vy, last.vz, last.saturated, held=True)
         self.held += 1
-        return self.last_out
+        return HLCOutput(ns, last.vy, last.vz, last.saturated, held=True)
 
     def on_pose(self, ns: int, p_mm, q) -> HLCOutput | None:
         """The output for a tip pose of stamp ns: position p_mm (mm), quaternion q (x, y, z, w)."""
         if self.halted:
             return None
-        if self.last_ns is not None and ns <= self.last_ns:
-            return self.last_out if ns == self.last_ns else None  # re-sent step: repeat; older: drop
-        if ns == self.last_rejected_ns:  # a re-sent rejected sample: dropped again, counted once
-            return None
-        reason = self.gate.check(p_mm, q)
+        if ns == self.last_ns:
+            return self.last_out  # re-sent step: repeat
+        if ns == self.last_rejected_ns:  # a re-sent rejected sample: the same answer, counted once
+            return self.last_held
+        reason = self.stamps.check("pose", ns, commit=False)
+        if reason is None:
+            reason = self.gate.check(p_mm, q)
         if reason is not None:
             self._note_rejection(ns, reason, p_mm, q)
-            return self.hold(ns)
+            self.last_held = None if reason in STAMP_REASONS else self.hold(ns)
+            return self.last_held
+        self.stamps.accept()
         self.last_ns = ns
         s_before = self.hlc.s
         cmd = self.hlc.step(TipPose(tuple(p_mm), quaternion_to_rotation(*q)), self.dt)
@@ -103,6 +116,10 @@ class HLCStepper:
         self.last_rejected_ns = ns
         line = self.rejection_log.note(f"rejected tip pose at t = {ns * 1e-9:.3f} s ({reason}): p = "
                                        f"({p_mm[0]:.4g}, {p_mm[1]:.4g}, {p_mm[2]:.4g}) mm, q = "
-                                       f"({q[0]:.4g}, {q[1]:.4g}, {q[2]:.4g}, {q[3]:.4g})", self.gate.rejected)
+                                       f"({q[0]:.4g}, {q[1]:.4g}, {q[2]:.4g}, {q[3]:.4g})", self.rejection_counts())
         if line and self.warn is not None:
             self.warn(line)
+
+    def rejection_counts(self) -> dict[str, int]:
+        """Rejected poses per reason: the pose gate's and the stamp check's."""
+        return {**self.gate.rejected, **self.stamps.rejected}

@@ -7,10 +7,15 @@ Inputs, each with the stamp (ns) of the step it belongs to: "ref" (v_y, v_z) rad
 estimate from consecutive orientations, "joints" (S1..S4 mm, the offsets
 the segments reached). `add()` returns the `LLCOutput`s (delta_pr commands) to publish:
 - a step whose inputs are complete is stepped through the estimator and `AdaptiveLLC` (eqs. 10-12);
+- an input whose stamp fails the stamp check (pbn_safety.stamps, per input: before the last
+  accepted one, ahead of the node's clock or too far behind it) is dropped and counted: it
+  never reaches the pairing;
 - a step with a rejected input (pose gate, NaN joints) repeats the last command (zero-order hold);
+- a rejected input changes nothing (stamp references, the gate's jump reference, the estimate);
 - a re-sent step repeats the last output;
 - nothing is produced while halted.
 Joint states pair by stamp (lockstep) or the newest one is used (`latest`, real time).
+`clock`: the node's monotonic clock (ns) in real time, None in lockstep and in-process.
 No rclpy and no messages: the node converts at the ROS boundary (pbn_ros.msgs).
 """
 
@@ -25,6 +30,7 @@ from pbn_interfaces_py.rotations import quaternion_to_rotation
 from pbn_interfaces_py.sync import StampSync
 from pbn_safety.config import SafetyConfig
 from pbn_safety.gate import PoseGate, RejectionLog
+from pbn_safety.stamps import REASONS as STAMP_REASONS, StampCheck
 
 from .config import LLCConfig
 from .estimator import CommandEstimator
@@ -41,13 +47,15 @@ class LLCOutput(NamedTuple):
 
 class LLCStepper:
     def __init__(self, needle: NeedleParams, cfg: LLCConfig, safety: SafetyConfig, dt: float,
-                 pairing: str = "stamp", warn: Callable[[str], None] | None = None):
+                 pairing: str = "stamp", warn: Callable[[str], None] | None = None,
+                 clock: Callable[[], int] | None = None):
         self.needle = needle
         self.llc = AdaptiveLLC(cfg, needle.efm.mean, needle.v1)
         self.dt = dt
         self.est = CommandEstimator(cfg.estimator_tau)
         self.v_used = (0.0, 0.0)  # the realised commands (v_y, v_z) the last step used
         self.gate = PoseGate(safety)
+        self.stamps = StampCheck(safety, clock)
         self.rejected_joints = 0
         self.rejection_log = RejectionLog(1.0)
         self.warn = warn
@@ -69,26 +77,30 @@ class LLCStepper:
         self.halted = bool(data)
 
     def rejected_input(self, key: str, ns: int, value) -> str | None:
-        """Why a tip pose (pose gate) or joint state (NaN/Inf positions) is dropped, or None to keep
-        it. A re-sent sample (same input, same stamp) gets the same decision and is counted once."""
-        if key not in ("pose", "joints"):
-            return None
+        """Why an input is dropped (its stamp, for every input; the pose gate for a tip pose; NaN/Inf
+        positions for a joint state), or None to keep it. A re-sent sample (same input, same
+        stamp) gets the same decision and is counted once."""
         seen = self.decided.get(key)
         if seen is not None and seen[0] == ns:
             return seen[1]
-        if key == "pose":
+        reason = self.stamps.check(key, ns, commit=False)
+        if reason is None and key == "pose":
             reason = self.gate.check(value[0], value[1])
-        else:
+        elif reason is None and key == "joints":
             reason = None if all(map(math.isfinite, value)) else "joints"
             self.rejected_joints += reason is not None
+        if reason is None:
+            self.stamps.accept()
         self.decided[key] = (ns, reason)
         if reason is not None:
             self._warn_rejected(key, ns, value, reason)
         return reason
 
     def _warn_rejected(self, key: str, ns: int, value, reason: str) -> None:
-        if key == "pose":
-            p_mm, q = value
+        if reason in STAMP_REASONS:
+            detail = f"{key} input ({reason})"
+        elif key == "pose":
+            p_mm, q = value[:2]
             detail = (f"tip pose ({reason}): p = ({p_mm[0]:.4g}, {p_mm[1]:.4g}, {p_mm[2]:.4g}) mm, "
                       f"q = ({q[0]:.4g}, {q[1]:.4g}, {q[2]:.4g}, {q[3]:.4g})")
         else:
@@ -98,7 +110,7 @@ class LLCStepper:
             self.warn(line)
 
     def rejection_counts(self) -> dict:
-        return {**self.gate.rejected, "joints": self.rejected_joints}
+        return {**self.gate.rejected, "joints": self.rejected_joints, **self.stamps.rejected}
 
     def add(self, key: str, ns: int, value) -> list[LLCOutput]:
         """The outputs for one input of stamp ns (ns)."""
@@ -108,7 +120,10 @@ class LLCStepper:
             # the sim re-sent the step: repeat our output (not for a joint state in real time: it
             # only updates the newest offsets; repeating for it sent every step twice down the chain)
             return [self.last_out]
-        if self.rejected_input(key, ns, value) is not None:
+        reason = self.rejected_input(key, ns, value)
+        if reason in STAMP_REASONS:
+            return []  # an implausible stamp: not a step of ours
+        if reason is not None:
             value = None  # the step completes without it and holds the last command
         if key == "joints" and self.pairing == "latest":
             self.latest_joints = value

@@ -26,6 +26,25 @@ class SafetyConfig:
         -1e4, 1e4, length=3, unit="mm", doc="x, y, z upper corner"))
     quaternion_tol: float = field(default=1e-3, metadata=spec(0.0, 0.5, lo_open=True,
                                   doc="| |q| - 1 | above this is a bad sample"))
+    # the stamp check of every controller input (pbn_safety/stamps.py); d = stamp - the node's monotonic clock
+    stamp_future_tol: float = field(default=0.1, metadata=spec(0.0, 10.0, lo_open=True, unit="s", doc=(
+        "real time: a stamp whose d is above the lowest-latency d of the stream's accepted samples by "
+        "more than this is rejected (stamp_future); also the longest one plausible sample ahead of "
+        "the others can hold its stream back (10 periods at 100 Hz, 4 at 40 Hz; < pose_timeout)")))
+    stamp_max_age: float = field(default=0.5, metadata=spec(0.0, 60.0, lo_open=True, unit="s", doc=(
+        "real time: a stamp whose d is below that reference by more than this is stale (stamp_old): "
+        "50 periods at 100 Hz, 20 at 40 Hz, far above a normal latency (ms)")))
+    stamp_drift: float = field(default=0.01, metadata=spec(0.0, 0.5, unit="s/s", doc=(
+        "real time: how fast the reference for stamp_old may fall (a source clock slower than the "
+        "node's, a sim that lost timer ticks): 1 %")))
+    stamp_max_gap: float = field(default=1.0, metadata=spec(0.0, 1e4, lo_open=True, unit="s", doc=(
+        "lockstep, in-process loop and replay (no wall reference): a stamp more than this after the "
+        "stream's last accepted one is rejected (stamp_future): 100 steps at 100 Hz, 40 at 40 Hz")))
+    stamp_reanchor: float = field(default=1.0, metadata=spec(0.0, 1e4, lo_open=True, unit="s", doc=(
+        "a stream whose every sample was rejected this long (wall clock; stamp time in lockstep), "
+        "consistently with each other, is re-anchored on them (stamp_reanchored): a bad first sample "
+        "or a restarted source cannot block it for ever; longer than pose_timeout, so the tracker "
+        "loss halts first")))
     heartbeat_timeout: float = field(default=3.0, metadata=spec(0.0, 600.0, lo_open=True, unit="s",
                                      doc="a node with no /diagnostics for this long (wall clock) is hung"))
     resume: str = field(default="manual", metadata=spec(choices=RESUME,

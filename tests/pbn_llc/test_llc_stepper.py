@@ -39,9 +39,10 @@ def test_a_complete_step_is_the_core_on_the_same_observation():
 
 
 def test_inputs_in_any_order_pair_by_stamp():
+    # DDS orders each topic, not across topics: the next step's ref may come before this step's joints
     s = stepper()
-    assert s.add("ref", MS, (0.0, 0.0)) == [] and s.add("joints", 0, S0) == []
-    assert s.add("pose", 0, POSE) == [] and s.add("ref", 0, (0.0, 0.0)) != []
+    assert s.add("ref", 0, (0.0, 0.0)) == [] and s.add("ref", MS, (0.0, 0.0)) == []
+    assert s.add("pose", 0, POSE) == [] and s.add("joints", 0, S0) != []
     assert [o.ns for o in s.add("joints", MS, S0) + s.add("pose", MS, POSE)] == [MS]
 
 
