@@ -13,26 +13,79 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pbn_interfaces_py.errors import ConfigError
+from pbn_interfaces_py.errors import ConfigError, PbnError
 
 from .metrics import format_table
 
 METRICS_JSON = "metrics.json"
 
 
-def write_json(path: Path, data) -> Path:
-    """Write `data` as indented JSON to `path` atomically (temporary file beside it, then os.replace)."""
+class OutputError(PbnError):
+    """An output file that could not be written (no space, read-only folder, ...)."""
+
+
+def write_text(path: Path, text: str) -> Path:
+    """Write `text` to `path` atomically: a temporary file beside it, then os.replace, so `path`
+    is either the old file or the whole new one (never a 0-byte or half file, e.g. on ENOSPC).
+    OutputError naming the file and the reason if it cannot be written."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        tmp.write_text(json.dumps(data, indent=2) + "\n")
+        with open(tmp, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, path)
+    except OSError as exc:
+        raise OutputError(f"could not write {path}: {exc.strerror or exc} (nothing was replaced; free space, "
+                          "or choose another --out)") from exc
     finally:
         tmp.unlink(missing_ok=True)
     return path
+
+
+def write_json(path: Path, data) -> Path:
+    """Write `data` as indented JSON to `path` atomically (`write_text`)."""
+    return write_text(path, json.dumps(data, indent=2) + "\n")
+
+
+def make_dir(out: Path, option: str = "--out") -> Path:
+    """Create the output folder `out` (and its parents); ConfigError naming `option` if it cannot
+    be (a file in the way, no permission) or is not writable. Call it before anything starts."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise ConfigError(option, str(out), f"a folder; {_in_the_way(out)} is a file") from None
+    except OSError as exc:
+        raise ConfigError(option, str(out), f"a folder that can be created ({exc.strerror or exc})") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise ConfigError(option, str(out), "a writable folder (this one is read-only: choose another)")
+    return out
+
+
+def _in_the_way(out: Path) -> Path:
+    """The first existing non-folder on the way to `out`."""
+    for p in (*reversed(out.parents), out):
+        if p.exists() and not p.is_dir():
+            return p
+    return out
+
+
+def _moved(files: Sequence[Path], out: Path) -> list[Path]:
+    """Move `files` (written into a temporary folder) into `out` (os.replace: each whole or not at all)."""
+    done = []
+    for f in files:
+        dst = out / f.name
+        try:
+            os.replace(f, dst)
+        except OSError as exc:
+            raise OutputError(f"could not write {dst}: {exc.strerror or exc}") from exc
+        done.append(dst)
+    return done
 
 
 @dataclass
@@ -56,22 +109,36 @@ def write_outputs(out: Path, metrics: dict | list[dict], results: Sequence, *, l
     """metrics.json (one run's dict, or {"runs": [...]} for several), the four figures of
     `results` (pbn.loop.RunResult; overlaid with `labels` if several) unless not `figures`, and
     report.html of `html_runs` (pbn.analysis.Run, analysed from bags) if any and `figures`."""
-    out.mkdir(parents=True, exist_ok=True)
+    make_dir(out)
     runs = metrics if isinstance(metrics, list) else [metrics]
     done = Outputs(out, write_json(out / METRICS_JSON, runs[0] if len(runs) == 1 else {"runs": runs}))
     if not figures:
         return done
+    try:
+        with tempfile.TemporaryDirectory(dir=out, prefix=".pbn-figures-") as tmp:
+            _write_figures(done, Path(tmp), results, labels, html_runs)
+    except OSError as exc:
+        raise OutputError(f"could not write the figures into {out}: {exc.strerror or exc} (free space, or "
+                          "choose another --out)") from exc
+    return done
+
+
+def _write_figures(done: Outputs, tmp: Path, results: Sequence, labels: Sequence[str], html_runs: Sequence) -> None:
+    """The figures (and report.html) written into `tmp`, then moved into done.out one by one."""
     from .plots import write_figures, write_overlay_figures
 
     if len(results) == 1:
-        done.figures = write_figures(results[0], out)
+        figs = write_figures(results[0], tmp)
     else:
-        done.figures = write_overlay_figures(list(results), list(labels), out)
+        figs = write_overlay_figures(list(results), list(labels), tmp)
+    html = None
     if html_runs:
         from .report_html import write_html
 
-        done.html = write_html(list(html_runs), list(labels), done.figures, out / "report.html")
-    return done
+        html = write_html(list(html_runs), list(labels), figs, tmp / "report.html")
+    done.figures = _moved(figs, done.out)
+    if html is not None:
+        done.html = _moved([html], done.out)[0]
 
 
 def show(metrics: dict | list[dict], outputs: Outputs, notes: Sequence[str] = ()) -> None:

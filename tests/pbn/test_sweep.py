@@ -163,3 +163,29 @@ def test_workers_without_dask_name_the_extra_to_install(monkeypatch):
     with pytest.raises(MissingExtraError, match=r"pbn\[sweep\]"):
         _executor("local", 2, None)
     assert _executor("serial", 0, None) == "serial"  # serial runs need no dask
+
+
+def test_a_billion_run_grid_is_refused_at_once_naming_the_size(tmp_path, capsys):
+    grid = {k: {"values": [0.9 + 0.01 * i for i in range(10)], "relative": True}
+            for k in ("hlc.kb", "hlc.kc", "hlc.ka", "hlc.c1", "hlc.d1", "hlc.d2", "llc.kp", "llc.kd", "llc.gamma")}
+    spec = tmp_path / "huge.yaml"
+    spec.write_text(yaml.safe_dump({"fixed": FIXED, "grid": grid}))
+    assert main(["sweep", "--config", str(CASE1), "--spec", str(spec), "--out", str(tmp_path / "o"), "--workers", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "'grid'" in err and "1e+09 runs" in err and "at most 100000 runs, or --limit N" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_random_n_of_a_billion_with_limit_streams_the_plan_and_runs_only_the_limit(tmp_path, capsys):
+    spec = tmp_path / "huge.yaml"
+    spec.write_text(yaml.safe_dump({"fixed": {"sim.dt": 0.01, "sim.duration": 0.1}, "random": {
+        "n": 1e9, "seed": 1, "params": {"disturbance.scale": {"dist": "uniform", "low": 0.5, "high": 2.0}}}}))
+    args = ["sweep", "--config", str(CASE1), "--spec", str(spec), "--out", str(tmp_path / "o"), "--workers", "0",
+            "--quiet", "--no-figures"]
+    assert main(args) == 2 and "'random.n'" in capsys.readouterr().err  # without --limit: refused at once
+    assert main(args + ["--limit", "2"]) == 0
+    assert len(_rows(tmp_path / "o")) == 2
+    assert main(args + ["--limit", "1"]) == 0  # resumes: the first two are skipped, the third runs
+    rows = _rows(tmp_path / "o")
+    assert len(rows) == 3 and len({r["disturbance.scale"] for r in rows.values()}) == 3
+    assert "2 of 3 runs already in" in capsys.readouterr().err  # (the 3 it walked of the plan)

@@ -12,6 +12,8 @@ import copy
 import hashlib
 import itertools
 import json
+import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -131,11 +133,22 @@ def _fixed_base(base_cfg, spec: SweepSpec) -> dict:
     return base
 
 
-def _samples(spec: SweepSpec) -> list[dict]:
+def _samples(spec: SweepSpec) -> Iterator[dict]:
+    """The random samples, drawn one at a time (the same sequence as drawing them all at once)."""
     import numpy as np
 
+    if not spec.random:
+        yield {}
+        return
     rng = np.random.default_rng(spec.seed)
-    return [{p.key: p.sample(rng) for p in spec.random} for _ in range(spec.n)] if spec.random else [{}]
+    for _ in range(spec.n):
+        yield {p.key: p.sample(rng) for p in spec.random}
+
+
+def plan_size(spec: SweepSpec) -> int:
+    """The number of runs the spec plans (samples x grid points; duplicates counted), without
+    building any."""
+    return (spec.n if spec.random else 1) * math.prod(len(p.values) for p in spec.grid)
 
 
 def _planned(base: dict, spec: SweepSpec, grid_point: tuple, sample: dict) -> PlannedRun:
@@ -157,17 +170,16 @@ def _invalid(spec: SweepSpec, pr: PlannedRun, exc: ConfigError) -> ConfigError:
                        "set on_invalid: record to record such runs as invalid instead)")
 
 
-def plan(base_cfg, spec: SweepSpec) -> tuple[list[PlannedRun], list[tuple[PlannedRun, str]]]:
-    """All runs of a sweep (deterministic order), validated by parse_config.
-
-    Returns (valid runs, [(invalid run, error)]); with on_invalid: error the first invalid run
-    raises ConfigError instead (before anything has run)."""
+def iter_plan(base_cfg, spec: SweepSpec) -> Iterator[tuple[PlannedRun, str | None]]:
+    """The runs of a sweep in their deterministic order, built and validated one at a time:
+    (run, None) for a valid run, (run, error) for an invalid one with on_invalid: record; with
+    on_invalid: error an invalid run raises ConfigError when it is reached. A run id seen before
+    (a duplicate) is skipped."""
     base = _fixed_base(base_cfg, spec)
-    grid_points = list(itertools.product(*[p.values for p in spec.grid])) if spec.grid else [()]
-    runs, invalid, seen = [], [], set()
+    seen: set[str] = set()
     # sample-major: the grid points of one sample are adjacent, so a partial sweep stays paired
     for smp in _samples(spec):
-        for gp in grid_points:
+        for gp in itertools.product(*[p.values for p in spec.grid]):
             pr = _planned(base, spec, gp, smp)
             if pr.run_id in seen:
                 continue
@@ -177,7 +189,17 @@ def plan(base_cfg, spec: SweepSpec) -> tuple[list[PlannedRun], list[tuple[Planne
             except ConfigError as exc:
                 if spec.on_invalid != "record":
                     raise _invalid(spec, pr, exc) from exc
-                invalid.append((pr, str(exc)))
+                yield pr, str(exc)
                 continue
-            runs.append(pr)
+            yield pr, None
+
+
+def plan(base_cfg, spec: SweepSpec) -> tuple[list[PlannedRun], list[tuple[PlannedRun, str]]]:
+    """All runs of a sweep (deterministic order), validated by parse_config (`iter_plan`, all of it).
+
+    Returns (valid runs, [(invalid run, error)]); with on_invalid: error the first invalid run
+    raises ConfigError instead (before anything has run)."""
+    runs, invalid = [], []
+    for pr, err in iter_plan(base_cfg, spec):
+        (runs.append(pr) if err is None else invalid.append((pr, err)))
     return runs, invalid

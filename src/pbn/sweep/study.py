@@ -3,9 +3,10 @@ executor, then summary.json and the figures (`sweep(config, spec, out)`, `pbn sw
 
 from __future__ import annotations
 
+import itertools
 import json
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -13,14 +14,16 @@ from typing import Any
 from pbn_interfaces_py.errors import ConfigError
 
 from .._optional import require
+from ..outputs import write_text
 from .execute import EXECUTORS, execute, probe_columns
 from .figures import write_figures
-from .plan import PlannedRun, plan
+from .plan import PlannedRun, iter_plan, plan_size
 from .spec import SweepSpec, load_spec, parse_spec
 from .store import RunsCsv
 from .summary import summarize
 
 BASE_COLUMNS = ("run_id", "status", "error", "wall_s")
+MAX_RUNS = 100_000  # a plan larger than this needs --limit (building and validating one run takes ~5 ms)
 
 
 @dataclass
@@ -66,21 +69,55 @@ def _metric_columns(runs: list[PlannedRun], sp: SweepSpec) -> list[str]:
 
 
 def _write_resolved(out: Path, name: str, n_runs: int, sp: SweepSpec) -> None:
-    (out / "spec.resolved.json").write_text(json.dumps(
+    write_text(out / "spec.resolved.json", json.dumps(
         {"config": name, "runs": n_runs, "fixed": sp.fixed,
          "grid": {p.column: list(p.values) for p in sp.grid},
          "random": {"n": sp.n, "seed": sp.seed, "params": {p.column: {"dist": p.dist, **p.args} for p in sp.random}},
          "success": {"metric": sp.metric, "below": sp.below, "above": sp.above}}, indent=2, default=list) + "\n")
 
 
-def _todo(runs: list[PlannedRun], invalid: list, sink: RunsCsv, retry_failed: bool) -> list[PlannedRun]:
-    """The planned runs runs.csv does not have yet (or has failed, with retry_failed); the invalid
-    ones are recorded as rows now."""
+def _check_size(sp: SweepSpec, limit: int | None) -> int:
+    """The planned run count; ConfigError (naming random.n or grid) above MAX_RUNS without a limit."""
+    size = plan_size(sp)
+    if size > MAX_RUNS and limit is None:
+        key = "random.n" if sp.random and sp.n > MAX_RUNS ** 0.5 else "grid"
+        shape = " x ".join([f"{sp.n} samples"] * bool(sp.random) + [f"{len(p.values)} {p.key}" for p in sp.grid])
+        raise ConfigError(key, sp.n if key == "random.n" else size, f"a sweep of at most {MAX_RUNS} runs, or "
+                          f"--limit N to run part of it (resumable); this spec plans {size:.3g} runs ({shape})")
+    return size
+
+
+@dataclass
+class _Walk:
+    """What walking the plan found: valid run ids, the runs to execute, the invalid count, and
+    whether the walk reached the plan's end."""
+
+    ids: list[str]
+    todo: list[PlannedRun]
+    invalid: int
+    complete: bool
+
+
+def _walk(runs: Iterator, sink: RunsCsv, retry_failed: bool, limit: int | None) -> _Walk:
+    """Walk the plan: the runs runs.csv does not have yet (or has failed, with retry_failed) are
+    to do, the invalid ones are recorded as rows now; stops once `limit` runs are to do (so a
+    --limit run of a huge plan builds only what it needs)."""
     done = {r["run_id"]: r["status"] for r in sink.rows}
-    for pr, err in invalid:
-        if pr.run_id not in done:
-            sink.add({"run_id": pr.run_id, **pr.params, "status": "invalid", "error": err, "wall_s": 0.0})
-    return [r for r in runs if r.run_id not in done or (retry_failed and done[r.run_id] != "ok")]
+    w = _Walk([], [], 0, True)
+    for pr, err in runs:
+        if limit is not None and len(w.todo) >= max(0, limit):
+            w.complete = False
+            break
+        if err is not None:
+            w.invalid += 1
+            w.ids.append(pr.run_id)
+            if pr.run_id not in done:
+                sink.add({"run_id": pr.run_id, **pr.params, "status": "invalid", "error": err, "wall_s": 0.0})
+            continue
+        w.ids.append(pr.run_id)
+        if pr.run_id not in done or (retry_failed and done[pr.run_id] != "ok"):
+            w.todo.append(pr)
+    return w
 
 
 def sweep(config: str | Path | Any, spec: str | Path | SweepSpec | dict, out: str | Path, *,
@@ -89,24 +126,35 @@ def sweep(config: str | Path | Any, spec: str | Path | SweepSpec | dict, out: st
           quiet: bool = False, log: Callable[[str], None] | None = None) -> SweepResult:
     """Run (or resume) a sweep into `out`. `config`: a YAML path or a RunConfig; `spec`: a YAML
     path, a dict or a SweepSpec. executor: serial | local | dask (default: dask if scheduler,
-    serial if workers == 0, else local). `limit`: run at most this many new runs (then stop)."""
+    serial if workers == 0, else local). `limit`: run at most this many new runs (then stop);
+    the plan is streamed, so only the runs up to the limit are built and validated (an invalid
+    run later in the plan is found by a later call). Without a limit, a plan of more than
+    MAX_RUNS runs is refused before anything is built."""
     from ..config import RunConfig, load_config
 
     log = log or (lambda s: print(s, file=sys.stderr))
     base = config if isinstance(config, RunConfig) else load_config(config)
     sp = _spec(spec)
+    size = _check_size(sp, limit)
     executor = _executor(executor, workers, scheduler)
-    runs, invalid = plan(base, sp)
-    columns = list(BASE_COLUMNS) + [p.column for p in sp.params] + _metric_columns(runs, sp)
+    walk = iter_plan(base, sp)
+    head = list(itertools.islice(walk, 5))  # the probe's candidates
+    columns = list(BASE_COLUMNS) + [p.column for p in sp.params] + _metric_columns([pr for pr, e in head if e is None], sp)
     outp = Path(out)
     outp.mkdir(parents=True, exist_ok=True)
-    _write_resolved(outp, base.name, len(runs) + len(invalid), sp)
-    sink = RunsCsv(outp / "runs.csv", columns, drop_failed={r.run_id for r in runs} if retry_failed else set())
-    todo = _todo(runs, invalid, sink, retry_failed)
-    skipped = len(runs) - len(todo)
-    todo = todo if limit is None else todo[:max(0, limit)]
+    _write_resolved(outp, base.name, size, sp)
+    if retry_failed:  # the failed rows of this plan are dropped: it is walked whole first
+        head, limit_walk = list(itertools.chain(head, walk)), None
+        drop = {pr.run_id for pr, e in head if e is None}
+    else:
+        limit_walk, drop = limit, set()
+    sink = RunsCsv(outp / "runs.csv", columns, drop_failed=drop)
+    found = _walk(itertools.chain(head, walk), sink, retry_failed, limit_walk)
+    todo = found.todo if limit is None else found.todo[:max(0, limit)]
+    skipped = len(found.ids) - found.invalid - len(found.todo)
     if skipped:
-        log(f"[pbn] sweep: {skipped} of {len(runs)} runs already in {outp / 'runs.csv'}; running {len(todo)}")
+        log(f"[pbn] sweep: {skipped} of {len(found.ids) - found.invalid} runs already in {outp / 'runs.csv'}; "
+            f"running {len(todo)}" + ("" if found.complete else f" (of a plan of {size})"))
     executed: list[str] = []
 
     def on_row(row: dict) -> None:
@@ -117,15 +165,15 @@ def sweep(config: str | Path | Any, spec: str | Path | SweepSpec | dict, out: st
         execute(todo, on_row, executor=executor, workers=workers, scheduler=scheduler, quiet=quiet, log=log)
     finally:
         sink.close()
-    return _finish(outp, sp, runs, invalid, sink.rows, skipped, executed, figures)
+    return _finish(outp, sp, set(found.ids), len(found.ids) if found.complete else size, sink.rows, skipped,
+                   executed, figures)
 
 
-def _finish(out: Path, sp: SweepSpec, runs: list[PlannedRun], invalid: list, all_rows: list[dict], skipped: int,
+def _finish(out: Path, sp: SweepSpec, planned_ids: set[str], planned: int, all_rows: list[dict], skipped: int,
             executed: list[str], figures: bool) -> SweepResult:
     """summary.json and the figures of this sweep's rows (runs.csv may hold others' too)."""
-    planned_ids = {r.run_id for r in runs} | {pr.run_id for pr, _ in invalid}
     rows = [r for r in all_rows if r["run_id"] in planned_ids]
-    summary = summarize(rows, sp, planned=len(planned_ids))
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    summary = summarize(rows, sp, planned=planned)
+    write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     figs = write_figures(rows, sp, out) if figures and rows else []
-    return SweepResult(out, len(planned_ids), skipped, executed, summary["runs_ok"], summary["runs_failed"], summary, figs)
+    return SweepResult(out, planned, skipped, executed, summary["runs_ok"], summary["runs_failed"], summary, figs)
