@@ -18,7 +18,6 @@ import numpy as np
 from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.errors import PbnError
 from pbn_interfaces_py.topics import NODE_NAMES
-from pbn_ros.bag import decoded
 from pbn_ros import msgs
 
 from .config import RunConfig, build_path, parse_config
@@ -45,6 +44,33 @@ class Run:
     @property
     def label(self) -> str:
         return f"{self.config.name}/{self.config.llc.mode}"
+
+
+# ------------------------------------------------------------------ decoding, checked
+def decoded(bag, topic: tp.Topic) -> list[tuple[int, object]]:
+    """(log time ns, message) of `topic` in the bag, in file order ([] if absent); PbnError naming
+    the bag and the topic if the bag gives it another type than the contract's, its type is not
+    installed, or a message does not decode (junk CDR)."""
+    from rclpy.serialization import deserialize_message
+
+    typ = bag.topics.get(topic.name)
+    if typ is None:
+        return []
+    if typ != topic.type:
+        raise PbnError(f"{bag.path}: topic {topic.name} has type {typ}, pbn's is {topic.type} (a bag of "
+                       "another graph? pbn report reads bags of pbn run --record or pbn record)")
+    try:
+        cls = msgs.msg_class(topic)
+    except (ImportError, AttributeError, ValueError) as exc:
+        raise PbnError(f"{bag.path}: the message type {typ} of {topic.name} is not installed ({exc})") from None
+    out = []
+    for i, m in enumerate(bag.raw(topic.name)):
+        try:
+            out.append((m.log_time, deserialize_message(m.data, cls)))
+        except Exception as exc:  # noqa: BLE001 - rclpy raises its own RMWError on bad CDR
+            raise PbnError(f"{bag.path}: message {i + 1} of {topic.name} (log time {m.log_time * 1e-9:.3f} s) does "
+                           f"not decode as {typ}: the bag is corrupt ({type(exc).__name__})") from None
+    return out
 
 
 # ------------------------------------------------------------------ config and provenance
@@ -84,7 +110,7 @@ def collect_rows(bag, keys: list[str]) -> dict[int, dict]:
     """{stamp ns: {key: message}} of the bag's step topics (ROW_TOPICS), paired by header stamp."""
     rows: dict[int, dict] = {}
     for key in keys:
-        for _, msg in decoded(bag, ROW_TOPICS[key].name):
+        for _, msg in decoded(bag, ROW_TOPICS[key]):
             rows.setdefault(msgs.stamp_to_ns(msg.header.stamp), {})[key] = msg
     return rows
 
@@ -160,7 +186,7 @@ def reference_path(cfg: RunConfig, bag, from_config: bool, missing: list[str]):
             return build_path(cfg)
         except PbnError as exc:
             notes.append(f"the config's path does not build here ({exc})")
-    recorded = decoded(bag, tp.REFERENCE_PATH.name)
+    recorded = decoded(bag, tp.REFERENCE_PATH)
     if recorded:
         path = path_from_message(recorded[-1][1])
         if path is not None:
@@ -279,7 +305,7 @@ def load_run(path: Path) -> Run:
 def estimator_status(bag) -> dict | None:
     """The estimator's counters (ESTIMATOR_KEYS) from its last recorded /diagnostics, as `pbn run` reports them."""
     last = None
-    for _, msg in decoded(bag, tp.DIAGNOSTICS.name):
+    for _, msg in decoded(bag, tp.DIAGNOSTICS):
         last = next((st for st in msg.status if st.name == NODE_NAMES["estimator"]), last)
     if last is None:
         return None

@@ -301,3 +301,25 @@ def test_count_steps_follows_pbn_run():
     dt_c = cfg.sim.control_period
     assert count_steps(cfg, 5.0 - dt_c) == 5000  # finished: the last complete step is one period early
     assert count_steps(cfg, 2.0) == 2001  # stopped early: up to the last step + dt
+
+
+def _bag_of(path: Path, topic: str, typ: str, data: bytes, schema: str | None = None) -> Path:
+    with BagWriter(path) as w:
+        w.add_topic(topic, typ, [], "RIHS01_" + "0" * 64, schema_text=schema)
+        for i in range(3):
+            w.write(topic, data, i * 10**7, i * 10**7)
+    return path
+
+
+@pytest.mark.parametrize(("typ", "data", "schema", "text"), [
+    (tp.TIP_POSE_TRUE.type, b"\x00\x01\x00\x00junkjunk", None, "message 1 of /pbn/tip_pose_true (log time 0.000 s) "
+     "does not decode as geometry_msgs/msg/PoseStamped: the bag is corrupt"),
+    ("foo_msgs/msg/Bar", b"\x00\x01\x00\x00" + bytes(40), "int32 x", "has type foo_msgs/msg/Bar, pbn's is "
+     "geometry_msgs/msg/PoseStamped"),
+    ("std_msgs/msg/String", b"\x00\x01\x00\x00\x06\x00\x00\x00hello\x00", "string data", "has type std_msgs/msg/String"),
+], ids=["junk-cdr", "unknown-type", "wrong-type"])
+def test_a_bag_with_junk_cdr_or_a_foreign_type_is_a_message_and_exit_1(tmp_path, capsys, typ, data, schema, text):
+    bag = _bag_of(tmp_path / "b.mcap", tp.TIP_POSE_TRUE.name, typ, data, schema)
+    assert cli_main(["report", str(bag), "--out", str(tmp_path / "out")]) == 1
+    err = capsys.readouterr().err
+    assert text in err and "Traceback" not in err
