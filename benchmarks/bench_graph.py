@@ -135,6 +135,160 @@ def ring(n: int, env: dict) -> dict:
             "p99_ms": 1e3 * rtts[int(0.99 * (len(rtts) - 1))]}
 
 
+# ---------------------------------------------------------------- the wall-clock floor
+# the real-time chain's messages, hop by hop (role, in topic, in type, out topic, out type): the
+# same types as sim -> tracker -> estimator -> hlc -> llc -> allocator -> sim, no computation
+FLOOR_HOPS = (
+    ("tracker", "/floor/true", "geometry_msgs/msg/PoseStamped", "/floor/pose", "geometry_msgs/msg/PoseStamped"),
+    ("estimator", "/floor/pose", "geometry_msgs/msg/PoseStamped", "/floor/state", "nav_msgs/msg/Odometry"),
+    ("hlc", "/floor/state", "nav_msgs/msg/Odometry", "/floor/ref", "geometry_msgs/msg/TwistStamped"),
+    ("llc", "/floor/ref", "geometry_msgs/msg/TwistStamped", "/floor/delta", "geometry_msgs/msg/Vector3Stamped"),
+    ("allocator", "/floor/delta", "geometry_msgs/msg/Vector3Stamped", "/floor/targets", "sensor_msgs/msg/JointState"),
+)
+FLOOR_ROLES = ("sim",) + tuple(h[0] for h in FLOOR_HOPS)
+
+
+def floor_groups(compose: tuple[str, ...]) -> list[tuple[str, ...]]:
+    """The floor's processes for a graph layout: the composed groups (restricted to the chain's
+    roles), every other chain role alone."""
+    groups = [tuple(r for r in g.split("+") if r in FLOOR_ROLES) for g in compose]
+    groups = [g for g in groups if g]
+    done = {r for g in groups for r in g}
+    return groups + [(r,) for r in FLOOR_ROLES if r not in done]
+
+
+class FloorOrigin:
+    """The floor's "sim": a wall-clock timer at the control period publishes stamp k; a period
+    whose answer (stamp k back from the last hop) has not come by the next tick is late, as the
+    sim counts it (pbn_sim.node tick); the round trip is publish -> answer received."""
+
+    def __init__(self, node, period: float, periods: int, q):
+        self.node, self.period, self.periods = node, period, periods
+        self.pub = node.create_publisher(_cls(FLOOR_HOPS[0][2]), FLOOR_HOPS[0][1], q)
+        node.create_subscription(_cls(FLOOR_HOPS[-1][4]), FLOOR_HOPS[-1][3], self.on_answer, q)
+        self.Msg = _cls(FLOOR_HOPS[0][2])
+        self.k = -1          # < 0: probing until one round trip proves every hop matched
+        self.sent: dict[int, int] = {}
+        self.answered = -1
+        self.late = 0
+        self.rtts: list[int] = []
+        self.done = False
+        self.timer = node.create_timer(period, self.tick)
+
+    def tick(self) -> None:
+        if self.k < 0:  # probe (step -2, never counted) until the chain answers
+            if self.answered == -2:
+                self.k = 0
+            else:
+                self._send(-2)
+                return
+        if self.k > 0 and self.answered < self.k - 1:
+            self.late += 1
+        if self.k >= self.periods:
+            self.done = True
+            return
+        self._send(self.k)
+        self.k += 1
+
+    def _send(self, k: int) -> None:
+        m = self.Msg()
+        m.header.frame_id = str(k)
+        self.sent[k] = time.perf_counter_ns()
+        self.pub.publish(m)
+
+    def on_answer(self, msg) -> None:
+        k = int(msg.header.frame_id)
+        t0 = self.sent.pop(k, None)
+        if k == -2:
+            self.answered = -2
+            return
+        if t0 is not None:
+            self.rtts.append(time.perf_counter_ns() - t0)
+        self.answered = max(self.answered, k)
+
+    def result(self) -> dict:
+        v = sorted(self.rtts)
+
+        def at(q: float) -> float:
+            return v[min(len(v) - 1, int(q * len(v)))] * 1e-6 if v else float("nan")
+
+        return {"periods": self.periods, "late_periods": self.late, "latency_samples": len(v),
+                "latency_p50_ms": at(0.5), "latency_p99_ms": at(0.99), "latency_max_ms": v[-1] * 1e-6 if v else float("nan")}
+
+
+def floor_process(roles: list[str], period: float, periods: int, result: str | None) -> None:
+    """One process of the floor: a relay node per chain role in `roles` (copy the frame id, which
+    carries the step, to a new message of the next type) and the origin if `sim` is among them,
+    all on one executor (pbn_ros.node.make_executor), spun as the nodes spin."""
+    import rclpy
+
+    from pbn_interfaces_py.topics import REALISED_COMMAND
+    from pbn_ros.msgs import qos
+    from pbn_ros.node import make_executor
+
+    rclpy.init()
+    q = qos(REALISED_COMMAND)  # reliable, keep-all: the chain's QoS
+    ex = make_executor()
+    origin = None
+    for role, tin, cin, tout, cout in FLOOR_HOPS:
+        if role not in roles:
+            continue
+        node = rclpy.create_node(f"floor_{role}")
+        Out = _cls(cout)
+        pub = node.create_publisher(Out, tout, q)
+
+        def cb(msg, pub=pub, Out=Out):
+            out = Out()
+            out.header.frame_id = msg.header.frame_id
+            pub.publish(out)
+
+        node.create_subscription(_cls(cin), tin, cb, q)
+        ex.add_node(node)
+    if "sim" in roles:
+        node = rclpy.create_node("floor_sim")
+        origin = FloorOrigin(node, period, periods, q)
+        ex.add_node(node)
+    try:
+        while rclpy.ok() and not (origin is not None and origin.done):
+            ex.spin_once(timeout_sec=0.1)
+    except Exception:  # noqa: BLE001 - SIGTERM at the end of the run
+        pass
+    if origin is not None and result:
+        Path(result).write_text(json.dumps(origin.result()))
+
+
+def wall_floor(compose: tuple[str, ...], rate: float, duration: float, rt: int, env: dict) -> dict:
+    """The floor of the wall-clock loop for a layout: the same message chain with no computation,
+    driven by a timer at the same rate, in the same processes as the graph's chain (SCHED_FIFO
+    `rt` when > 0, as graph.realtime_priority sets it), for `duration` s."""
+    def pre() -> None:
+        if rt:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt))
+
+    with tempfile.TemporaryDirectory() as d:
+        out = Path(d) / "floor.json"
+        procs = []
+        for g in floor_groups(compose):
+            argv = [sys.executable, __file__, "--floor", ",".join(g), "--period", str(1.0 / rate),
+                    "--periods", str(round(duration * rate))]
+            if "sim" in g:
+                argv += ["--result", str(out)]
+            procs.append(subprocess.Popen(argv, env=env, preexec_fn=pre))  # noqa: PLW1509 - one system call
+        origin = next(p for p, g in zip(procs, floor_groups(compose)) if "sim" in g)
+        try:
+            origin.wait(duration + 120)
+        finally:
+            for p in procs:
+                if p.poll() is None:
+                    p.terminate()
+            for p in procs:
+                try:
+                    p.wait(5)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+        return json.loads(out.read_text()) if out.exists() else {}
+
+
 def pose_to_command(rows: list) -> dict:
     """Latency from the tracker starting to publish a pose to the allocator having published the
     targets that answer it (PBN_TRACE_DIR rows; each pose is answered once, before the next)."""
@@ -155,6 +309,151 @@ def pose_to_command(rows: list) -> dict:
             "max_ms": lat[-1]}
 
 
+# ---------------------------------------------------------------- real time beside its floor
+RT_LAYOUTS = (  # (label, graph.compose) of the real-time runs
+    ("separate", ()),
+    ("controllers composed", ("estimator+hlc+llc+allocator",)),
+    ("world and controllers composed", ("sim+tracker", "estimator+hlc+llc+allocator")),
+    ("chain in one process", ("sim+tracker+estimator+hlc+llc+allocator",)),
+)
+
+
+def wall_graph(base, compose: tuple[str, ...], rate: float, duration: float, rt: int) -> dict:
+    """`pbn run --clock wall` of Case 1 at `rate` Hz for `duration` s in a layout: the late
+    periods and the state -> targets round trip as the sim counts them (its /diagnostics), the
+    final position error, and the failure if the run did not end normally (e.g. a halt)."""
+    from pbn.processes import GraphError
+    from pbn.run import run_graph
+
+    cfg = dataclasses.replace(base, sim=dataclasses.replace(base.sim, duration=duration, tracker_rate=rate),
+                              graph=dataclasses.replace(base.graph, compose=compose, realtime_priority=rt))
+    failure = None
+    with tempfile.TemporaryDirectory() as d:
+        try:
+            m = run_graph(cfg, out=Path(d), quiet=True, figures=False, clock="wall").metrics
+        except GraphError as exc:
+            failure = str(exc)
+            f = Path(d) / "metrics.json"
+            m = json.loads(f.read_text()) if f.exists() else {}
+    diag = m.get("graph", {}).get("diagnostics", {}).get("needle_sim", {})
+    return {"periods": round(duration * rate), "failure": failure,
+            "final_error_mm": m.get("position_error_mm", {}).get("final"),
+            **{k: diag.get(k) for k in ("late_periods", "latency_samples", "latency_p50_ms", "latency_p99_ms",
+                                        "latency_max_ms", "late_run_max")}}
+
+
+def realtime(args, base, env: dict, rts: tuple[int, ...]) -> dict:
+    """Every layout x rate x scheduler: the floor, then the graph, back to back (same machine state)."""
+    res = {"duration_s": args.wall_duration, "cpus": os.cpu_count(), "runs": []}
+    for label, compose in RT_LAYOUTS:
+        if args.only and label not in args.only:
+            continue
+        for rate in args.rates:
+            for rt in rts:
+                floor = wall_floor(compose, rate, args.wall_duration, rt, env)
+                graph = wall_graph(base, compose, rate, args.wall_duration, rt)
+                run = {"layout": label, "compose": list(compose), "rate_hz": rate, "rt": rt, "floor": floor,
+                       "graph": graph, "load_avg": os.getloadavg()[0]}
+                res["runs"].append(run)
+                print(rt_line(run), flush=True)
+    return res
+
+
+def _f(v, fmt: str = "{:.1f}") -> str:
+    return fmt.format(v) if isinstance(v, (int, float)) and v == v else "n/a"
+
+
+def rt_line(run: dict) -> str:
+    g, f = run["graph"], run["floor"]
+    sched = f"FIFO {run['rt']}" if run["rt"] else "normal"
+    halt = f"  FAILED: {g['failure'][:80]}" if g.get("failure") else ""
+    return (f"{run['layout']:32s} {run['rate_hz']:5.0f} Hz {sched:8s} | graph late {g.get('late_periods')}/{g['periods']}"
+            f" rt p50/p99/max {_f(g.get('latency_p50_ms'))}/{_f(g.get('latency_p99_ms'))}/{_f(g.get('latency_max_ms'))} ms"
+            f" | floor late {f.get('late_periods')}/{f.get('periods')} rt {_f(f.get('latency_p50_ms'))}/"
+            f"{_f(f.get('latency_p99_ms'))}/{_f(f.get('latency_max_ms'))} ms | load {run['load_avg']:.1f}{halt}")
+
+
+def realtime_markdown(res: dict, command: str) -> str:
+    """docs/realtime.md from the results (bench_graph.py --realtime --docs): nothing hand-typed."""
+    lines = [
+        "# Real time on a small machine (generated)",
+        "",
+        f"Written by `{command}` ({time.strftime('%Y-%m-%d %H:%M')}, {res['cpus']} CPUs); do not edit by hand.",
+        "",
+        "Case 1 (`config/case1.yaml`, the estimator on, no recorder) through `pbn run --clock wall` for "
+        f"{res['duration_s']:g} s per row. **graph**: the late periods and the state -> targets round trip "
+        "(six hops: tracker, estimator, HLC, LLC, allocator, back) as the sim counts them on /diagnostics. "
+        "**floor**, measured just before in the same run: the same message chain (the same message types, "
+        "QoS, executor and processes as the layout) with no computation, driven by a timer at the same "
+        "rate; what the platform itself costs. Goals: at 100 Hz <= 1 % late and p99 <= 10 ms; at 40 Hz "
+        "0 late and no halt. `load` is the 1-minute load average after the row (other work on the machine).",
+        "",
+        "| layout (`graph.compose`) | rate | scheduler | graph late periods | graph round trip p50 / p99 / max (ms) "
+        "| floor late | floor round trip p50 / p99 / max (ms) | final error (mm) | load | halt |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in res["runs"]:
+        g, f = r["graph"], r["floor"]
+        comp = "[" + ", ".join(r["compose"]) + "]" if r["compose"] else "[] (one per role)"
+        n = g["periods"]
+        late = g.get("late_periods")
+        pct = f" ({100 * late / n:.2f} %)" if isinstance(late, int) and n else ""
+        lines.append(
+            f"| {r['layout']} `{comp}` | {r['rate_hz']:g} Hz | {'SCHED_FIFO ' + str(r['rt']) if r['rt'] else 'normal'} "
+            f"| {late} of {n}{pct} | {_f(g.get('latency_p50_ms'))} / {_f(g.get('latency_p99_ms'))} / "
+            f"{_f(g.get('latency_max_ms'))} | {f.get('late_periods')} of {f.get('periods')} | "
+            f"{_f(f.get('latency_p50_ms'))} / {_f(f.get('latency_p99_ms'))} / {_f(f.get('latency_max_ms'))} | "
+            f"{_f(g.get('final_error_mm'), '{:.4f}')} | {r['load_avg']:.1f} | {'yes: ' + g['failure'][:60] if g.get('failure') else 'no'} |")
+    lk = res.get("lockstep")
+    if lk:
+        lines += ["", f"Lockstep (`--clock sim`), same graph, one process per role: {_f(lk['p50_ms'], '{:.2f}')} ms "
+                  f"per whole step at the median, p99 {_f(lk['p99_ms'], '{:.2f}')} ms (the sim's own step_wall_*)."]
+    return "\n".join(lines) + "\n"
+
+
+def realtime_main(args) -> None:
+    """--realtime: the table of docs/realtime.md (and the lockstep step beside it), printed, saved
+    as JSON and, with --docs, written as markdown."""
+    import shlex
+
+    from pbn.config import load_config
+    from pbn.run import check_realtime, environment, run_graph
+    from pbn_interfaces_py.errors import ConfigError
+
+    out = Path(args.out or ROOT / "benchmarks/results/bench_graph_realtime.json")
+    command = "python benchmarks/bench_graph.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    if args.from_json:
+        res = json.loads(Path(args.from_json).read_text())
+        command = res.get("command", command)
+    else:
+        args.wall_duration = args.rt_duration
+        base = load_config(ROOT / "config/case1.yaml")
+        env = environment(base)
+        os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+        rts = {"normal": (0,), "fifo": (args.rt,), "both": (0, args.rt)}[args.sched]
+        if any(rts):
+            try:
+                check_realtime(args.rt)
+            except ConfigError as exc:
+                print(f"(no SCHED_FIFO runs: {exc})")
+                rts = tuple(r for r in rts if not r) or (0,)
+        res = realtime(args, base, env, rts)
+        lcfg = dataclasses.replace(base, sim=dataclasses.replace(base.sim, duration=10.0))
+        with tempfile.TemporaryDirectory() as d:
+            sd = run_graph(lcfg, out=Path(d), quiet=True, figures=False).metrics["graph"]["diagnostics"]["needle_sim"]
+        res["lockstep"] = {"p50_ms": sd.get("step_wall_p50_ms"), "p99_ms": sd.get("step_wall_p99_ms")}
+        res["command"] = command
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(res, indent=2) + "\n")
+        print(f"wrote {out}")
+    print("\n".join(rt_line(r) for r in res["runs"]))
+    if res.get("lockstep"):
+        print(f"lockstep, one process per role: {_f(res['lockstep']['p50_ms'], '{:.2f}')} ms per step (p50)")
+    if args.docs:
+        Path(args.docs).write_text(realtime_markdown(res, command))
+        print(f"wrote {args.docs}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--relay", type=int, help=argparse.SUPPRESS)
@@ -162,10 +461,27 @@ def main() -> None:
     ap.add_argument("--wall-duration", type=float, default=20.0, help="real-time run at 200 Hz [s]")
     ap.add_argument("--rt", type=int, default=20, help="SCHED_FIFO priority of the real-time runs")
     ap.add_argument("--only", nargs="*", help="variants to run (labels as printed), default all")
-    ap.add_argument("--out", default=str(ROOT / "benchmarks/results/bench_graph.json"))
+    ap.add_argument("--out", default=None, help="results JSON (default benchmarks/results/bench_graph[_realtime].json)")
+    ap.add_argument("--realtime", action="store_true",
+                    help="the real-time table instead: every layout x --rates x scheduler, each beside its floor")
+    ap.add_argument("--rates", type=float, nargs="*", default=[100.0, 40.0], help="--realtime: control rates [Hz]")
+    ap.add_argument("--rt-duration", type=float, default=120.0, help="--realtime: each run [s]")
+    ap.add_argument("--sched", choices=("normal", "fifo", "both"), default="both", help="--realtime: schedulers")
+    ap.add_argument("--docs", nargs="?", const=str(ROOT / "docs/realtime.md"), default=None,
+                    help="--realtime: also write the table to docs/realtime.md (or the path given)")
+    ap.add_argument("--from-json", help="--realtime --docs: write the docs from this results file, run nothing")
+    ap.add_argument("--floor", help=argparse.SUPPRESS)    # (a process of the floor: its roles)
+    ap.add_argument("--period", type=float, help=argparse.SUPPRESS)
+    ap.add_argument("--periods", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--result", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.relay is not None:
         return relay(args.relay)
+    if args.floor is not None:
+        return floor_process(args.floor.split(","), args.period, args.periods, args.result)
+    if args.realtime:
+        return realtime_main(args)
+    args.out = args.out or str(ROOT / "benchmarks/results/bench_graph.json")
 
     from pbn.config import load_config
     from pbn.run import check_realtime, environment, run_graph
