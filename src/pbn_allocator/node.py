@@ -20,6 +20,7 @@ from pbn_interfaces_py.step_params import StepParams
 from pbn_ros import msgs
 from pbn_ros.node import publisher, run_node, subscription
 from pbn_ros.ros_params import declare_config
+from pbn_safety.stamps import node_clock
 
 from .config import AllocatorConfig
 from .stepper import AllocatorStepper
@@ -32,7 +33,8 @@ class AllocatorNode(rclpy.node.Node):
         cfg = declare_config(self, "allocator", AllocatorConfig)
         step = declare_config(self, "step", StepParams)
         dt, pairing = step.control_period, step.joints_pairing
-        self.core = AllocatorStepper(needle, cfg, dt, pairing, error=self.get_logger().error)
+        self.core = AllocatorStepper(needle, cfg, dt, pairing, error=self.get_logger().error,
+                                     clock=node_clock(step.clock_mode))
         self.pub = publisher(self, tp.SEGMENT_COMMANDS)
         self.pub_targets = publisher(self, tp.SEGMENT_TARGETS)
         self.JointState = msgs.msg_class(tp.SEGMENT_TARGETS)
@@ -46,10 +48,10 @@ class AllocatorNode(rclpy.node.Node):
     def publish_diagnostics(self) -> None:
         # an infeasible (saturated) request is normal while the segments slew; reported, not an error
         c = self.core
-        msgs.publish_diagnostics(self.pub_diag, self, "allocator", 1 if c.blocked else 0,
+        msgs.publish_diagnostics(self.pub_diag, self, "allocator", 1 if c.blocked or c.stamps.rejected_total else 0,
                                ("halted, " if c.halted else "") + f"backend {c.alloc.config.backend}", {
             "steps": c.steps, "limited_steps": c.limited_steps, "limited_now": int(c.limited_now),
-            "blocked_outputs": c.blocked, "halted": int(c.halted)})
+            "blocked_outputs": c.blocked, "halted": int(c.halted), **c.stamps.log()})
 
     def add(self, key: str, msg) -> None:
         value = (msg.vector.y, msg.vector.z) if key == "cmd" else msgs.joint_positions_or_nan(msg)

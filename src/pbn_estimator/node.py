@@ -21,6 +21,7 @@ from pbn_ros import msgs
 from pbn_ros.node import publisher, run_node, subscription
 from pbn_ros.ros_params import declare_config
 from pbn_safety.config import SafetyConfig
+from pbn_safety.stamps import node_clock
 
 from .config import EstimatorConfig
 from .stepper import EstimatorStepper
@@ -33,7 +34,7 @@ class EstimatorNode(rclpy.node.Node):
         step = declare_config(self, "step", StepParams)
         self.core = EstimatorStepper(declare_config(self, "estimator", EstimatorConfig), self.needle,
                                      declare_config(self, "safety", SafetyConfig), step.joints_pairing,
-                                     warn=self.get_logger().warning)
+                                     warn=self.get_logger().warning, clock=node_clock(step.clock_mode))
         self.Odometry = msgs.msg_class(tp.TIP_STATE)
         self.pub = publisher(self, tp.TIP_STATE)
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
@@ -51,7 +52,7 @@ class EstimatorNode(rclpy.node.Node):
     def publish_diagnostics(self) -> None:
         c, f = self.core, self.core.filter
         log = f.log() if f.initialised else {"nis": [], "nis_in_95": float("nan")}
-        line = c.rejection_log.flush(c.gate.rejected)
+        line = c.rejection_log.flush(c.rejection_counts())
         if line:
             self.get_logger().warning(line)
         st = c.last_out.state if c.last_out is not None else None
@@ -59,10 +60,10 @@ class EstimatorNode(rclpy.node.Node):
         gate = c.gate.log()
         gate.pop("accepted"), gate.pop("rejected")
         rejected = c.gate.rejected_total + counts.get("rejected_gate", 0)
-        msgs.publish_diagnostics(self.pub_diag, self, "estimator", 1 if rejected else 0,
+        msgs.publish_diagnostics(self.pub_diag, self, "estimator", 1 if rejected or c.stamps.rejected_total else 0,
                                  "filtering" if st is not None else "waiting for the first pose", {
                                      "steps": c.steps, "predicted_only": c.predicted_only, **counts,
-                                     "rejected_poses": c.gate.rejected_total, **gate, "halted": int(c.halted),
+                                     "rejected_poses": c.gate.rejected_total, **gate, **c.stamps.log(), "halted": int(c.halted),
                                      "nis": st.nis if st is not None else float("nan"),
                                      "nis_in_95": log["nis_in_95"],
                                      "f_y": st.f[0] if st is not None else 0.0, "f_z": st.f[1] if st is not None else 0.0})

@@ -20,6 +20,7 @@ from pbn_ros import msgs
 from pbn_ros.node import publisher, run_node, subscription
 from pbn_ros.ros_params import declare_config
 from pbn_safety.config import SafetyConfig
+from pbn_safety.stamps import node_clock
 
 from .config import HLCConfig
 from .path_config import PathConfig, make_path
@@ -35,7 +36,8 @@ class HLCNode(rclpy.node.Node):
         dt = step.control_period
         self.path = make_path(path_cfg, needle.kmax, step.base_dir)
         self.core = HLCStepper(declare_config(self, "hlc", HLCConfig), self.path, needle.v1, needle.kmax,
-                               declare_config(self, "safety", SafetyConfig), dt, warn=self.get_logger().warning)
+                               declare_config(self, "safety", SafetyConfig), dt, warn=self.get_logger().warning,
+                               clock=node_clock(step.clock_mode))
         self.pubs = {t.name: publisher(self, t) for t in (tp.COMMAND_REF, tp.VIRTUAL_TARGET, tp.TRACKING_ERROR)}
         self.Cmd, self.Pose = msgs.msg_class(tp.COMMAND_REF), msgs.msg_class(tp.VIRTUAL_TARGET)
         self.pub_path = publisher(self, tp.REFERENCE_PATH)
@@ -71,15 +73,15 @@ class HLCNode(rclpy.node.Node):
     def publish_diagnostics(self) -> None:
         c = self.core
         lg = c.hlc.log()
-        line = c.rejection_log.flush(c.gate.rejected)
+        line = c.rejection_log.flush(c.rejection_counts())
         if line:
             self.get_logger().warning(line)
         g = c.gate.log()
         rejected = g.pop("rejected")
         g.pop("accepted")
-        msgs.publish_diagnostics(self.pub_diag, self, "hlc", 1 if rejected else 0,
+        msgs.publish_diagnostics(self.pub_diag, self, "hlc", 1 if rejected or c.stamps.rejected_total else 0,
                                f"s = {c.hlc.s:.2f} mm" + (f", {rejected} poses rejected" if rejected else ""), {
-                                   "steps": c.steps, "rejected_poses": rejected, **g,
+                                   "steps": c.steps, "rejected_poses": rejected, **g, **c.stamps.log(),
                                    "saturated_steps": c.saturated, "s_mm": c.hlc.s,
                                    "held_steps": c.held, "halted": int(c.halted),
                                    "position_error_mm": (lg.get("xe", 0) ** 2 + lg.get("ye", 0) ** 2

@@ -28,6 +28,16 @@ paper's millimetres; messages are converted only in `pbn_ros.msgs`.
 
 Every stamped message of one control step carries the stamp of the tip pose it was computed
 from, so a node can pair its inputs by stamp (see `StampSync`).
+
+QoS (`pbn_ros.msgs.qos`): reliable; latched topics transient-local, the others volatile. Every
+publisher, and every reader that is a sink (the recorder, `pbn run`'s monitor), keeps all
+(KEEP_ALL: lockstep loses nothing, a bag has every message). A node's subscription
+(`pbn_ros.node.subscription`) of a controller input (`Topic.keep_last` > 0: /joint_states,
+/pbn/tip_pose, /pbn/tip_state, /pbn/command_ref, /pbn/projected_offset_cmd) keeps only the last
+`CONTROL_DEPTH` samples, so that a flood on one of them (a second publisher at 10 kHz) costs its
+readers a bounded queue and cannot starve them: in lockstep at most two samples of a topic are in
+flight (a step and its re-send), in real time 10 samples are 0.1 s at 100 Hz, 0.25 s at 40 Hz,
+older than anything the controllers should still act on.
 """
 
 from __future__ import annotations
@@ -35,6 +45,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 WORLD_FRAME = "world"
+CONTROL_DEPTH = 10  # the history depth of the controllers' input subscriptions (QoS above)
 TARGET_FRAME = "virtual_target"
 
 
@@ -43,19 +54,20 @@ class Topic:
     name: str
     type: str  # "pkg/msg/Type"
     latched: bool = False
+    keep_last: int = 0  # > 0: a node's subscription keeps the last this many samples (QoS above); 0: all
 
 
 CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock")
-JOINT_STATES = Topic("/joint_states", "sensor_msgs/msg/JointState")
+JOINT_STATES = Topic("/joint_states", "sensor_msgs/msg/JointState", keep_last=CONTROL_DEPTH)
 TIP_POSE_TRUE = Topic("/pbn/tip_pose_true", "geometry_msgs/msg/PoseStamped")
 REALISED_COMMAND = Topic("/pbn/realised_command", "geometry_msgs/msg/TwistStamped")
-TIP_POSE = Topic("/pbn/tip_pose", "geometry_msgs/msg/PoseStamped")
-TIP_STATE = Topic("/pbn/tip_state", "nav_msgs/msg/Odometry")  # the estimator's, robot_localization style
-COMMAND_REF = Topic("/pbn/command_ref", "geometry_msgs/msg/TwistStamped")
+TIP_POSE = Topic("/pbn/tip_pose", "geometry_msgs/msg/PoseStamped", keep_last=CONTROL_DEPTH)
+TIP_STATE = Topic("/pbn/tip_state", "nav_msgs/msg/Odometry", keep_last=CONTROL_DEPTH)  # the estimator's, robot_localization style
+COMMAND_REF = Topic("/pbn/command_ref", "geometry_msgs/msg/TwistStamped", keep_last=CONTROL_DEPTH)
 VIRTUAL_TARGET = Topic("/pbn/virtual_target", "geometry_msgs/msg/PoseStamped")
 TRACKING_ERROR = Topic("/pbn/tracking_error", "geometry_msgs/msg/PoseStamped")
 REFERENCE_PATH = Topic("/pbn/reference_path", "nav_msgs/msg/Path", latched=True)
-OFFSET_CMD = Topic("/pbn/projected_offset_cmd", "geometry_msgs/msg/Vector3Stamped")
+OFFSET_CMD = Topic("/pbn/projected_offset_cmd", "geometry_msgs/msg/Vector3Stamped", keep_last=CONTROL_DEPTH)
 SEGMENT_COMMANDS = Topic("/segment_controller/commands", "std_msgs/msg/Float64MultiArray")
 SEGMENT_TARGETS = Topic("/pbn/segment_targets", "sensor_msgs/msg/JointState")
 PATH_MARKERS = Topic("/pbn/markers/path", "visualization_msgs/msg/MarkerArray", latched=True)

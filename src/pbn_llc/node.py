@@ -23,6 +23,7 @@ from pbn_ros import msgs
 from pbn_ros.node import publisher, run_node, subscription
 from pbn_ros.ros_params import declare_config
 from pbn_safety.config import SafetyConfig
+from pbn_safety.stamps import node_clock
 
 from .config import LLCConfig
 from .stepper import LLCStepper
@@ -39,7 +40,8 @@ class LLCNode(rclpy.node.Node):
         safety = declare_config(self, "safety", SafetyConfig)
         step = declare_config(self, "step", StepParams)
         dt, pairing = step.control_period, step.joints_pairing
-        self.core = LLCStepper(needle, cfg, safety, dt, pairing, warn=self.get_logger().warning)
+        self.core = LLCStepper(needle, cfg, safety, dt, pairing, warn=self.get_logger().warning,
+                               clock=node_clock(step.clock_mode))
         self.pub = publisher(self, tp.OFFSET_CMD)
         self.Msg = msgs.msg_class(tp.OFFSET_CMD)
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
@@ -69,12 +71,13 @@ class LLCNode(rclpy.node.Node):
         g = c.gate.log()
         g.pop("accepted")
         rejected = g.pop("rejected") + c.rejected_joints
-        msgs.publish_diagnostics(self.pub_diag, self, "llc", 1 if rejected else 0, f"mode {c.llc.config.mode}"
+        msgs.publish_diagnostics(self.pub_diag, self, "llc", 1 if rejected or c.stamps.rejected_total else 0, f"mode {c.llc.config.mode}"
                                + (f", {rejected} inputs rejected" if rejected else ""), {
             "steps": c.steps, "limited_steps": c.limited_steps, "held_steps": c.held,
             "halted": int(c.halted), "e_y": lg.get("e_y", 0.0),
             "e_z": lg.get("e_z", 0.0), "adapting": lg.get("adapting", False),
-            "rejected_poses": rejected - c.rejected_joints, **g, "rejected_joints": c.rejected_joints})
+            "rejected_poses": rejected - c.rejected_joints, **g, "rejected_joints": c.rejected_joints,
+            **c.stamps.log()})
 
 
 # the node class `pbn_ros.container` (graph.compose) instantiates

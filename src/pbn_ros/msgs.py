@@ -14,12 +14,19 @@ from pbn_interfaces_py.topics import TIP_FRAME, WORLD_FRAME, Topic
 from pbn_interfaces_py.units import MM_PER_M
 
 
-def qos(topic: Topic):
-    """QoS of a topic: reliable, keep-all (lockstep loses nothing); latched topics transient-local."""
+def qos(topic: Topic, subscription: bool = False):
+    """QoS of a topic (the contract's choice, `pbn_interfaces_py.topics`): reliable; latched topics
+    transient-local. Keep-all (lockstep loses nothing, a bag has everything), except a node's
+    subscription (`subscription=True`, what `pbn_ros.node.subscription` asks for) of a controller
+    input (`topic.keep_last` > 0), which keeps the last `topic.keep_last` samples: a flood cannot
+    starve it. Publishers and the sinks (recorder, pbn run's monitor) ask for the default."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if topic.latched else DurabilityPolicy.VOLATILE)
+    durability = DurabilityPolicy.TRANSIENT_LOCAL if topic.latched else DurabilityPolicy.VOLATILE
+    if subscription and topic.keep_last > 0:
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=topic.keep_last,
+                          reliability=ReliabilityPolicy.RELIABLE, durability=durability)
+    return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE, durability=durability)
 
 
 def msg_class(topic: Topic):

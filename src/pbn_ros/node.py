@@ -72,7 +72,7 @@ def publisher(node, topic: Topic) -> _Publisher:
 def subscription(node, topic: Topic, callback):
     if TRACE is not None:
         callback = _traced(callback, node.get_name(), topic.name)
-    return node.create_subscription(msg_class(topic), topic.name, callback, qos(topic))
+    return node.create_subscription(msg_class(topic), topic.name, callback, qos(topic, subscription=True))
 
 
 def make_executor():

@@ -176,3 +176,11 @@ class StampCheck:
             s.d_max = d if s.d_max is None else max(s.d_max, d)
             s.d_low = d if s.d_low is None else max(d, self._d_low(s, now))
             s.d_low_at = now
+
+
+def node_clock(clock_mode: str) -> Callable[[], int] | None:
+    """The clock a node gives its stepper's stamp check: the monotonic clock (ns) in real time
+    (`step.clock_mode` wall), None in lockstep (sim time has no wall reference)."""
+    import time
+
+    return time.monotonic_ns if clock_mode == "wall" else None

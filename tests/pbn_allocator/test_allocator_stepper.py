@@ -53,3 +53,14 @@ def test_latest_pairing_ignores_nan_joint_states_and_waits_for_a_finite_one():
     assert s.add("cmd", 0, (0.2, -0.1)) == []  # no finite joint state yet
     s.add("joints", 7, S0)
     assert [ns for ns, _ in s.add("cmd", MS, (0.2, -0.1))] == [MS]
+
+
+def test_inputs_1000_s_ahead_are_dropped_and_the_next_steps_go_on():
+    """Issue 17: the allocator's inputs pass the stamp check too."""
+    s = stepper()
+    assert len(s.add("cmd", 0, (0.0, 0.0)) + s.add("joints", 0, S0)) == 1
+    big = 1000 * 10**9
+    assert s.add("cmd", big, (0.1, 0.0)) == [] and s.add("joints", big, S0) == []
+    assert s.stamps.rejected["stamp_future"] == 2
+    out = [o for k in range(1, 5) for o in s.add("cmd", k * MS, (0.0, 0.0)) + s.add("joints", k * MS, S0)]
+    assert [ns for ns, _ in out] == [k * MS for k in range(1, 5)] and s.steps == 5

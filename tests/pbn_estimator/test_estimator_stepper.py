@@ -70,3 +70,20 @@ def test_re_sent_steps_repeat_older_stamps_give_nothing_and_latest_pairs_the_new
     assert latest.add("pose", 0, pose(0)) == []  # no joint state yet
     latest.add("joints", 12345, S)
     assert [o.ns for o in latest.add("pose", MS, pose(1))] == [MS]
+
+
+def test_a_pose_1000_s_ahead_is_dropped_and_the_filter_goes_on():
+    """Issue 17: a bogus stamp never reaches the filter (it would predict 1000 s ahead)."""
+    s = stepper()
+    for k in range(5):
+        s.add("pose", k * MS, pose(k))
+        s.add("joints", k * MS, S)
+    t_before = s.filter.state().p
+    assert s.add("pose", 1000 * 10**9, ((math.nan, 0.0, 0.0), Q0)) == []
+    assert s.add("joints", 1000 * 10**9, S) == []
+    assert s.stamps.rejected["stamp_future"] == 2 and s.filter.state().p == t_before
+    for k in range(5, 20):
+        s.add("pose", k * MS, pose(k))
+        (out,) = s.add("joints", k * MS, S)
+        assert out.ns == k * MS
+    assert s.steps == 20 and s.predicted_only == 0

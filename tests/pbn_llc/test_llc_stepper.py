@@ -71,3 +71,35 @@ def test_latest_pairing_uses_the_newest_joint_state():
     assert s.add("joints", 123, S0) == []  # any stamp: kept as the newest
     out = s.add("pose", MS, POSE) + s.add("ref", MS, (0.0, 0.0))
     assert [o.ns for o in out] == [MS]
+
+
+# ---------------------------------------------------------------- stamps (issue 17)
+BIG = 1000 * 1_000_000_000  # +1000 s
+
+
+def test_inputs_1000_s_ahead_are_dropped_and_the_next_steps_go_on():
+    s = stepper()
+    feed(s, 0)
+    for key, value in (("pose", POSE), ("ref", (0.0, 0.0)), ("joints", S0)):
+        assert s.add(key, BIG, value) == []
+    assert s.stamps.rejected["stamp_future"] == 3 and s.held == 0 and s.gate.accepted == 1
+    outs = [o for k in range(1, 10) for o in feed(s, k * MS)]
+    assert [o.ns for o in outs] == [k * MS for k in range(1, 10)] and s.steps == 10 and s.held == 0
+
+
+def test_a_nan_pose_with_a_huge_stamp_changes_nothing():
+    s = stepper()
+    feed(s, 0)
+    ref = s.gate.last
+    assert s.add("pose", 10**6 * BIG, ((math.nan, 0.0, 0.0), POSE[1])) == []
+    assert s.gate.last == ref and s.gate.rejected_total == 0 and s.stamps.rejected["stamp_future"] == 1
+    assert [o.ns for o in feed(s, MS)] == [MS] and s.steps == 2
+
+
+def test_an_older_stamp_on_one_input_is_rejected_as_out_of_order():
+    s = stepper()
+    feed(s, 0)
+    feed(s, MS)
+    assert s.add("joints", 0, S0) == []  # older than the stream's last accepted stamp (MS)
+    assert s.add("ref", MS // 2, (0.0, 0.0)) == [] and s.stamps.rejected["stamp_order"] == 2
+    assert [o.ns for o in feed(s, 2 * MS)] == [2 * MS]
