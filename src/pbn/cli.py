@@ -34,10 +34,11 @@ def _simulate(args: argparse.Namespace) -> int:
     from .config import load_config
     from .loop import run
     from .metrics import compute_metrics
-    from .outputs import default_out, show, write_outputs
+    from .outputs import default_out, make_dir, show, write_outputs
     from .progress import insertion_bar
 
     cfg = load_config(args.config).with_overrides(llc_mode=args.llc, dt=args.dt)
+    out = make_dir(Path(args.out) if args.out else default_out(cfg.name, "", cfg.llc.mode))
     h, e0 = cfg.hlc, cfg.sim.initial_error
     rep = check_stability(h.c1, h.c2, h.d1, h.d2, h.epsilon, e0[:3], (e0[4], e0[5]))
     print(f"[pbn] {cfg.name}: LLC {cfg.llc.mode}, dt = {cfg.sim.dt:g} s, {cfg.sim.duration:g} s of insertion")
@@ -53,7 +54,6 @@ def _simulate(args: argparse.Namespace) -> int:
     bar.close()
     metrics = compute_metrics(result)
     metrics["stability_eq6"] = {"c_max": rep.c_max, "v0": rep.v0, "certifies_start": rep.certifies_start}
-    out = Path(args.out) if args.out else default_out(cfg.name, "", cfg.llc.mode)
     show(metrics, write_outputs(out, metrics, [result], figures=not args.no_figures))
     return 0
 
@@ -68,20 +68,24 @@ def _add_run(sub) -> None:
     rp.add_argument("--llc", choices=("adaptive", "pd"), help="override llc.mode")
     rp.add_argument("--record", metavar="PATH.mcap", help="record every topic to this MCAP bag (rosbag2 layout)")
     rp.add_argument("--out", help="output directory (default runs/<config>-graph-<llc>, never replaced without --force)")
-    rp.add_argument("--force", action="store_true", help="replace a previous run in the default output directory")
+    rp.add_argument("--force", action="store_true",
+                    help="replace a previous run in the default output directory, and an existing --record bag")
     rp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     rp.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def _run(args: argparse.Namespace) -> int:
     from .config import load_config
-    from .outputs import default_out, refuse_overwrite
+    from .outputs import default_out, make_dir, refuse_existing_bag, refuse_overwrite
     from .run import run_graph
 
     cfg = load_config(args.config).with_overrides(llc_mode=args.llc)
     out = Path(args.out) if args.out else default_out(cfg.name, "graph", cfg.llc.mode)
     if not args.out and not args.force:
         refuse_overwrite(out)
+    if args.record and not args.force:
+        refuse_existing_bag(Path(args.record), "--record")
+    make_dir(out)
     run_graph(cfg, out=out, duration=args.duration, quiet=args.quiet, figures=not args.no_figures, clock=args.clock,
               record=Path(args.record) if args.record else None, argv=["pbn"] + args.argv_used)
     return 0
@@ -139,7 +143,8 @@ def _add_bag(sub) -> None:
     bi.add_argument("bag")
     br = bsub.add_parser("recover", help="rewrite a bag a crash left without its index into a complete one")
     br.add_argument("bag")
-    br.add_argument("-o", "--output", help="output file (default BAG.recovered.mcap)")
+    br.add_argument("-o", "--output", help="output file (default BAG.recovered.mcap; an existing one needs --force)")
+    br.add_argument("--force", action="store_true", help="overwrite an existing output file")
 
 
 def _bag_info(path: str) -> None:
@@ -169,9 +174,11 @@ def _bag(args: argparse.Namespace) -> int:
         _bag_info(args.bag)
         return 0
     out = args.output or str(Path(args.bag).with_suffix("")) + ".recovered.mcap"
-    s = recover(args.bag, out)
+    s = recover(args.bag, out, force=args.force)
+    for note in s.skipped:
+        print(f"[pbn] warning: {note}", file=sys.stderr)
     print(f"[pbn] {args.bag}: {'complete' if s.complete else 'stopped: ' + (s.stopped or 'end of file')}; "
-          f"recovered {len(s.messages)} messages on {len(s.channels)} topics into {out}")
+          f"recovered {s.recovered[0]} messages on {s.recovered[1]} topics into {out}")
     return 0
 
 
@@ -184,9 +191,10 @@ def _add_report(sub) -> None:
 
 
 def _report(args: argparse.Namespace) -> int:
+    from .outputs import make_dir
     from .report import report
 
-    out = Path(args.out) if args.out else Path(args.bags[0]).with_suffix("")
+    out = make_dir(Path(args.out) if args.out else Path(args.bags[0]).with_suffix(""))
     report([Path(b) for b in args.bags], out, html=not args.no_html)
     return 0
 
@@ -203,10 +211,11 @@ def _add_replay(sub) -> None:
 
 def _replay(args: argparse.Namespace) -> int:
     from .config import load_config
+    from .outputs import make_dir
     from .replay import replay
 
     cfg = load_config(args.config) if args.config else None
-    out = Path(args.out) if args.out else Path(str(Path(args.bag).with_suffix("")) + "-replay")
+    out = make_dir(Path(args.out) if args.out else Path(str(Path(args.bag).with_suffix("")) + "-replay"))
     replay(Path(args.bag), out, cfg=cfg, llc_mode=args.llc, html=not args.no_html)
     return 0
 
@@ -262,6 +271,22 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("pbn: interrupted", file=sys.stderr)
         return 0 if args.cmd == "run" else 130
+    except BrokenPipeError:  # e.g. `pbn bag info BAG | head`: the reader left; say nothing, as coreutils do
+        _silence_stdout()
+        return 141  # 128 + SIGPIPE, what a shell reports for a command killed by it
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so the interpreter's flush at exit cannot raise BrokenPipeError again."""
+    import os
+
+    try:
+        fd = sys.stdout.fileno()
+    except (OSError, ValueError, AttributeError):
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, fd)
+    os.close(devnull)
 
 
 if __name__ == "__main__":

@@ -58,7 +58,7 @@ def make_dir(out: Path, option: str = "--out") -> Path:
     be (a file in the way, no permission) or is not writable. Call it before anything starts."""
     try:
         out.mkdir(parents=True, exist_ok=True)
-    except FileExistsError:
+    except (FileExistsError, NotADirectoryError):
         raise ConfigError(option, str(out), f"a folder; {_in_the_way(out)} is a file") from None
     except OSError as exc:
         raise ConfigError(option, str(out), f"a folder that can be created ({exc.strerror or exc})") from None
@@ -159,3 +159,10 @@ def refuse_overwrite(out: Path, option: str = "--out") -> None:
     if (out / METRICS_JSON).is_file():
         raise ConfigError(option, str(out), f"a folder without a previous run: {out / METRICS_JSON} exists; "
                           f"pass {option} DIR for another folder, or --force to replace it")
+
+
+def refuse_existing_bag(bag: Path, option: str) -> None:
+    """ConfigError naming `option` if the bag file `bag` exists (a bag is never overwritten without --force)."""
+    if bag.exists():
+        raise ConfigError(option, str(bag), "a new bag file; it exists: pass --force to overwrite it, or choose "
+                          "another name")

@@ -46,6 +46,8 @@ class Scan:
     complete: bool = False  # the footer was reached: the file was closed properly
     stopped: str = ""  # why the read stopped early (truncation, corruption)
     bytes_read: int = 0
+    skipped: list[str] = field(default_factory=list)  # what recover() could not carry over
+    recovered: tuple[int, int] = (0, 0)  # (messages, topics) recover() wrote
 
     def topic_types(self) -> dict[str, str]:
         return {c.topic: self.schemas[c.schema_id].name for c in self.channels.values() if c.schema_id in self.schemas}
@@ -99,34 +101,104 @@ def scan(path: str | os.PathLike) -> Scan:
     return out
 
 
-def recover(src: str | os.PathLike, dst: str | os.PathLike, compression: str = "zstd") -> Scan:
+def recover(src: str | os.PathLike, dst: str | os.PathLike, compression: str = "zstd", *,
+            force: bool = False) -> Scan:
     """Rewrite what can be read of `src` into a complete, indexed bag at `dst` (schemas, channels
     with their metadata, messages with their times and sequence numbers, metadata records and
-    attachments; the `rosbag2` record is rebuilt from what was recovered). Returns the scan of src."""
+    attachments; the `rosbag2` record is rebuilt from what was recovered). Returns the scan of
+    src, whose `skipped` lists what could not be carried over (a channel without a schema, QoS
+    metadata that does not parse, a schema that is not UTF-8 text).
+
+    `dst` is written to a temporary file and renamed at the end, so a failure leaves no output; an
+    existing `dst` is replaced only with `force` (BagError otherwise)."""
     from .writer import BagWriter
 
     s = scan(src)
-    if not s.channels:
-        raise BagError(f"nothing to recover in {src}: no channel before the file breaks ({s.stopped or 'empty'})")
     if Path(dst).resolve() == Path(src).resolve():
         raise BagError("recover writes a new file: give an output path other than the input")
-    with BagWriter(dst, compression=compression) as w:
-        for ch in s.channels.values():
-            sc = s.schemas[ch.schema_id]
-            qos_text = ch.metadata.get("offered_qos_profiles", "")
-            w.add_topic(ch.topic, sc.name, yaml.safe_load(qos_text) if qos_text else [],
-                        ch.metadata.get("topic_type_hash", ""), schema_text=sc.data.decode())
-        for m in sorted(s.messages, key=lambda m: m.log_time):
-            w.write(m.topic, m.data, m.log_time, m.publish_time, m.sequence)
-        for name, md in s.metadata.items():
-            if name != "rosbag2":
-                w.add_metadata(name, md)
-        if not s.complete:
-            w.add_metadata("pbn_recovery", {"source": str(src), "stopped": s.stopped or "end of file",
-                                            "bytes_read": str(s.bytes_read)})
-        for a in s.attachments:
-            w.add_attachment(a.name, a.data, a.media_type, a.log_time)
+    if Path(dst).exists() and not force:
+        raise BagError(f"{dst}: the file exists; pass --force to overwrite it, or choose another name (-o)")
+    topics = [t for t in (_topic(s, ch) for ch in s.channels.values()) if t is not None]
+    if not topics:
+        raise BagError(f"nothing to recover in {src}: no channel a bag can hold before the file breaks "
+                       f"({'; '.join(s.skipped) or s.stopped or 'empty'})")
+    tmp = Path(dst).with_name(f".{Path(dst).name}.{os.getpid()}.tmp")
+    try:
+        with BagWriter(tmp, compression=compression) as w:
+            _copy(s, w, topics, src)
+        os.replace(tmp, dst)
+        s.recovered = (w.message_count, len(w.topics))
+    except OSError as exc:
+        raise BagError(f"could not write {dst}: {exc.strerror or exc}") from exc
+    finally:
+        tmp.unlink(missing_ok=True)
     return s
+
+
+@dataclass
+class _Topic:
+    name: str
+    type: str
+    qos: list
+    type_hash: str
+    schema_text: str | None  # None: the installed definition
+
+
+def _topic(s: Scan, ch: Channel) -> _Topic | None:
+    """What the writer needs for one channel of a scan, or None (and a note in s.skipped) if it
+    cannot be a rosbag2 topic; unreadable QoS metadata is dropped (noted)."""
+    sc = s.schemas.get(ch.schema_id)
+    if sc is None or not sc.name:
+        s.skipped.append(f"{ch.topic}: no schema (a schemaless channel: rosbag2 needs the message type), "
+                         f"{sum(m.topic == ch.topic for m in s.messages)} messages left out")
+        return None
+    qos = _qos(ch.metadata.get("offered_qos_profiles", ""))
+    if qos is None:
+        s.skipped.append(f"{ch.topic}: its offered_qos_profiles metadata does not parse; written without it")
+        qos = []
+    try:
+        text = sc.data.decode("utf-8")
+    except UnicodeDecodeError:
+        from . import msgdefs
+
+        try:
+            msgdefs.full_text(sc.name)
+        except Exception:  # noqa: BLE001 - msgdefs.DefinitionNotFound, or a malformed type name
+            s.skipped.append(f"{ch.topic}: its schema is not UTF-8 text and {sc.name} is not installed to replace "
+                             f"it, {sum(m.topic == ch.topic for m in s.messages)} messages left out")
+            return None
+        s.skipped.append(f"{ch.topic}: its schema is not UTF-8 text; the installed definition of {sc.name} is written")
+        text = None
+    return _Topic(ch.topic, sc.name, qos, ch.metadata.get("topic_type_hash", ""), text)
+
+
+def _qos(text: str) -> list | None:
+    """The offered QoS profiles of a channel's metadata ([] if none), None if they do not parse."""
+    if not text:
+        return []
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError:
+        return None
+    return data if isinstance(data, list) and all(isinstance(d, dict) for d in data) else None
+
+
+def _copy(s: Scan, w, topics: list[_Topic], src) -> None:
+    """Write the recoverable topics, their messages, the metadata and attachments of `s` to `w`."""
+    for t in topics:
+        w.add_topic(t.name, t.type, t.qos, t.type_hash, schema_text=t.schema_text)
+    for m in sorted(s.messages, key=lambda m: m.log_time):
+        if w.channel(m.topic) is not None:
+            w.write(m.topic, m.data, m.log_time, m.publish_time, m.sequence)
+    for name, md in s.metadata.items():
+        if name != "rosbag2":
+            w.add_metadata(name, md)
+    if not s.complete or s.skipped:
+        w.add_metadata("pbn_recovery", {"source": str(src), "stopped": s.stopped or ("end of file" if not s.complete
+                                        else "complete"), "bytes_read": str(s.bytes_read),
+                                        "skipped": "; ".join(s.skipped)})
+    for a in s.attachments:
+        w.add_attachment(a.name, a.data, a.media_type, a.log_time)
 
 
 @dataclass
