@@ -321,3 +321,34 @@ def labels(runs: list[Run]) -> list[str]:
     stems = [r.bag.stem for r in runs]
     return stems if len(set(stems)) == len(stems) else [str(r.bag) for r in runs]
 
+
+
+# ------------------------------------------------------------------ a run without control steps
+GATE_KNOBS = {"jump": "safety.max_jump_mm / safety.max_jump_rad", "workspace": "safety.workspace_min / workspace_max",
+              "quaternion": "safety.quaternion_tol", "nan": "the tracker (it sends NaN or Inf)"}
+
+
+def no_steps_reason(cfg: RunConfig, diagnostics: dict[str, dict]) -> str:
+    """Why a graph run logged no control step, from the nodes' last /diagnostics: the pose gate's
+    counts (the estimator's and the HLC's, per reason) and the knob each reason answers to, or
+    the nodes' step counts if no pose was rejected."""
+    from pbn_safety.gate import REASONS
+
+    parts, knobs = [], []
+    for role in ("estimator", "hlc"):
+        d = diagnostics.get(NODE_NAMES.get(role, role)) or diagnostics.get(role) or {}
+        counts = {r: d.get(f"rejected_{r}", 0) for r in REASONS}
+        counts = dict(sorted(((r, n) for r, n in counts.items() if isinstance(n, (int, float)) and n > 0),
+                             key=lambda rn: -rn[1]))
+        if counts:
+            parts.append(f"the {role}'s pose gate rejected " + ", ".join(f"{int(n)} ({r})" for r, n in counts.items())
+                         + f" and took {d.get('steps', '?')} steps")
+            knobs += [GATE_KNOBS[r] for r in counts if GATE_KNOBS[r] not in knobs]
+    if parts:
+        noise = cfg.sim.tracker_noise_mm
+        hint = f"; the tracker's noise (sim.tracker_noise_mm = {noise:g} mm) may be why; " if noise > 0 else "; "
+        return ("the run produced no control steps: " + "; ".join(parts) + hint
+                + "check the tracker or widen the gate: " + ", ".join(knobs))
+    steps = ", ".join(f"{r} {(diagnostics.get(NODE_NAMES.get(r, r)) or {}).get('steps', '?')}"
+                      for r in ("estimator", "hlc", "llc", "allocator") if r not in cfg.absent_roles)
+    return f"the run produced no control steps (steps per node: {steps}); see the nodes' log lines above"

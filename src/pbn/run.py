@@ -251,10 +251,16 @@ class GraphRun:
 
     def result(self) -> GraphResult:
         """Metrics (from the bag when recorded, else from the monitor's log) written with the
-        figures (and report.html when recorded) to `out`; the table and the timing line printed."""
+        figures (and report.html when recorded) to `out`; the table and the timing line printed.
+        GraphError saying why (e.g. every pose rejected by the gate, with the nodes' counts) if a
+        run that was neither interrupted nor failed produced no control steps."""
         metrics, result, bag_run = self._from_bag() if self.record is not None else self._from_monitor()
         if metrics is None:
-            return GraphResult({}, result)
+            if self.failure or self.interrupted:
+                return GraphResult({}, result)
+            from .analysis import no_steps_reason
+
+            raise GraphError(no_steps_reason(self.cfg, self.diagnostics))
         metrics["graph"] = self._graph_metrics(result)
         runs = [bag_run] if bag_run is not None else []
         done = write_outputs(self.out, metrics, [result], labels=[r.label for r in runs], figures=self.figures,
