@@ -45,8 +45,9 @@ class SafetyConfig:
         "consistently with each other, is re-anchored on them (stamp_reanchored): a bad first sample "
         "or a restarted source cannot block it for ever; longer than pose_timeout, so the tracker "
         "loss halts first")))
-    heartbeat_timeout: float = field(default=3.0, metadata=spec(0.0, 600.0, lo_open=True, unit="s",
-                                     doc="a node with no /diagnostics for this long (wall clock) is hung"))
+    heartbeat_timeout: float = field(default=3.0, metadata=spec(2.0, 600.0, unit="s", doc=(
+        "a node with no /diagnostics for this long (wall clock) is hung; at least 2 s: the nodes publish "
+        "/diagnostics at 1 Hz, so anything shorter than two periods calls a healthy node hung")))
     resume: str = field(default="manual", metadata=spec(choices=RESUME,
                         doc="after a tracker loss: manual = stay halted until resumed; auto = resume when poses return"))
 

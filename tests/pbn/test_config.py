@@ -466,3 +466,11 @@ def test_pbn_simulate_past_the_path_s_end_exits_2_before_running(tmp_path, capsy
     assert cli_main(["simulate", "--config", str(f), "--out", str(tmp_path / "out"), "--quiet"]) == 2
     err = capsys.readouterr().err
     assert "sim.duration" in err and "<= 122.782 s" in err and not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("value", [0.001, 1.0, 1.99])
+def test_a_heartbeat_timeout_under_two_diagnostics_periods_is_refused(value):
+    # the nodes publish /diagnostics at 1 Hz: 0.001 s gave a false "node hung" at once
+    err, msg = _raises({"safety": {"heartbeat_timeout": value}}, "safety.heartbeat_timeout")
+    assert "2 <= value <= 600 s" in msg
+    assert parse_config({"safety": {"heartbeat_timeout": 2.0}}).safety.heartbeat_timeout == 2.0
