@@ -63,7 +63,9 @@ def compute_metrics(result) -> dict:
     S = np.stack([log[f"S{i}"] for i in range(1, 5)], axis=1)
     dt = cfg.sim.dt
     dt_c = dt * cfg.sim.control_every  # S changes once per control period
-    rate = np.abs(np.diff(S, axis=0)) / dt_c if len(S) > 1 else np.zeros((0, 4))
+    # over the time between logged steps: a graph's log has no rows while no pose came (a dropout)
+    gaps = np.maximum(np.diff(t), dt_c)[:, None] if len(S) > 1 else np.zeros((0, 1))
+    rate = np.abs(np.diff(S, axis=0)) / gaps if len(S) > 1 else np.zeros((0, 4))
     ac = cfg.allocator
     ideal = cfg.llc.mode == "ideal"
     if ideal:

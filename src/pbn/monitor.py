@@ -26,6 +26,8 @@ import rclpy.node
 from rclpy.serialization import deserialize_message
 
 from pbn_interfaces_py import topics as tp
+from pbn_interfaces_py.authority import DIAGNOSTICS, HEARTBEAT, Signer, Verifier
+from pbn_interfaces_py.halt import ORCHESTRATOR
 from pbn_record.recorder import cdr_time_ns
 from pbn_ros import msgs
 from pbn_ros.node import publisher, subscription
@@ -48,8 +50,15 @@ class Monitor(rclpy.node.Node):
     connected; a graph-level view of the endpoints comes earlier, and a writer publishing before
     it has matched a reader drops the sample for that reader."""
 
-    def __init__(self, cfg, recording: bool = False, statuses: tuple[str, ...] = ()):
+    def __init__(self, cfg, recording: bool = False, statuses: tuple[str, ...] = (), key: bytes | None = None):
         super().__init__("pbn_run")
+        # the run's key: signs our heartbeat (the actuator halts without it) and checks that a
+        # node's /diagnostics status is its own and not a forgery under its name
+        self.signer = Signer(key, ORCHESTRATOR) if key is not None else None
+        self.verifier = Verifier(key) if key is not None else None
+        self.forged: dict[str, int] = {}  # status name -> statuses under it not signed with the key
+        self.pub_auth = publisher(self, tp.AUTHORITY)
+        self.next_beat = 0.0
         self.cfg, self.recording, self.statuses = cfg, recording, statuses
         self.follow = (WALL_TIME_KEY,) if recording else LIVE_KEYS
         self.key_of = {ROW_TOPICS[k].name: k for k in self.follow}
@@ -113,12 +122,25 @@ class Monitor(rclpy.node.Node):
         return rows_to_log(self.cfg, self.rows)
 
     # ---------------------------------------------------------------- the graph's health
+    def heartbeat(self) -> None:
+        """Publish our signed heartbeat (/pbn/authority) if 50 ms have passed since the last: the
+        actuator side halts when it is silent for safety.orchestrator_timeout."""
+        now = time.monotonic()
+        if self.signer is not None and now >= self.next_beat:
+            self.next_beat = now + 0.05
+            self.pub_auth.publish(msgs.msg_class(tp.AUTHORITY)(data=self.signer.sign(HEARTBEAT, time.time_ns())))
+
     def on_diag(self, msg) -> None:
         for st in msg.status:
+            values = {kv.key: kv.value for kv in st.values}
+            if self.verifier is not None and self.verifier.verify(
+                    values.pop(msgs.AUTH, ""), time.time_ns(), extra=st.name) is None:
+                self.forged[st.name] = self.forged.get(st.name, 0) + 1
+                continue  # not this run's node (or a replay): no heartbeat, no state from it
             self.heard[st.name] = time.monotonic()
             level = int.from_bytes(st.level, "little") if isinstance(st.level, bytes) else int(st.level)
             self.diagnostics[st.name] = {"level": level, "message": st.message,
-                                         **{kv.key: number(kv.value) for kv in st.values}}
+                                         **{k: number(v) for k, v in values.items()}}
 
     def missing(self) -> list[str]:
         """What the graph still lacks (empty when connected)."""
@@ -130,7 +152,10 @@ class Monitor(rclpy.node.Node):
         for name in self.statuses:
             d = self.diagnostics.get(name)
             if d is None:
-                out.append(f"diagnostics of {name}")
+                out.append(f"diagnostics of {name}" + (
+                    " (its statuses are not signed with this run's key: a node started outside pbn run "
+                    "needs the same key, PBN_HALT_KEY_FILE on both sides, README 'Across machines')"
+                    if name in self.forged else ""))
                 continue
             for k, v in d.items():
                 if k.startswith(msgs.MATCHED) and isinstance(v, int):

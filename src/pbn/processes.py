@@ -15,6 +15,7 @@ import sys
 import threading
 import time
 
+from pbn_interfaces_py.authority import KEY_ENV, KEY_FILE_ENV, new_key
 from pbn_interfaces_py.errors import ConfigError, PbnError
 
 from .config import RunConfig
@@ -28,12 +29,39 @@ class GraphError(PbnError):
     """A node of the graph died, or the graph did not connect or stalled."""
 
 
+def _load_prctl():
+    """libc's prctl (Linux), loaded here: a child between fork and exec must not import anything."""
+    import ctypes
+
+    try:
+        return ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+
+
+_PRCTL = _load_prctl()
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent(parent: int) -> None:
+    """In a child before exec: SIGTERM it when pbn run (pid `parent`) dies, kill -9 included, so
+    that no node outlives its orchestrator (PR_SET_PDEATHSIG; where it is missing, the actuator's
+    heartbeat watch, safety.orchestrator_timeout, still stops the insertion). A parent already
+    gone by then is caught by the getppid check."""
+    if _PRCTL is not None:
+        _PRCTL(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    if os.getppid() != parent:
+        os._exit(1)
+
+
 class Proc:
     def __init__(self, spec: NodeSpec, env: dict, rt_priority: int = 0):
         self.spec = spec
         python = spec.argv[0] == sys.executable
+        parent = os.getpid()
 
         def pre() -> None:  # in the child, before exec
+            _die_with_parent(parent)
             if rt_priority:  # so that every thread it starts (DDS's too) inherits it
                 os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
             if python:
@@ -44,7 +72,7 @@ class Proc:
 
         self.p = subprocess.Popen(spec.argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                   text=True, bufsize=1, preexec_fn=pre)  # noqa: PLW1509 - pre() only
-        # makes two lock-free system calls (sched_setscheduler, signal), nothing that could wait on a
+        # makes lock-free system calls (prctl, getppid, sched_setscheduler, signal), nothing that could wait on a
         # lock another thread held at fork
         self.thread = threading.Thread(target=self._pump, daemon=True)
         self.thread.start()
@@ -113,4 +141,6 @@ def environment(cfg: RunConfig) -> dict:
     dom = cfg.graph.domain_id if cfg.graph.domain_id >= 0 else 1 + os.getpid() % 100
     env["ROS_DOMAIN_ID"] = str(dom)
     env["PYTHONUNBUFFERED"] = "1"
+    if not env.get(KEY_ENV) and not env.get(KEY_FILE_ENV):
+        env[KEY_ENV] = new_key()  # this run's (pbn_interfaces_py.authority); never on the wire
     return env

@@ -23,6 +23,7 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from pbn_interfaces_py.authority import load_key
 from pbn_interfaces_py.errors import ConfigError, PbnError
 from pbn_interfaces_py.schema import build, to_dict
 from pbn_interfaces_py.topics import NODE_NAMES
@@ -217,6 +218,7 @@ class GraphRun:
         while True:
             self.ex.spin_once(timeout_sec=0.02)
             self.mon.collect()
+            self.mon.heartbeat()
             now = time.monotonic()
             if now < next_check:  # one callback per message: check the rest 50 times a second, not each time
                 continue
@@ -286,12 +288,13 @@ class GraphRun:
         from .monitor import Monitor
 
         # Ctrl-C must reach us as KeyboardInterrupt (to stop the graph in order), not shut rclpy down;
-        # SIGTERM (e.g. from a supervisor) is treated the same way
+        # SIGTERM (e.g. from a supervisor) and SIGHUP (the terminal closed) are treated the same way
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         self.stop_request = _StopRequest()
-        self.prev_signals = {s: signal.signal(s, self.stop_request) for s in (signal.SIGINT, signal.SIGTERM)}
+        self.prev_signals = {s: signal.signal(s, self.stop_request) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
         self.statuses = pbn_statuses(self.cfg)
-        self.mon = Monitor(self.cfg, recording=self.record is not None, statuses=self.statuses)
+        self.mon = Monitor(self.cfg, recording=self.record is not None, statuses=self.statuses,
+                           key=load_key(self.env))
         self.ex = make_executor()
         self.ex.add_node(self.mon)
 
@@ -308,6 +311,7 @@ class GraphRun:
         end = time.monotonic() + seconds
         while True:
             self.ex.spin_once(timeout_sec=timeout)
+            self.mon.heartbeat()
             if then is not None:
                 then()
             if time.monotonic() >= end:

@@ -18,6 +18,7 @@ from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.needle import NeedleParams
 from pbn_interfaces_py.step_params import StepParams
 from pbn_ros import msgs
+from pbn_ros.halt import HaltFollower
 from pbn_ros.node import publisher, run_node, subscription
 from pbn_ros.ros_params import declare_config
 from pbn_safety.stamps import node_clock
@@ -43,7 +44,7 @@ class AllocatorNode(rclpy.node.Node):
         self.diag_timer = self.create_timer(1.0, self.publish_diagnostics)
         self.subs = [subscription(self, tp.OFFSET_CMD, lambda m: self.add("cmd", m)),
                      subscription(self, tp.JOINT_STATES, lambda m: self.add("joints", m))]
-        self.sub_halt = subscription(self, tp.HALT, lambda m: self.core.on_halt(m.data))
+        self.halt = HaltFollower(self, lambda halted, _reason: self.core.on_halt(halted))  # sticky (pbn_ros.halt)
 
     def publish_diagnostics(self) -> None:
         # an infeasible (saturated) request is normal while the segments slew; reported, not an error

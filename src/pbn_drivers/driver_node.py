@@ -29,8 +29,10 @@ from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.needle import NeedleParams
 from pbn_interfaces_py.step_params import StepParams
 from pbn_ros import msgs
+from pbn_ros.halt import HaltFollower
 from pbn_ros.node import publisher, run_node, subscription
 from pbn_ros.ros_params import declare_config
+from pbn_safety.config import SafetyConfig
 
 from .driver import load_driver
 from .driver_worker import DriverWorker
@@ -94,7 +96,8 @@ class DriverNode(rclpy.node.Node):
         self.S = self.worker.start()
         subscription(self, tp.SEGMENT_COMMANDS, self.on_command)
         subscription(self, tp.START, self.on_start)
-        subscription(self, tp.HALT, self.on_halt)
+        safety = declare_config(self, "safety", SafetyConfig)
+        self.halt = HaltFollower(self, self.on_halt, heartbeat_timeout=safety.orchestrator_timeout, announce=True)
         self.create_timer(1.0, self.publish_diagnostics)
         self.create_timer(0.05, self.watchdog)
 
@@ -109,10 +112,17 @@ class DriverNode(rclpy.node.Node):
         if not self.started:
             self.started = True
             self.publish_state(0, self.S, self.worker.pose)  # (read on the driver's thread in start())
+            self.halt.arm()
             self.worker.begin_periods()
 
-    def on_halt(self, msg) -> None:
-        self.halted = bool(msg.data)
+    def on_halt(self, halted: bool, reason: str) -> None:
+        """The halt latch changed (pbn_ros.halt): a halt stops the insertion and holds the segments
+        until the supervisor's signed resume."""
+        self.halted = halted
+        if halted:
+            self.get_logger().error(f"HALT at step {self.k}: {reason}; insertion stopped, segments held")
+        else:
+            self.get_logger().info(f"resume at step {self.k} (granted by the safety supervisor)")
         self._apply_speed()
 
     def on_command(self, msg) -> None:
@@ -147,9 +157,9 @@ class DriverNode(rclpy.node.Node):
                 and (self.last_cmd_k is None or (self.k - self.last_cmd_k) * self.period > self.command_timeout)):
             self.stale = True
             self.counts["stale_events"] += 1
-            self.get_logger().warning(f"no segment command for {self.command_timeout:g} s: insertion stopped, "
-                                      "segments held")
             self._apply_speed()
+            # the commands had been flowing: a hung controller or a cut link, not a slow start
+            self.halt.halt(f"no segment command for {self.command_timeout:g} s (command_timeout)")
         busy = self.worker.busy_for()
         if busy > self.driver_timeout:
             self.get_logger().error(f"driver fault: a driver call has not returned for {busy:.2f} s "
@@ -182,8 +192,10 @@ class DriverNode(rclpy.node.Node):
         w = self.worker
         msgs.publish_diagnostics(self.pub_diag, self, tp.NODE_NAMES["sim"], level,
                                f"driver {type(self.driver).__name__}, step {self.k}/{self.n}"
-                               + (", HALTED" if self.halted else ", stale" if self.stale and self.started else ""),
-                               {"step": self.k, "steps": self.n, "clock_mode": "wall", "halted": int(self.halted),
+                               + (f", HALTED ({self.halt.latch.reason})" if self.halted
+                                  else ", stale" if self.stale and self.started else ""),
+                               {"step": self.k, "steps": self.n, "clock_mode": "wall",
+                                **self.halt.latch.log(), "halt_reason": self.halt.latch.reason,
                                 **self.counts, "driver_writes": w.writes, "driver_overruns": w.overruns,
                                 "driver_busy_s": w.busy_for()})
 

@@ -18,6 +18,7 @@ from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.needle import NeedleParams
 from pbn_interfaces_py.step_params import StepParams
 from pbn_ros import msgs
+from pbn_ros.halt import HaltFollower
 from pbn_ros.node import publisher, run_node, subscription
 from pbn_ros.ros_params import declare_config
 from pbn_safety.config import SafetyConfig
@@ -39,8 +40,8 @@ class EstimatorNode(rclpy.node.Node):
         self.pub = publisher(self, tp.TIP_STATE)
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
         self.subs = [subscription(self, tp.TIP_POSE, lambda m: self.add("pose", m, msgs.read_pose_quaternion(m))),
-                     subscription(self, tp.JOINT_STATES, lambda m: self.add("joints", m, msgs.joint_positions_or_nan(m))),
-                     subscription(self, tp.HALT, lambda m: self.core.on_halt(m.data))]
+                     subscription(self, tp.JOINT_STATES, lambda m: self.add("joints", m, msgs.joint_positions_or_nan(m)))]
+        self.halt = HaltFollower(self, lambda halted, _reason: self.core.on_halt(halted))  # sticky (pbn_ros.halt)
         self.create_timer(1.0, self.publish_diagnostics)
 
     def add(self, key: str, msg, value) -> None:

@@ -17,6 +17,7 @@ from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.needle import NeedleParams
 from pbn_interfaces_py.step_params import StepParams
 from pbn_ros import msgs
+from pbn_ros.halt import HaltFollower
 from pbn_ros.node import publisher, run_node, subscription
 from pbn_ros.ros_params import declare_config
 from pbn_safety.config import SafetyConfig
@@ -44,7 +45,7 @@ class HLCNode(rclpy.node.Node):
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
         self.pub_markers = publisher(self, tp.PATH_MARKERS)
         self.publish_path()
-        self.sub_halt = subscription(self, tp.HALT, lambda m: self.core.on_halt(m.data))
+        self.halt = HaltFollower(self, lambda halted, _reason: self.core.on_halt(halted))  # sticky (pbn_ros.halt)
         # the estimator's filtered tip state when there is one, else the tracker's poses
         if step.use_estimate:
             self.read = lambda m: msgs.read_odometry(m)[:2]

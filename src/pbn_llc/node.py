@@ -20,6 +20,7 @@ from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.needle import NeedleParams
 from pbn_interfaces_py.step_params import StepParams
 from pbn_ros import msgs
+from pbn_ros.halt import HaltFollower
 from pbn_ros.node import publisher, run_node, subscription
 from pbn_ros.ros_params import declare_config
 from pbn_safety.config import SafetyConfig
@@ -46,7 +47,7 @@ class LLCNode(rclpy.node.Node):
         self.Msg = msgs.msg_class(tp.OFFSET_CMD)
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
         self.diag_timer = self.create_timer(1.0, self.publish_diagnostics)
-        self.sub_halt = subscription(self, tp.HALT, lambda m: self.core.on_halt(m.data))
+        self.halt = HaltFollower(self, lambda halted, _reason: self.core.on_halt(halted))  # sticky (pbn_ros.halt)
         pose_topic = tp.TIP_STATE if step.use_estimate else tp.TIP_POSE
         self.read = {**READ, "pose": msgs.read_odometry} if step.use_estimate else READ
         self.subs = [subscription(self, tp.COMMAND_REF, lambda m: self.add("ref", m)),

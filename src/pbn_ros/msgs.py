@@ -156,16 +156,38 @@ def joint_positions_or_nan(msg) -> tuple[float, ...]:
 
 
 MATCHED = "matched "  # diagnostics key prefix: subscribers DDS has matched to a node's publisher of a topic
+AUTH = "auth"  # diagnostics key: the status's signature (diagnostics_signature)
+
+
+_DIAG_SIGNERS: dict = {}  # status name -> Signer (None without a key), one per process
+
+
+def diagnostics_signature(name: str) -> str | None:
+    """The `auth` value of a status named `name`: a token signed with the run's key
+    (pbn_interfaces_py.authority), so that pbn run counts this heartbeat as the node's own and
+    not a forgery under its name; None without a key."""
+    import time
+
+    from pbn_interfaces_py.authority import DIAGNOSTICS, Signer, load_key
+
+    if name not in _DIAG_SIGNERS:
+        key = load_key()
+        _DIAG_SIGNERS[name] = Signer(key, name) if key is not None else None
+    signer = _DIAG_SIGNERS[name]
+    return signer.sign(DIAGNOSTICS, time.time_ns(), extra=name) if signer is not None else None
 
 
 def publish_diagnostics(pub, node, name: str, level: int, message: str, values: dict) -> None:
     """One DiagnosticStatus (level 0 OK, 1 WARN, 2 ERROR) with key/values, stamped now; plus
-    `matched <topic>` for each of the node's contract publishers."""
+    `matched <topic>` for each of the node's contract publishers, and the signature `auth`."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
     values = dict(values)
     for p in getattr(node, "_pbn_publishers", ()):
         values[MATCHED + p._name] = p.get_subscription_count()
+    auth = diagnostics_signature(name)
+    if auth is not None:
+        values[AUTH] = auth
     arr = DiagnosticArray()
     arr.header.stamp = node.get_clock().now().to_msg()
     st = DiagnosticStatus(level=bytes([level]), name=name, message=message, hardware_id="pbn")

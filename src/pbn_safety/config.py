@@ -1,4 +1,5 @@
-"""Frozen configuration of the safety layer: pose gate, tracker-loss and heartbeat timeouts, resume policy."""
+"""Frozen configuration of the safety layer: pose gate, tracker-loss, targets, orchestrator and heartbeat
+timeouts, resume policy."""
 
 from __future__ import annotations
 
@@ -48,6 +49,13 @@ class SafetyConfig:
     heartbeat_timeout: float = field(default=3.0, metadata=spec(2.0, 600.0, unit="s", doc=(
         "a node with no /diagnostics for this long (wall clock) is hung; at least 2 s: the nodes publish "
         "/diagnostics at 1 Hz, so anything shorter than two periods calls a healthy node hung")))
+    targets_timeout: float = field(default=0.2, metadata=spec(0.0, 10.0, lo_open=True, unit="s", doc=(
+        "real time: the actuator (sim or driver) halts when no segment targets came for this long "
+        "(consecutive late control periods covering it): a hung or starved controller inserts at "
+        "most this long blind")))
+    orchestrator_timeout: float = field(default=0.5, metadata=spec(0.0, 60.0, lo_open=True, unit="s", doc=(
+        "real time: the actuator halts when pbn run's signed heartbeat (20 Hz on /pbn/authority) "
+        "is silent this long (pbn run killed, or the link to it cut)")))
     resume: str = field(default="manual", metadata=spec(choices=RESUME,
                         doc="after a tracker loss: manual = stay halted until resumed; auto = resume when poses return"))
 

@@ -1,9 +1,11 @@
 """safety node: the supervisor of the insertion. It halts on tracker loss and relays resume requests.
 
 Sub /pbn/tip_pose (only poses the pose gate accepts count: a stream of bad samples is a tracker
-loss too), /pbn/start, /pbn/resume. Pub /pbn/halt (std_msgs/Bool, transient-local:
-false at start, true on a halt, false again on a resume), /diagnostics (ERROR while halted, with
-the reason). The timeouts run on the wall clock (a 10 ms timer), so this supervises a rig or a
+loss too), /pbn/start, /pbn/resume, /pbn/halt (a halt another node announces is adopted). Pub
+/pbn/halt (std_msgs/Bool, transient-local: false at start, true on a halt and again every 0.5 s
+while halted, false after a resume), /pbn/authority (the signed resume token that alone clears the
+other nodes' sticky halts, pbn_interfaces_py.halt), /diagnostics (ERROR while halted, with the
+reason). Without a key ($PBN_HALT_KEY) no resume can be signed: every halt is final. The timeouts run on the wall clock (a 10 ms timer), so this supervises a rig or a
 `--clock wall` run; in lockstep (`clock_mode: sim`) time passes only with messages, so the
 tracker-loss check is off there and only external halts and resumes apply.
 """
@@ -15,6 +17,8 @@ import time
 import rclpy.node
 
 from pbn_interfaces_py import topics as tp
+from pbn_interfaces_py.authority import KEY_ENV, RESUME, Signer, load_key
+from pbn_interfaces_py.halt import SUPERVISOR
 from pbn_interfaces_py.step_params import StepParams
 from pbn_ros import msgs
 from pbn_ros.node import publisher, run_node, subscription
@@ -36,11 +40,17 @@ class SafetyNode(rclpy.node.Node):
         self.Bool = msgs.msg_class(tp.HALT)
         self.pub_halt = publisher(self, tp.HALT)
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
+        self.pub_auth = publisher(self, tp.AUTHORITY)
+        key = load_key()
+        self.signer = Signer(key, SUPERVISOR) if key is not None else None
+        self.own_true_at = self.resumed_at = -1.0
         self.pub_halt.publish(self.Bool(data=False))
         subscription(self, tp.TIP_POSE, self.on_pose)
         subscription(self, tp.START, self.on_start)
         subscription(self, tp.RESUME, self.on_resume)
+        subscription(self, tp.HALT, self.on_halt)
         self.create_timer(1.0, self.publish_diagnostics)
+        self.create_timer(0.5, self.reassert)
         if self.mode == "wall":
             self.create_timer(0.01, lambda: self.apply(self.sup.tick(time.monotonic())))
 
@@ -52,7 +62,24 @@ class SafetyNode(rclpy.node.Node):
         if self.gate.check(*msgs.read_pose_quaternion(msg)) is None:
             self.apply(self.sup.pose(time.monotonic()))
 
+    def on_halt(self, msg) -> None:
+        """A `true` on /pbn/halt: another node halted (the actuator's deadline, pbn run, a user).
+        Our own re-assertion may arrive after a resume that followed it within 0.1 s: not adopted."""
+        now = time.monotonic()
+        if msg.data and not (self.resumed_at > self.own_true_at and now - self.own_true_at < 0.1):
+            self.apply(self.sup.announced())
+
+    def reassert(self) -> None:
+        """While halted, say so again (a node that missed it, or joined late, halts too)."""
+        if self.sup.state == "halted":
+            self.own_true_at = time.monotonic()
+            self.pub_halt.publish(self.Bool(data=True))
+
     def on_resume(self, _msg) -> None:
+        if self.signer is None and self.sup.state == "halted":
+            self.get_logger().warning(f"resume request: refused, no {KEY_ENV}: this supervisor cannot sign a "
+                                      "resume (pbn run sets it; README 'Across machines')")
+            return
         d = self.sup.resume(time.monotonic())
         if not d.changed:
             self.get_logger().warning(f"resume request: {d.reason if d.halted else 'not halted'}")
@@ -61,7 +88,14 @@ class SafetyNode(rclpy.node.Node):
     def apply(self, d) -> None:
         if d.changed and not d.halted:
             self.gate.reset()  # the jump reference starts again from the first pose after a halt
+            self.resumed_at = time.monotonic()
+            if self.signer is None:  # (cannot happen through on_resume; resume: auto without a key)
+                self.apply(self.sup.halt("no key to sign a resume: the halt stays (final)"))
+                return
+            self.pub_auth.publish(msgs.msg_class(tp.AUTHORITY)(data=self.signer.sign(RESUME, time.time_ns())))
         if d.changed:
+            if d.halted:
+                self.own_true_at = time.monotonic()
             self.pub_halt.publish(self.Bool(data=d.halted))
             if d.halted:  # (rclpy: one severity per logging call site)
                 self.get_logger().error("HALT: " + d.reason)

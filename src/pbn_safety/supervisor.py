@@ -5,7 +5,11 @@ A plain object, stepped with the time (s) by its node; it never reads a clock. S
     RUNNING --(no accepted pose for pose_timeout)--> HALTED("tracker loss ...")
     HALTED  --(poses fresh again, resume = auto)--> RUNNING
     HALTED  --(resume request while poses are fresh)--> RUNNING
+    RUNNING --(a halt announced on /pbn/halt by another node)--> HALTED(reason)
     any     --(halt(reason), e.g. a failed node)--> HALTED(reason), final (no resume)
+
+Only this supervisor's signed resume token clears the other nodes' halts (pbn_interfaces_py.halt);
+the node signs one for each RUNNING transition after a halt.
 
 Before `start(t)` nothing is watched (the graph is still connecting), nor after the insertion's
 planned end.
@@ -90,6 +94,13 @@ class SafetySupervisor:
         """A halt from outside (a failed node, shutdown): final."""
         self.final = True
         return self._go(HALTED, reason)
+
+    def announced(self) -> Decision:
+        """Another node announced a halt on /pbn/halt (the actuator's own deadline, pbn run, a user):
+        adopted, so that the graph's state is one; it may be resumed like a tracker loss."""
+        if self.state == HALTED:
+            return self._same()
+        return self._go(HALTED, "halt announced on /pbn/halt by another node (see its log and /diagnostics)")
 
     def _go(self, state: str, reason: str) -> Decision:
         changed = state != self.state

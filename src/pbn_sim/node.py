@@ -25,8 +25,10 @@ from pbn_interfaces_py.needle import NeedleParams, project
 from pbn_interfaces_py.rotations import rotation
 from pbn_interfaces_py.step_params import StepParams
 from pbn_ros import msgs
+from pbn_ros.halt import HaltFollower
 from pbn_ros.node import publisher, run_node, subscription
 from pbn_ros.ros_params import declare_config
+from pbn_safety.config import SafetyConfig
 
 from .disturbance import Disturbance
 from .config import SimConfig
@@ -78,22 +80,32 @@ class NeedleSimNode(rclpy.node.Node):
         self.sub_cmd = subscription(self, tp.SEGMENT_TARGETS, self.on_targets)
         self.sub_start = subscription(self, tp.START, self.on_start)
         self.halted, self.halted_steps = False, 0
-        self.sub_halt = subscription(self, tp.HALT, self.on_halt)
+        safety = declare_config(self, "safety", SafetyConfig)
+        # real time: halt when the newest targets answer a state older than this (ns): a hung or
+        # starved controller, or a loop that has slid that far behind
+        self.targets_timeout_ns = int(round(safety.targets_timeout * 1e9))
+        self.answered_ns = -1  # the newest stamp any targets answered (-1: none yet)
+        self.start_timeout_ns = max(self.targets_timeout_ns, 1_000_000_000)
+        self.waiting_steps = 0  # plant steps held at the start, before the first targets
+        self.late_run = self.late_run_max = self.late_reported = 0
+        self.halt = HaltFollower(self, self.on_halt, announce=True,
+                                 heartbeat_timeout=safety.orchestrator_timeout if self.mode == "wall" else None)
         self.last_publish = None
         self.timer = self.create_timer(0.25, self.check_resend)
         self.msgs = {t.name: msgs.msg_class(t) for t in (tp.CLOCK, tp.JOINT_STATES, tp.TIP_POSE_TRUE, tp.REALISED_COMMAND)}
 
-    def on_halt(self, msg) -> None:
-        """/pbn/halt: while true the insertion stops (v1 = 0: the tip does not move) and the
-        segments hold their offsets; new targets are ignored until it is false again."""
-        if bool(msg.data) != self.halted:
-            self.halted = bool(msg.data)
-            self.pending = None
-            where = f"at step {self.k} (t = {self.k * self.sim.dt:.3f} s)"
-            if self.halted:  # (rclpy: one severity per logging call site)
-                self.get_logger().error(f"HALT {where}: inserting stopped, segments held")
-            else:
-                self.get_logger().info(f"resume {where}")
+    def on_halt(self, halted: bool, reason: str) -> None:
+        """The halt latch changed (pbn_ros.halt): while halted the insertion stops (v1 = 0: the tip
+        does not move) and the segments hold their offsets; new targets are ignored until the
+        supervisor's signed resume."""
+        self.halted = halted
+        self.pending, self.late_run = None, 0
+        self.answered_ns = self.t_ns()  # (after a resume the targets' age counts from now)
+        where = f"at step {self.k} (t = {self.k * self.sim.dt:.3f} s)"
+        if self.halted:  # (rclpy: one severity per logging call site)
+            self.get_logger().error(f"HALT {where}: {reason}; inserting stopped, segments held")
+        else:
+            self.get_logger().info(f"resume {where} (granted by the safety supervisor)")
 
     def t_ns(self) -> int:
         return int(round(self.k * self.sim.dt * 1e9))
@@ -103,17 +115,24 @@ class NeedleSimNode(rclpy.node.Node):
             self.started = True
             self.publish_state(rates=(0.0,) * 4)
             if self.mode == "wall":
+                self.halt.arm()
                 self.tick_timer = self.create_timer(self.every * self.sim.dt, self.tick)
 
     def publish_diagnostics(self) -> None:
         if self.trail:
             self.pub_markers.publish(msgs.line_marker_array(self.trail, "needle", (0.0, 0.45, 0.85, 1.0)))
         lat, sw = summary_ms(self.latencies), summary_ms(self.step_walls)
-        msgs.publish_diagnostics(self.pub_diag, self, tp.NODE_NAMES["sim"], 2 if self.halted else 0 if self.late == 0 else 1,
-                               ("HALTED, " if self.halted else "") + f"step {self.k}/{self.n}, {self.mode} clock", {
+        late_now, self.late_reported = self.late - self.late_reported, self.late  # since the last report
+        level = 2 if self.halted else 1 if late_now else 0
+        msgs.publish_diagnostics(self.pub_diag, self, tp.NODE_NAMES["sim"], level,
+                               (f"HALTED ({self.halt.latch.reason}), " if self.halted else "")
+                               + (f"{late_now} late periods in the last second, " if late_now else "")
+                               + f"step {self.k}/{self.n}, {self.mode} clock", {
                                    "step": self.k, "steps": self.n, "clock_mode": self.mode,
-                                   "halted": int(self.halted), "halted_steps": self.halted_steps,
-                                   "late_periods": self.late, "latency_samples": len(self.latencies),
+                                   **self.halt.latch.log(), "halt_reason": self.halt.latch.reason,
+                                   "halted_steps": self.halted_steps, "start_wait_steps": self.waiting_steps,
+                                   "late_periods": self.late, "late_consecutive_max": self.late_run_max,
+                                   "latency_samples": len(self.latencies),
                                    **self.target_counts,
                                    "latency_p50_ms": lat["p50"], "latency_p99_ms": lat["p99"],
                                    "latency_max_ms": lat["max"], "step_wall_p50_ms": sw["p50"],
@@ -159,6 +178,8 @@ class NeedleSimNode(rclpy.node.Node):
         if self.mode == "wall":
             if self.pending is None or ns > self.pending[0]:
                 self.pending = (ns, msgs.joint_positions_or_nan(msg))
+            if ns <= self.t_ns():  # (a stamp ahead of the sim answers no state of it)
+                self.answered_ns = max(self.answered_ns, ns)
             return
         if ns != self.t_ns() or self.halted:
             return
@@ -181,6 +202,23 @@ class NeedleSimNode(rclpy.node.Node):
             return
         if self.pending is None or self.pending[0] < self.t_ns():
             self.late += 1  # the targets answering the last published pose did not arrive in time
+            self.late_run += 1
+            self.late_run_max = max(self.late_run_max, self.late_run)
+        else:
+            self.late_run = 0
+        if self.answered_ns < 0:  # no targets yet: the chain is starting up; hold, do not insert
+            self.waiting_steps += self.every
+            if self.t_ns() > self.start_timeout_ns:
+                self.halt.halt(f"no segment targets within {self.start_timeout_ns * 1e-9:g} s of the start")
+            self.advance(self.S, halted=True)
+            return
+        age = self.t_ns() - self.answered_ns
+        if age > self.targets_timeout_ns:
+            self.halt.halt(f"the newest segment targets answer a state {age * 1e-9:.3f} s old "
+                           f"(safety.targets_timeout = {self.targets_timeout_ns * 1e-9:g} s): a controller "
+                           "hung, starved or too slow")
+            self.advance(self.S, halted=True)
+            return
         S = self.pending[1] if self.pending is not None else self.S  # else hold the last targets
         self.pending = None
         S = self.within_limits(S) or self.S
@@ -214,7 +252,7 @@ class NeedleSimNode(rclpy.node.Node):
                 break
             if not halted:
                 self.x = self.plant.step(self.k * dt, self.x, dy, dz, dt)
-            else:
+            elif self.halted:  # (not while waiting for the first targets)
                 self.halted_steps += 1
             self.k += 1
         self.publish_state(rates)  # the final state too: it holds the last step's segment offsets
