@@ -34,11 +34,11 @@ def _simulate(args: argparse.Namespace) -> int:
     from .config import load_config
     from .loop import run
     from .metrics import compute_metrics
-    from .outputs import default_out, make_dir, show, write_outputs
+    from .outputs import check_dir, default_out, show, write_outputs
     from .progress import insertion_bar
 
     cfg = load_config(args.config).with_overrides(llc_mode=args.llc, dt=args.dt)
-    out = make_dir(Path(args.out) if args.out else default_out(cfg.name, "", cfg.llc.mode))
+    out = check_dir(Path(args.out) if args.out else default_out(cfg.name, "", cfg.llc.mode))
     h, e0 = cfg.hlc, cfg.sim.initial_error
     rep = check_stability(h.c1, h.c2, h.d1, h.d2, h.epsilon, e0[:3], (e0[4], e0[5]))
     print(f"[pbn] {cfg.name}: LLC {cfg.llc.mode}, dt = {cfg.sim.dt:g} s, {cfg.sim.duration:g} s of insertion")
@@ -76,7 +76,7 @@ def _add_run(sub) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from .config import load_config
-    from .outputs import default_out, make_dir, refuse_existing_bag, refuse_overwrite
+    from .outputs import check_dir, default_out, refuse_existing_bag, refuse_overwrite
     from .run import run_graph
 
     cfg = load_config(args.config).with_overrides(llc_mode=args.llc)
@@ -85,7 +85,7 @@ def _run(args: argparse.Namespace) -> int:
         refuse_overwrite(out)
     if args.record and not args.force:
         refuse_existing_bag(Path(args.record), "--record")
-    make_dir(out)
+    check_dir(out)
     run_graph(cfg, out=out, duration=args.duration, quiet=args.quiet, figures=not args.no_figures, clock=args.clock,
               record=Path(args.record) if args.record else None, argv=["pbn"] + args.argv_used)
     return 0
@@ -191,10 +191,10 @@ def _add_report(sub) -> None:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from .outputs import make_dir
+    from .outputs import check_dir
     from .report import report
 
-    out = make_dir(Path(args.out) if args.out else Path(args.bags[0]).with_suffix(""))
+    out = check_dir(Path(args.out) if args.out else Path(args.bags[0]).with_suffix(""))
     report([Path(b) for b in args.bags], out, html=not args.no_html)
     return 0
 
@@ -211,11 +211,11 @@ def _add_replay(sub) -> None:
 
 def _replay(args: argparse.Namespace) -> int:
     from .config import load_config
-    from .outputs import make_dir
+    from .outputs import check_dir
     from .replay import replay
 
     cfg = load_config(args.config) if args.config else None
-    out = make_dir(Path(args.out) if args.out else Path(str(Path(args.bag).with_suffix("")) + "-replay"))
+    out = check_dir(Path(args.out) if args.out else Path(str(Path(args.bag).with_suffix("")) + "-replay"))
     replay(Path(args.bag), out, cfg=cfg, llc_mode=args.llc, html=not args.no_html)
     return 0
 

@@ -67,6 +67,19 @@ def make_dir(out: Path, option: str = "--out") -> Path:
     return out
 
 
+def check_dir(out: Path, option: str = "--out") -> Path:
+    """ConfigError naming `option` unless the folder `out` exists and is writable, or could be
+    created (its first existing ancestor is a writable folder); nothing is created. Call it before
+    anything starts; `make_dir` creates the folder when the outputs are written."""
+    first = next((p for p in (out, *out.parents) if p.exists()), Path("."))
+    if not first.is_dir():
+        raise ConfigError(option, str(out), f"a folder; {_in_the_way(out)} is a file")
+    if not os.access(first, os.W_OK | os.X_OK):
+        raise ConfigError(option, str(out), "a writable folder (" + ("this one is read-only" if first == out else
+                          f"{first} is read-only") + ": choose another)")
+    return out
+
+
 def _in_the_way(out: Path) -> Path:
     """The first existing non-folder on the way to `out`."""
     for p in (*reversed(out.parents), out):

@@ -95,10 +95,10 @@ def check_options(cfg: RunConfig, clock: str, record: Path | None) -> None:
                           "-1 with --clock sim (tracker loss is detected in real time: use --clock wall)")
     if record is not None and record.suffix != ".mcap":
         raise ConfigError("--record", str(record), "a file name ending in .mcap")
-    if record is not None:  # its folder (created now if missing) must be writable, before any node starts
-        from .outputs import make_dir
+    if record is not None:  # its folder (prepare creates it if missing) must be writable, before any node starts
+        from .outputs import check_dir
 
-        make_dir(record.parent, "--record")
+        check_dir(record.parent, "--record")
         if record.is_dir():
             raise ConfigError("--record", str(record), "a bag file name; this is a folder")
     if clock == "wall" and cfg.graph.realtime_priority:

@@ -77,13 +77,13 @@ def test_record_onto_an_existing_bag_needs_force(tmp_path, capsys, graph_runs):
     assert main(args + ["--force"]) == 0 and graph_runs == [tmp_path / "out"]
 
 
-def test_record_into_a_missing_folder_creates_it_and_under_a_file_is_refused(tmp_path, capsys):
+def test_record_into_a_missing_folder_is_accepted_and_under_a_file_is_refused(tmp_path, capsys):
     from pbn.config import load_config
     from pbn.run import check_options
 
     cfg = load_config(CASE1)
-    check_options(cfg, "sim", tmp_path / "new" / "sub" / "b.mcap")
-    assert (tmp_path / "new" / "sub").is_dir()
+    check_options(cfg, "sim", tmp_path / "new" / "sub" / "b.mcap")  # (prepare() creates it)
+    assert not (tmp_path / "new").exists()
     (tmp_path / "afile").write_text("x")
     from pbn_interfaces_py.errors import ConfigError
 
