@@ -1,7 +1,8 @@
-"""Node-graph figures: lockstep cost per control step beside a bare ping-pong, and real-time latency.
+"""Node-graph figures: lockstep cost per control step beside a bare ping-pong, and real time
+beside its floor.
 
-For each layout in VARIANTS (every role its own process; hlc+llc+allocator composed; also
-sim+tracker composed):
+Default: for each layout in VARIANTS (every role its own process; estimator+hlc+llc+allocator
+composed; also sim+tracker composed):
 1. Lockstep (`pbn run --clock sim`) on config/case1.yaml: wall time per control step, p50/p99/
    mean of the sim's own step-to-step times (`step_wall_*` on its /diagnostics).
 2. Baseline, measured once in the same run: a ring of five relay processes passing the same
@@ -11,12 +12,24 @@ sim+tracker composed):
    mean is printed too).
 3. Real time (`--clock wall`) at 200 Hz, on the normal scheduler and with
    graph.realtime_priority (SCHED_FIFO, when this user may): the control periods whose targets
-   were late (goal: none), and the pose -> command latency p50/p99/max (goal: p99 <= 2 ms), from
-   the tracker's pose publish to the allocator's targets publish (a PBN_TRACE_DIR trace), beside
-   the sim's own round trip (its true pose out -> targets in, which adds the sim -> tracker hop).
+   were late, and the pose -> command latency p50/p99/max, from the tracker's pose publish to
+   the allocator's targets publish (a PBN_TRACE_DIR trace), beside the sim's own round trip.
+
+`--realtime` (issue 18; writes docs/realtime.md with `--docs`): for each layout in RT_LAYOUTS,
+each rate of `--rates` (100 Hz, the tuned configs; 40 Hz, an Aurora's) and each scheduler, for
+`--rt-duration` s (120):
+- the floor: the wall-clock chain's six hops (sim -> tracker -> estimator -> hlc -> llc ->
+  allocator -> sim, the same message types and QoS, pbn's executor) with no computation,
+  driven by a timer at the same rate, in the same processes as the layout puts the roles
+  (`floor_process`); late periods and round trip counted as the sim counts them;
+- then the graph itself: Case 1 through `pbn run --clock wall`, the late periods and the
+  state -> targets round trip from the sim's /diagnostics, the final error, and any halt.
+Goals: at 100 Hz <= 1 % late and round trip p99 <= 10 ms; at 40 Hz no late period and no halt.
 
     .venv/bin/python benchmarks/bench_graph.py [--duration 10] [--wall-duration 20] [--rt 20]
         [--only LABEL ...] [--out ...]
+    .venv/bin/python benchmarks/bench_graph.py --realtime [--rates 100 40] [--rt-duration 120]
+        [--sched normal|fifo|both] [--only LABEL ...] [--docs [docs/realtime.md]]
 """
 
 from __future__ import annotations
@@ -42,8 +55,8 @@ RING = [  # (in topic, in type, out topic, out type)
 RETURN = ("/bench/e", "sensor_msgs/msg/JointState")
 VARIANTS = (  # (label, graph.compose)
     ("separate", ()),  # every role its own process (the default)
-    ("controllers composed", ("hlc+llc+allocator",)),
-    ("world and controllers composed", ("sim+tracker", "hlc+llc+allocator")),
+    ("controllers composed", ("estimator+hlc+llc+allocator",)),
+    ("world and controllers composed", ("sim+tracker", "estimator+hlc+llc+allocator")),
 )
 
 
