@@ -9,6 +9,18 @@ the actuator), the last output again for a re-sent step, and nothing while halte
 stamp fails the stamp check (pbn_safety.stamps, per input) is dropped and counted (`stamps`);
 it changes nothing. `clock`: the node's monotonic clock (ns) in real time, None in lockstep and
 in-process; `safety`: the stamp check's limits (defaults without it).
+
+The rate budget (|S - S_ref| <= rate_max dt) starts from S_ref:
+* lockstep (`stamp`): the joint state of the step, the offsets the sim realised; the sim holds
+  exactly the targets it was given, so this is also our last target;
+* real time (`latest`): our own last published target, the ros2_control norm (a forward command
+  controller's limits are relative to the last command). A real actuator's measured offsets lag
+  the last target by about one driver period; a budget from them would let the segments move at
+  about rate_max / 2 only. The measured offsets are the reference before our first target and
+  after a halt (the segments may have been moved meanwhile). The offset bounds still hold (the
+  box), and the driver node's last line keeps targets within reach of the measured offsets
+  (pbn_drivers.limits.CommandGuard) if the actuator stops following.
+
 No rclpy and no messages: the node converts at the ROS boundary (pbn_ros.msgs).
 """
 
@@ -41,12 +53,15 @@ class AllocatorStepper:
         self.sync = StampSync(["cmd", "joints"] if pairing == "stamp" else ["cmd"])
         self.last_ns: int | None = None
         self.last_S: tuple[float, ...] | None = None
+        self.rate_ref: tuple[float, ...] | None = None  # real time: our last published target
         self.halted = False
         self.limited_now = False
         self.steps = self.blocked = self.limited_steps = 0
 
     def on_halt(self, data: bool) -> None:
         self.halted = bool(data)
+        if self.halted:
+            self.rate_ref = None  # after a halt the budget starts again from the measured offsets
 
     def add(self, key: str, ns: int, value) -> list[tuple[int, tuple[float, ...]]]:
         if ns == self.last_ns and self.last_S is not None and not (key == "joints" and self.pairing == "latest"):
@@ -70,6 +85,8 @@ class AllocatorStepper:
             off = self.needle.offset_ref
             dy, dz = d["cmd"]
             prev = tuple(d["joints"])
+            if self.pairing == "latest" and self.rate_ref is not None:
+                prev = self.rate_ref
             sol = self.alloc.solve(AllocationProblem((dy * off, dz * off), prev, self.dt))
             self.limited_steps += sol.limited
             self.limited_now = bool(sol.limited)
@@ -82,5 +99,7 @@ class AllocatorStepper:
                 continue
             self.last_ns, self.last_S = step_ns, tuple(sol.S)
             if not self.halted:
+                if self.pairing == "latest":
+                    self.rate_ref = self.last_S
                 out.append((step_ns, self.last_S))
         return out

@@ -3,6 +3,29 @@
 The allocator already keeps its outputs within the bounds; the driver node applies them again
 so that nothing else publishing on /segment_controller/commands (a test tool, a bug, a second
 controller) can drive a segment out of range or too fast. Pure; mm, mm/s, s.
+
+`LastLineLimits.apply(S_cmd, S_ref, dt)` clamps a command into the offset box and into
+S_ref +- rate_max dt. What S_ref is depends on the actuator:
+
+* The sims (the lockstep `pbn_sim.node`, the in-process loop) realise every target exactly, so
+  the offsets they hold are at once the measured offsets and the last accepted command: they pass
+  them as S_ref, and nothing below changes their behaviour.
+* A real actuator (`pbn_drivers.driver_node`) lags: the offsets it measures trail the last
+  command by about one driver period. Limiting a command's rate relative to them would cut every
+  moving segment to about rate_max / 2 (and clamp the allocator's own outputs). `CommandGuard`
+  therefore limits relative to the last command it accepted, the ros2_control norm. On its own
+  that reference is not real: if the actuator stops following (stuck, unpowered, a servo at its
+  own limit), a stream of commands could walk the target away from the segments at rate_max for
+  ever, and whatever frees the actuator would then slew it at its full speed. So the reference
+  is pulled into a band around the measured offsets: S_ref = clamp(last accepted,
+  S_meas - W, S_meas + W), W = lag_periods rate_max period. A command is thus never more than
+  (lag_periods + 1) rate_max period (0.06 mm with the defaults) from where the segments are, and
+  within W the ordinary lag of a healthy actuator costs nothing. Before the first command, and
+  after a halt or a stale stop (`reset`), the reference is the measured offsets.
+  What it does not give: a second publisher's commands within one period add up inside the band
+  (each is within rate_max period of the previous), so a flood can hold the target at most
+  (lag_periods + 1) rate_max period ahead of the segments, which then move as fast as the
+  servo closes that gap; the band, not the per-command budget, bounds that case.
 """
 
 from __future__ import annotations
@@ -22,6 +45,9 @@ class LastLineLimits:
     b_lower: float = field(default=0.0, metadata=spec(-1000.0, 1000.0, unit="mm"))
     b_upper: float = field(default=35.0, metadata=spec(-1000.0, 1000.0, unit="mm"))
     rate_max: float = field(default=2.0, metadata=spec(0.0, 1000.0, lo_open=True, unit="mm/s"))
+    lag_periods: float = field(default=2.0, metadata=spec(0.0, 100.0, doc=(
+        "a real actuator (driver node): how many periods of motion at rate_max the measured offsets "
+        "may trail the last command before the rate reference is pulled back toward them (CommandGuard)")))
 
     def __post_init__(self) -> None:
         if self.b_upper <= self.b_lower:
@@ -41,3 +67,29 @@ class LastLineLimits:
             out.append(min(max(v, self.b_lower), self.b_upper))
         clamped = any(abs(a - b) > 1e-12 for a, b in zip(out, S_cmd))
         return tuple(out), clamped
+
+
+class CommandGuard:
+    """The driver node's last line (see the module docstring): `apply(S_cmd, S_meas)` limits a
+    command relative to the last accepted one, pulled into S_meas +- lag_periods rate_max period;
+    `reset()` (start, halt, stale stop) makes the measured offsets the reference again. Pure."""
+
+    def __init__(self, limits: LastLineLimits, period: float):
+        self.limits, self.period = limits, float(period)
+        self.last: tuple[float, ...] | None = None
+
+    def reset(self) -> None:
+        self.last = None
+
+    def reference(self, S_meas) -> tuple[float, ...]:
+        if self.last is None or len(self.last) != len(S_meas):
+            return tuple(S_meas)
+        w = self.limits.lag_periods * self.limits.rate_max * self.period
+        return tuple(min(max(c, m - w), m + w) for c, m in zip(self.last, S_meas))
+
+    def apply(self, S_cmd, S_meas) -> tuple[tuple[float, ...] | None, bool]:
+        """(safe targets, clamped?); (None, True) for a non-finite or malformed command (hold)."""
+        S, clamped = self.limits.apply(S_cmd, self.reference(S_meas), self.period)
+        if S is not None:
+            self.last = S
+        return S, clamped

@@ -64,3 +64,52 @@ def test_inputs_1000_s_ahead_are_dropped_and_the_next_steps_go_on():
     assert s.stamps.rejected["stamp_future"] == 2
     out = [o for k in range(1, 5) for o in s.add("cmd", k * MS, (0.0, 0.0)) + s.add("joints", k * MS, S0)]
     assert [ns for ns, _ in out] == [k * MS for k in range(1, 5)] and s.steps == 5
+
+
+def _rate_ok(S, ref, tol=1e-12):
+    r = CFG.allocator.rate_max * DT
+    return all(abs(a - b) <= r + tol for a, b in zip(S, ref))
+
+
+def test_real_time_rate_budget_starts_from_the_last_target_not_the_lagging_measured_offsets():
+    """An actuator one period behind: the measured offsets are our target of two steps ago. The
+    budget starts from our last target, so the segments move at rate_max, not rate_max / 2."""
+    s = stepper("latest")
+    r = CFG.allocator.rate_max * DT
+    s.add("joints", 0, S0)
+    big = (5.0, 5.0)  # saturates: every step uses its whole budget
+    (_, S1), = s.add("cmd", MS, big)
+    assert _rate_ok(S1, S0) and max(abs(a - b) for a, b in zip(S1, S0)) > r - 1e-9
+    s.add("joints", MS, S0)  # the actuator has not moved yet
+    (_, S2), = s.add("cmd", 2 * MS, big)
+    assert _rate_ok(S2, S1) and max(abs(a - b) for a, b in zip(S2, S1)) > r - 1e-9  # from S1, not S0
+    want = SegmentAllocator(CFG.allocator).solve(
+        AllocationProblem((5.0 * CFG.needle.offset_ref, 5.0 * CFG.needle.offset_ref), S1, DT)).S
+    assert S2 == tuple(want)
+    ac = CFG.allocator
+    assert all(ac.b_lower <= v <= ac.b_upper for v in S2)
+
+
+def test_real_time_rate_budget_starts_again_from_the_measured_offsets_after_a_halt():
+    s = stepper("latest")
+    s.add("joints", 0, S0)
+    (_, S1), = s.add("cmd", MS, (5.0, 5.0))
+    s.on_halt(True)
+    assert s.add("cmd", 2 * MS, (5.0, 5.0)) == []
+    moved = (3.0, 3.0, 3.0, 3.0)  # the segments were moved during the halt
+    s.add("joints", 2 * MS, moved)
+    s.on_halt(False)
+    (_, S3), = s.add("cmd", 3 * MS, (5.0, 5.0))
+    assert _rate_ok(S3, moved)
+
+
+def test_lockstep_rate_budget_is_unchanged_the_paired_joint_state():
+    """Lockstep pairs by stamp: the budget starts from the step's joint state, whatever we sent
+    before (the sim realises targets exactly, so the two are equal there)."""
+    s = stepper()
+    s.add("cmd", 0, (5.0, 5.0))
+    s.add("joints", 0, S0)
+    s.add("cmd", MS, (5.0, 5.0))
+    (_, S), = s.add("joints", MS, S0)
+    off = CFG.needle.offset_ref
+    assert S == tuple(SegmentAllocator(CFG.allocator).solve(AllocationProblem((5.0 * off, 5.0 * off), S0, DT)).S)

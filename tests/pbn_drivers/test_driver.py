@@ -165,3 +165,49 @@ def test_a_driver_that_stops_answering_ends_the_run_safely_and_is_named(tmp_path
     stamps = [msgs.stamp_to_ns(msg.header.stamp) for _t, msg in decoded(b, tp.JOINT_STATES.name)]
     assert 0.9e9 < max(stamps) < 1.6e9  # the periods stopped with the stuck call (at t ~ 1 s)
     assert "t = " in str(e.value)
+
+
+def test_the_driver_guard_limits_rate_relative_to_the_last_accepted_command():
+    """A real actuator lags its commands by about a period: the allocator's full-rate commands,
+    each rate_max * period from the previous, pass unclamped although the measured offsets trail."""
+    from pbn_drivers.limits import CommandGuard
+
+    g = CommandGuard(LIM, 0.01)
+    r = 2.0 * 0.01
+    meas = (10.0, 10.0, 10.0, 10.0)
+    S, c = g.apply((10.0 + r, 10.0 - r, 10.0, 10.0), meas)
+    assert S == (10.0 + r, 10.0 - r, 10.0, 10.0) and not c
+    # the segments have not moved yet: the next full-rate step is still accepted (the old rule,
+    # relative to the measured offsets, clamped it to meas + r)
+    S, c = g.apply((10.0 + 2 * r, 10.0 - 2 * r, 10.0, 10.0), meas)
+    assert S == (10.0 + 2 * r, 10.0 - 2 * r, 10.0, 10.0) and not c
+    # a jump is limited relative to the last accepted command, and the box still holds
+    S, c = g.apply((12.0, 34.0, 10.0, 40.0), meas)
+    assert c and S == pytest.approx((10.0 + 3 * r, 10.0 - r, 10.0, 10.0 + r))
+    g.last = (34.99,) * 4
+    S, c = g.apply((40.0,) * 4, (34.99,) * 4)
+    assert S == (35.0,) * 4 and c
+    # malformed commands hold and do not move the reference
+    assert g.apply((math.nan, 1, 1, 1), meas) == (None, True) and g.last == (35.0,) * 4
+
+
+def test_the_driver_guard_stays_within_reach_of_the_measured_offsets():
+    """A stuck actuator: commands walking away at rate_max are stopped at (lag_periods + 1)
+    rate_max period from the measured offsets, not carried on for ever; reset() returns to them."""
+    from pbn_drivers.limits import CommandGuard
+
+    g = CommandGuard(LIM, 0.01)
+    r = 2.0 * 0.01
+    meas = (10.0,) * 4
+    S = meas
+    for _ in range(50):
+        S, _c = g.apply(tuple(v + r for v in S), meas)
+    assert max(abs(a - b) for a, b in zip(S, meas)) == pytest.approx((LIM.lag_periods + 1) * r)
+    g.reset()
+    S, c = g.apply((11.0,) * 4, meas)
+    assert c and S == pytest.approx((10.0 + r,) * 4)
+    # lag_periods 0: the old rule, relative to the measured offsets
+    g0 = CommandGuard(dataclasses.replace(LIM, lag_periods=0.0), 0.01)
+    g0.apply((10.0 + r,) * 4, meas)
+    S, c = g0.apply((10.0 + 2 * r,) * 4, meas)
+    assert c and S == pytest.approx((10.0 + r,) * 4)
