@@ -13,9 +13,9 @@ driver.update(dt), reads the measured offsets and publishes /joint_states (and, 
 driver, /pbn/tip_pose_true). Stamps are the time since /pbn/start, the time base of the
 simulation, so bags from the rig and from the sim line up. Targets from
 /segment_controller/commands pass the last-line limits before they are posted: the offset box and
-the rate relative to the last accepted command, kept within reach of the measured offsets
-(pbn_drivers.limits.CommandGuard; the reference is the measured offsets again after a halt or a
-stale stop).
+the rate per period relative to the targets the last period wrote, kept within reach of the
+measured offsets (pbn_drivers.limits.LastLineLimits.guard; the reference is the measured offsets
+before the first write and after a stop).
 The insertion runs at needle.v1 from /pbn/start until `duration`, and stops (segments held)
 while /pbn/halt is true or when no command came for `command_timeout` (stale); fresh commands
 resume it. A driver call stuck beyond `driver_timeout` or a DriverError ends the process with
@@ -39,7 +39,7 @@ from pbn_safety.config import SafetyConfig
 
 from .driver import load_driver
 from .driver_worker import DriverWorker
-from .limits import CommandGuard, LastLineLimits
+from .limits import LastLineLimits
 
 DEFAULT_DRIVER = "pbn_sim.sim_driver:SimDriver"
 
@@ -73,7 +73,6 @@ class DriverNode(rclpy.node.Node):
         self.limits = declare_config(self, "limits", LastLineLimits)
         self.step = declare_config(self, "step", StepParams)
         self.period, self.duration = self.step.control_period, self.step.duration
-        self.guard = CommandGuard(self.limits, self.period)
         self.command_timeout = float(self._param("command_timeout", 0.2))
         spec = str(self._param("driver", DEFAULT_DRIVER))
         # driver.* parameters: whatever the params file / command line gives (declared here so
@@ -124,7 +123,6 @@ class DriverNode(rclpy.node.Node):
         until the supervisor's signed resume."""
         self.halted = halted
         if halted:
-            self.guard.reset()  # the next command's rate is relative to the measured offsets
             self.get_logger().error(f"HALT at step {self.k}: {reason}; insertion stopped, segments held")
         else:
             self.get_logger().info(f"resume at step {self.k} (granted by the safety supervisor)")
@@ -135,9 +133,16 @@ class DriverNode(rclpy.node.Node):
             S_cmd = msgs.read_segment_command(msg)
         except ValueError:
             S_cmd = (float("nan"),) * 4
-        # the rate budget is relative to the last accepted command, pulled to within
-        # limits.lag_periods periods of motion of the measured offsets (pbn_drivers.limits)
-        S, clamped = self.guard.apply(S_cmd, self.S)
+        # the rate budget is per period from the targets the last period wrote (the measured offsets
+        # before any and after a stop), pulled to within limits.lag_periods periods of motion of the
+        # measured offsets (pbn_drivers.limits), so several commands within one period cannot add up
+        def limit(written):
+            return self.limits.guard(S_cmd, self.S, written, self.period)
+
+        if self.halted:  # checked, counted, not posted
+            S, clamped = limit(self.worker.written)
+        else:
+            S, clamped = self.worker.post_limited(limit)
         if S is None:
             self.counts["rejected"] += 1
             return
@@ -147,10 +152,6 @@ class DriverNode(rclpy.node.Node):
         if self.stale:
             self.stale = False
             self._apply_speed()
-        if not self.halted:
-            self.worker.post_targets(S)
-        else:
-            self.guard.reset()  # not written: no reference for the next command
 
     def _apply_speed(self) -> None:
         self.worker.set_running(self.started and not self.halted and not self.stale and not self.done)
@@ -163,7 +164,6 @@ class DriverNode(rclpy.node.Node):
         if (self.started and not self.stale
                 and (self.last_cmd_k is None or (self.k - self.last_cmd_k) * self.period > self.command_timeout)):
             self.stale = True
-            self.guard.reset()
             self.counts["stale_events"] += 1
             self._apply_speed()
             # the commands had been flowing: a hung controller or a cut link, not a slow start

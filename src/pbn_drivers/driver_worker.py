@@ -46,6 +46,7 @@ class DriverWorker:
         self.pose = None    # the driver's tip_pose() at the last read (a simulated driver's ground truth)
         self.failed: Exception | None = None
         self.writes = 0
+        self.written: Offsets | None = None  # the targets the last period took to write (None after a stop)
         self.overruns = 0   # periods that took longer than the period (the driver was slow)
 
     # ------------------------------------------------------------------ node side (any thread)
@@ -88,6 +89,18 @@ class DriverWorker:
             self._targets = tuple(S)
             self._cv.notify()
 
+    def post_limited(self, limit: Callable[[Offsets | None], tuple]) -> tuple:
+        """Post the targets `limit(written)` computes from the targets the last period took to write
+        (None before any and after a stop), atomically with respect to that take: (S, info) =
+        limit(written); S is posted unless None. So every set a period can write is limited
+        relative to the set the period before wrote (pbn_drivers.limits.LastLineLimits.guard)."""
+        with self._cv:
+            S, info = limit(self.written)
+            if S is not None:
+                self._targets = tuple(S)
+                self._cv.notify()
+        return S, info
+
     def set_running(self, running: bool) -> None:
         """Insert at v_insert (True) or stop and hold (False), at the start of the next driver
         call; a stop also drops targets not yet written."""
@@ -95,6 +108,7 @@ class DriverWorker:
             self._running = running
             if not running:
                 self._targets = None
+                self.written = None
             self._cv.notify()
 
     def busy_for(self) -> float:
@@ -148,6 +162,8 @@ class DriverWorker:
                     if self._running is not None:
                         continue
                     targets, self._targets = self._targets, None
+                    if targets is not None:
+                        self.written = targets
                 if targets is not None:
                     self._call(self.driver.write_targets, targets)
                     self.writes += 1

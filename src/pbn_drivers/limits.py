@@ -11,21 +11,25 @@ S_ref +- rate_max dt. What S_ref is depends on the actuator:
   the offsets they hold are at once the measured offsets and the last accepted command: they pass
   them as S_ref, and nothing below changes their behaviour.
 * A real actuator (`pbn_drivers.driver_node`) lags: the offsets it measures trail the last
-  command by about one driver period. Limiting a command's rate relative to them would cut every
-  moving segment to about rate_max / 2 (and clamp the allocator's own outputs). `CommandGuard`
-  therefore limits relative to the last command it accepted, the ros2_control norm. On its own
-  that reference is not real: if the actuator stops following (stuck, unpowered, a servo at its
-  own limit), a stream of commands could walk the target away from the segments at rate_max for
-  ever, and whatever frees the actuator would then slew it at its full speed. So the reference
-  is pulled into a band around the measured offsets: S_ref = clamp(last accepted,
-  S_meas - W, S_meas + W), W = lag_periods rate_max period. A command is thus never more than
-  (lag_periods + 1) rate_max period (0.06 mm with the defaults) from where the segments are, and
-  within W the ordinary lag of a healthy actuator costs nothing. Before the first command, and
-  after a halt or a stale stop (`reset`), the reference is the measured offsets.
-  What it does not give: a second publisher's commands within one period add up inside the band
-  (each is within rate_max period of the previous), so a flood can hold the target at most
-  (lag_periods + 1) rate_max period ahead of the segments, which then move as fast as the
-  servo closes that gap; the band, not the per-command budget, bounds that case.
+  command by about one driver period. Limiting a command's rate relative to them cut every
+  moving segment to about rate_max / 2 (and clamped the allocator's own outputs). `guard`
+  therefore limits relative to the targets the driver wrote at its last period, the ros2_control
+  norm (a joint limiter acts on the command, relative to the previous command sent to the
+  hardware). Every command of a period is limited relative to that same set, and a period writes
+  one set, so several commands within a period (a second publisher) cannot add up: the written
+  targets move at most rate_max period per period.
+  On its own that reference is not real: if the actuator stops following (stuck, unpowered, a
+  servo at its own limit), commands could walk the targets away from the segments at rate_max
+  for ever, and whatever frees the actuator would then slew it at its full speed. So the
+  reference is pulled into a band around the measured offsets, S_ref = clamp(written,
+  S_meas - W, S_meas + W) with W = lag_periods rate_max period: a target is never more than
+  (lag_periods + 1) rate_max period (0.06 mm with the defaults) from where the segments are,
+  and within W a healthy actuator's lag costs nothing. Before the first write, and after a stop
+  (a halt, a stale stop: the worker forgets what it wrote), the reference is the measured offsets.
+  The cost: when two of the allocator's outputs reach the driver within one of its periods (the
+  tracker's clock and the driver's drift in phase) while it slews at full rate, the second is
+  clamped (by up to rate_max period) and the written targets trail the allocator's by that much
+  until it slows down; counted as `clamped` on /diagnostics.
 """
 
 from __future__ import annotations
@@ -68,28 +72,16 @@ class LastLineLimits:
         clamped = any(abs(a - b) > 1e-12 for a, b in zip(out, S_cmd))
         return tuple(out), clamped
 
-
-class CommandGuard:
-    """The driver node's last line (see the module docstring): `apply(S_cmd, S_meas)` limits a
-    command relative to the last accepted one, pulled into S_meas +- lag_periods rate_max period;
-    `reset()` (start, halt, stale stop) makes the measured offsets the reference again. Pure."""
-
-    def __init__(self, limits: LastLineLimits, period: float):
-        self.limits, self.period = limits, float(period)
-        self.last: tuple[float, ...] | None = None
-
-    def reset(self) -> None:
-        self.last = None
-
-    def reference(self, S_meas) -> tuple[float, ...]:
-        if self.last is None or len(self.last) != len(S_meas):
+    def reference(self, S_meas, S_written, period: float) -> tuple[float, ...]:
+        """A real actuator's rate reference: the targets written last (None: none since the start
+        or the last stop, then the measured offsets), pulled to within lag_periods rate_max period
+        of the measured offsets S_meas."""
+        if S_written is None or len(S_written) != len(S_meas):
             return tuple(S_meas)
-        w = self.limits.lag_periods * self.limits.rate_max * self.period
-        return tuple(min(max(c, m - w), m + w) for c, m in zip(self.last, S_meas))
+        w = self.lag_periods * self.rate_max * period
+        return tuple(min(max(c, m - w), m + w) for c, m in zip(S_written, S_meas))
 
-    def apply(self, S_cmd, S_meas) -> tuple[tuple[float, ...] | None, bool]:
-        """(safe targets, clamped?); (None, True) for a non-finite or malformed command (hold)."""
-        S, clamped = self.limits.apply(S_cmd, self.reference(S_meas), self.period)
-        if S is not None:
-            self.last = S
-        return S, clamped
+    def guard(self, S_cmd, S_meas, S_written, period: float) -> tuple[tuple[float, ...] | None, bool]:
+        """`apply` for a real actuator (the driver node): relative to `reference`, over one period."""
+        return self.apply(S_cmd, self.reference(S_meas, S_written, period), period)
+

@@ -167,47 +167,43 @@ def test_a_driver_that_stops_answering_ends_the_run_safely_and_is_named(tmp_path
     assert "t = " in str(e.value)
 
 
-def test_the_driver_guard_limits_rate_relative_to_the_last_accepted_command():
-    """A real actuator lags its commands by about a period: the allocator's full-rate commands,
-    each rate_max * period from the previous, pass unclamped although the measured offsets trail."""
-    from pbn_drivers.limits import CommandGuard
 
-    g = CommandGuard(LIM, 0.01)
+def test_the_driver_guard_limits_rate_relative_to_the_targets_written_last():
+    """A real actuator lags its commands by about a period: the allocator's full-rate commands,
+    each rate_max * period from the previous (the set written last), pass unclamped although the
+    measured offsets trail; within a period every command is relative to the same written set."""
     r = 2.0 * 0.01
     meas = (10.0, 10.0, 10.0, 10.0)
-    S, c = g.apply((10.0 + r, 10.0 - r, 10.0, 10.0), meas)
-    assert S == (10.0 + r, 10.0 - r, 10.0, 10.0) and not c
+    S1, c = LIM.guard((10.0 + r, 10.0 - r, 10.0, 10.0), meas, None, 0.01)
+    assert S1 == (10.0 + r, 10.0 - r, 10.0, 10.0) and not c
     # the segments have not moved yet: the next full-rate step is still accepted (the old rule,
     # relative to the measured offsets, clamped it to meas + r)
-    S, c = g.apply((10.0 + 2 * r, 10.0 - 2 * r, 10.0, 10.0), meas)
-    assert S == (10.0 + 2 * r, 10.0 - 2 * r, 10.0, 10.0) and not c
-    # a jump is limited relative to the last accepted command, and the box still holds
-    S, c = g.apply((12.0, 34.0, 10.0, 40.0), meas)
+    S2, c = LIM.guard((10.0 + 2 * r, 10.0 - 2 * r, 10.0, 10.0), meas, S1, 0.01)
+    assert S2 == (10.0 + 2 * r, 10.0 - 2 * r, 10.0, 10.0) and not c
+    # a second command in the same period (S1 still the written set) cannot add to S2
+    S3, c = LIM.guard((10.0 + 3 * r, 10.0 - 3 * r, 10.0, 10.0), meas, S1, 0.01)
+    assert c and S3 == pytest.approx(S2)
+    # a jump is limited relative to the written set, and the box still holds
+    S, c = LIM.guard((12.0, 34.0, 10.0, 40.0), meas, S2, 0.01)
     assert c and S == pytest.approx((10.0 + 3 * r, 10.0 - r, 10.0, 10.0 + r))
-    g.last = (34.99,) * 4
-    S, c = g.apply((40.0,) * 4, (34.99,) * 4)
+    S, c = LIM.guard((40.0,) * 4, (34.99,) * 4, (34.99,) * 4, 0.01)
     assert S == (35.0,) * 4 and c
-    # malformed commands hold and do not move the reference
-    assert g.apply((math.nan, 1, 1, 1), meas) == (None, True) and g.last == (35.0,) * 4
+    assert LIM.guard((math.nan, 1, 1, 1), meas, S2, 0.01) == (None, True)
 
 
 def test_the_driver_guard_stays_within_reach_of_the_measured_offsets():
     """A stuck actuator: commands walking away at rate_max are stopped at (lag_periods + 1)
-    rate_max period from the measured offsets, not carried on for ever; reset() returns to them."""
-    from pbn_drivers.limits import CommandGuard
-
-    g = CommandGuard(LIM, 0.01)
+    rate_max period from the measured offsets, not carried on for ever; with nothing written
+    (the start, after a stop) the reference is the measured offsets."""
     r = 2.0 * 0.01
     meas = (10.0,) * 4
-    S = meas
+    written = None
     for _ in range(50):
-        S, _c = g.apply(tuple(v + r for v in S), meas)
-    assert max(abs(a - b) for a, b in zip(S, meas)) == pytest.approx((LIM.lag_periods + 1) * r)
-    g.reset()
-    S, c = g.apply((11.0,) * 4, meas)
+        written, _c = LIM.guard(tuple(v + 1.0 for v in written or meas), meas, written, 0.01)
+    assert max(abs(a - b) for a, b in zip(written, meas)) == pytest.approx((LIM.lag_periods + 1) * r)
+    S, c = LIM.guard((11.0,) * 4, meas, None, 0.01)
     assert c and S == pytest.approx((10.0 + r,) * 4)
     # lag_periods 0: the old rule, relative to the measured offsets
-    g0 = CommandGuard(dataclasses.replace(LIM, lag_periods=0.0), 0.01)
-    g0.apply((10.0 + r,) * 4, meas)
-    S, c = g0.apply((10.0 + 2 * r,) * 4, meas)
+    L0 = dataclasses.replace(LIM, lag_periods=0.0)
+    S, c = L0.guard((10.0 + 2 * r,) * 4, meas, (10.0 + r,) * 4, 0.01)
     assert c and S == pytest.approx((10.0 + r,) * 4)

@@ -155,3 +155,27 @@ def test_connect_errors_reach_the_caller():
     w, _, _ = make(d)
     with pytest.raises(ConfigError, match="driver.port"):
         w.start()
+
+
+def test_post_limited_sees_the_set_the_last_period_wrote_and_a_stop_forgets_it():
+    """What the driver node's last line limits against (pbn_drivers.limits.LastLineLimits.guard):
+    the targets the last period took to write; None before any write and after a stop."""
+    d = Recorder()
+    w, states, _ = make(d, period=0.02)
+    w.start()
+    seen = []
+
+    def limit(written):
+        seen.append(written)
+        return (18.0,) * 4, False
+
+    assert w.post_limited(limit) == ((18.0,) * 4, False) and seen == [None]
+    w.begin_periods()
+    assert wait_for(lambda: w.written == (18.0,) * 4)
+    w.post_limited(lambda written: (seen.append(written) or (19.0,) * 4, False))
+    assert seen[-1] == (18.0,) * 4
+    assert w.post_limited(lambda written: (None, True)) == (None, True)  # a rejected command posts nothing
+    assert wait_for(lambda: w.written == (19.0,) * 4)
+    w.set_running(False)
+    assert w.written is None
+    w.close()
