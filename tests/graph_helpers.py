@@ -41,7 +41,14 @@ def free_port() -> int:
 
 
 def next_domain() -> int:
-    _DOMAIN[0] = 10 + (_DOMAIN[0] - 9) % 90
+    """The next domain (10-99) that no pbn run on this machine holds (pbn.processes.DomainLock):
+    several test sessions may run at once."""
+    from pbn.processes import domain_in_use
+
+    for _ in range(90):
+        _DOMAIN[0] = 10 + (_DOMAIN[0] - 9) % 90
+        if not domain_in_use(_DOMAIN[0]):
+            return _DOMAIN[0]
     return _DOMAIN[0]
 
 

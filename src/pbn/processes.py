@@ -8,12 +8,15 @@ start order, the recorder last; each SIGINT -> SIGTERM -> SIGKILL after timeouts
 
 from __future__ import annotations
 
+import fcntl
 import os
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
+from pathlib import Path
 
 from pbn_interfaces_py.authority import KEY_ENV, KEY_FILE_ENV, new_key
 from pbn_interfaces_py.errors import ConfigError, PbnError
@@ -131,15 +134,74 @@ def check_realtime(priority: int) -> None:
     os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
-def environment(cfg: RunConfig) -> dict:
-    """The graph's process environment: discovery range, static peers, domain id, unbuffered output."""
+class DomainLock:
+    """This machine's claim on a ROS domain for one pbn run: an exclusive flock on
+    $TMPDIR/pbn-domains/<N>.lock, held while the run lives (the kernel drops it when the process
+    dies, kill -9 included), so that two pbn runs here never share a domain."""
+
+    DIR = Path(tempfile.gettempdir()) / "pbn-domains"
+
+    def __init__(self, domain: int):
+        self.domain = domain
+        self.DIR.mkdir(exist_ok=True)
+        self.f = open(self.DIR / f"{domain}.lock", "a+")  # noqa: SIM115 - held until release()
+        try:
+            fcntl.flock(self.f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self.f.seek(0)
+            holder = self.f.read().strip() or "?"
+            self.f.close()
+            raise DomainBusy(domain, holder) from None
+        self.f.truncate(0)
+        self.f.write(str(os.getpid()))
+        self.f.flush()
+
+    def release(self) -> None:
+        if not self.f.closed:
+            self.f.close()
+
+
+class DomainBusy(GraphError):
+    def __init__(self, domain: int, holder: str):
+        self.domain = domain
+        super().__init__(f"ROS_DOMAIN_ID={domain} is in use by another pbn run on this machine (pid {holder}): "
+                         "set another graph.domain_id (0-101), or leave it at -1 to pick a free one")
+
+
+def claim_domain(cfg: RunConfig) -> DomainLock:
+    """graph.domain_id if >= 0 (DomainBusy if another pbn run here holds it), else the first free
+    domain from 1 + pid % 100 on (1-100). Domains above 101 collide with Linux's ephemeral ports
+    (ROS 2 docs, "The ROS_DOMAIN_ID")."""
+    if cfg.graph.domain_id >= 0:
+        return DomainLock(cfg.graph.domain_id)
+    start = os.getpid() % 100
+    for i in range(100):
+        try:
+            return DomainLock(1 + (start + i) % 100)
+        except DomainBusy:
+            continue
+    raise GraphError("no free ROS domain on this machine: 100 pbn runs are running (see $TMPDIR/pbn-domains)")
+
+
+def domain_in_use(domain: int) -> bool:
+    """Whether a pbn run on this machine holds `domain` now (for tests choosing one)."""
+    try:
+        DomainLock(domain).release()
+    except DomainBusy:
+        return True
+    return False
+
+
+def environment(cfg: RunConfig, domain: int | None = None) -> dict:
+    """The graph's process environment: discovery range, static peers, domain id (`domain`, e.g.
+    from claim_domain, else graph.domain_id or 1 + pid % 100), unbuffered output, the run's key."""
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = cfg.graph.discovery.upper()  # (only the config opts into a network)
     if cfg.graph.static_peers:
         env["ROS_STATIC_PEERS"] = ";".join(cfg.graph.static_peers)
-    # Linux: domains above 101 collide with the ephemeral port range (ROS 2 docs, "The ROS_DOMAIN_ID")
-    dom = cfg.graph.domain_id if cfg.graph.domain_id >= 0 else 1 + os.getpid() % 100
-    env["ROS_DOMAIN_ID"] = str(dom)
+    if domain is None:
+        domain = cfg.graph.domain_id if cfg.graph.domain_id >= 0 else 1 + os.getpid() % 100
+    env["ROS_DOMAIN_ID"] = str(domain)
     env["PYTHONUNBUFFERED"] = "1"
     if not env.get(KEY_ENV) and not env.get(KEY_FILE_ENV):
         env[KEY_ENV] = new_key()  # this run's (pbn_interfaces_py.authority); never on the wire

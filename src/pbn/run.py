@@ -35,11 +35,11 @@ from .graph import NodeSpec, node_specs, pbn_statuses, write_params
 from .loop import ESTIMATOR_KEYS, RunResult
 from .metrics import compute_metrics
 from .outputs import show, write_outputs
-from .processes import (RECORDER, GraphError, Proc, check_realtime, environment, start_processes,  # noqa: F401
-                        stop_all, stop_in_order)
+from .processes import (RECORDER, GraphError, Proc, check_realtime, claim_domain, environment,  # noqa: F401
+                        start_processes, stop_all, stop_in_order)
 from .progress import insertion_bar
 
-ROLE_OF_STATUS = {v: k for k, v in NODE_NAMES.items()}
+ROLE_OF_STATUS = {**{v: k for k, v in NODE_NAMES.items()}, "pbn_recorder": RECORDER}
 ROS_ENV = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_STATIC_PEERS")
 
 
@@ -152,7 +152,12 @@ class GraphRun:
     def run(self) -> GraphResult:
         """prepare, start, wait_connected, run_insertion, stop (always), result; raises
         GraphError (after writing what ran) if a node died, hung or the lockstep stalled."""
-        self.prepare()
+        try:
+            self.prepare()
+        except BaseException:
+            if hasattr(self, "domain"):
+                self.domain.release()
+            raise
         from rclpy.executors import ExternalShutdownException
 
         try:
@@ -175,7 +180,8 @@ class GraphRun:
     def prepare(self) -> None:
         """The environment (also exported here), the processes' specs and params files, rclpy,
         the signal handlers and the monitor node; nothing is started."""
-        self.env = environment(self.cfg)
+        self.domain = claim_domain(self.cfg)  # (released in stop(), or by the kernel if we die)
+        self.env = environment(self.cfg, self.domain.domain)
         os.environ.update({k: self.env[k] for k in ROS_ENV if k in self.env})
         self.tmp = tempfile.TemporaryDirectory(prefix="pbn-run-")
         self.specs = node_specs(self.cfg, Path(self.tmp.name), self.clock, self.path)
@@ -186,7 +192,9 @@ class GraphRun:
         self._init_ros()
 
     def start(self) -> None:
-        """Start every process (the recorder, if any, with them)."""
+        """Start every process (the recorder, if any, with them), once no other pbn graph is seen
+        on the domain."""
+        self._check_domain_empty()
         self.t_wall = time.perf_counter()
         rt = self.cfg.graph.realtime_priority if self.clock == "wall" else 0
         start_processes(self.specs, self.env, rt, into=self.procs)
@@ -207,6 +215,7 @@ class GraphRun:
                 raise GraphError(f"graph not connected after {self.cfg.graph.connect_timeout:g} s; missing: "
                                  + "; ".join(self.mon.missing()))
         self._spin_for(0.2, then=self.stop_request.check)
+        self._check_no_twins()
         print("[pbn] graph connected; insertion starts", flush=True)
 
     def run_insertion(self) -> None:
@@ -247,9 +256,15 @@ class GraphRun:
         self.total_wall = time.perf_counter() - self.t_wall
         self.mon.collect()  # what arrived since the loop's last look
         self.log, self.diagnostics = self.mon.log(), dict(self.mon.diagnostics)
+        self.forged = dict(self.mon.forged)
+        if self.forged:
+            print("[pbn] warning: ignored /diagnostics statuses not signed with this run's key (another process "
+                  "on the domain, or a node started without the key): "
+                  + ", ".join(f"{k} x{v}" for k, v in sorted(self.forged.items())), file=sys.stderr, flush=True)
         self.insertion_wall = self.mon.insertion_wall_time_s
         self._close_ros()
         self.tmp.cleanup()
+        self.domain.release()
 
     def result(self) -> GraphResult:
         """Metrics (from the bag when recorded, else from the monitor's log) written with the
@@ -292,7 +307,7 @@ class GraphRun:
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         self.stop_request = _StopRequest()
         self.prev_signals = {s: signal.signal(s, self.stop_request) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
-        self.statuses = pbn_statuses(self.cfg)
+        self.statuses = pbn_statuses(self.cfg) + (("pbn_recorder",) if self.record is not None else ())
         self.mon = Monitor(self.cfg, recording=self.record is not None, statuses=self.statuses,
                            key=load_key(self.env))
         self.ex = make_executor()
@@ -316,6 +331,25 @@ class GraphRun:
                 then()
             if time.monotonic() >= end:
                 return
+
+    def _check_domain_empty(self, seconds: float = 0.3) -> None:
+        """GraphError if nodes of a pbn graph are already on our domain (another machine's, or one
+        not started by pbn run): two graphs on one domain would drive each other."""
+        self._spin_for(seconds)
+        ours = set(NODE_NAMES.values()) - {NODE_NAMES[r] for r in self.cfg.graph.external}
+        there = sorted({n for n, _ns in self.mon.get_node_names_and_namespaces()} & ours)
+        if there:
+            raise GraphError(f"ROS_DOMAIN_ID={self.env['ROS_DOMAIN_ID']} already has pbn nodes ({', '.join(there)}): "
+                             "another graph runs on this domain; stop it or set another graph.domain_id")
+
+    def _check_no_twins(self) -> None:
+        """GraphError if a node name of our graph appears twice (discovery is complete by now): a
+        second graph, or an impostor, on this domain."""
+        names = [n for n, _ns in self.mon.get_node_names_and_namespaces()]
+        twins = sorted({n for n in NODE_NAMES.values() if names.count(n) > 1})
+        if twins:
+            raise GraphError(f"ROS_DOMAIN_ID={self.env['ROS_DOMAIN_ID']} has two nodes named {', '.join(twins)}: "
+                             "another graph (or an impostor) runs on this domain; stop it or set another graph.domain_id")
 
     def _dead(self) -> Proc | None:
         return next((p for p in self.procs if p.p.poll() is not None), None)
@@ -393,7 +427,8 @@ class GraphRun:
         measured it live (the top-level insertion_wall_time_s is the bag's when recorded: the
         same quantity); total_wall_time_s: from starting the processes to the last one stopped."""
         return {"clock": self.clock, "control_steps": len(result.log["t"]), "interrupted": self.interrupted,
-                "failure": self.failure, "diagnostics": self.diagnostics, "insertion_wall_s": self.insertion_wall,
+                "failure": self.failure, "diagnostics": self.diagnostics, "forged_statuses": self.forged,
+                "insertion_wall_s": self.insertion_wall,
                 "total_wall_time_s": self.total_wall}
 
 

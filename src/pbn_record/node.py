@@ -11,6 +11,8 @@ Parameters (ROS params YAML or `pbn record` flags), `recorder.*` (pbn_record.par
 QoS: the contract topics with the contract's profile; other topics adapt to their publishers as
 rosbag2 does (reliable if all are, transient-local if all are), keep-all so nothing is dropped.
 SIGINT/SIGTERM: stop taking new topics, drain what has arrived, write the index, exit 0.
+Heartbeat: a /diagnostics status `pbn_recorder` every second (messages and topics so far), so
+that pbn run sees a hung recorder like any hung node.
 
 No executor: the recorder waits on a wait set of its subscriptions and takes every ready sample
 (bytes and sample info) itself, which costs a fraction of the SingleThreadedExecutor's
@@ -32,6 +34,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.errors import ConfigError
 from pbn_ros import msgs
+from pbn_ros.node import publisher
 from pbn_ros.ros_params import declare_config
 from pbn_ros.take import RawTaker
 
@@ -39,6 +42,8 @@ from .params import SECTION, TOPICS, RecorderParams
 from .recorder import Recorder, RecorderConfig
 
 DISCOVERY_PERIOD = 0.5  # s, for topics whose type is not given
+HEARTBEAT_PERIOD = 1.0  # s between the recorder's /diagnostics (pbn run treats a silent recorder as hung)
+STATUS = "pbn_recorder"  # its /diagnostics status name
 BATCH_PERIOD = 0.005  # s between wake-ups once samples flow (keep-all queues hold them meanwhile)
 CONTRACT = {t.name: t for t in tp.ALL + tp.RECORDED_EXTRA}
 
@@ -90,7 +95,8 @@ class RecorderNode(rclpy.node.Node):
         self.types: dict[str, str] = {}
         self.stopping = False
         self.discovering = self.record_all or any(v is None for v in self.wanted.values())
-        self._next_discovery = 0.0
+        self._next_discovery = self._next_beat = 0.0
+        self.pub_diag = publisher(self, tp.DIAGNOSTICS)
         self._subscribe_known()
         self.get_logger().info(f"recording {'every topic' if self.record_all else len(self.wanted)} "
                                f"to {self.cfg.output} ({self.cfg.clock_mode} clock)")
@@ -105,6 +111,10 @@ class RecorderNode(rclpy.node.Node):
     def housekeeping(self) -> None:
         """Flush on time; look for new topics when recording by discovery."""
         self.rec.tick(time.time_ns())
+        if time.monotonic() >= self._next_beat:
+            self._next_beat = time.monotonic() + HEARTBEAT_PERIOD
+            msgs.publish_diagnostics(self.pub_diag, self, STATUS, 0, f"recording to {self.cfg.output}", {
+                "messages": self.rec.bag.message_count, "topics": len(self.rec.bag.topics)})
         if self.discovering and not self.stopping and time.monotonic() >= self._next_discovery:
             self._next_discovery = time.monotonic() + DISCOVERY_PERIOD
             self._discover()

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 from pbn_interfaces_py.schema import spec
 
-ROLES_THAT_HANG = ("", "sim", "tracker", "estimator", "hlc", "llc", "allocator")
+ROLES_THAT_HANG = ("", "sim", "tracker", "estimator", "hlc", "llc", "allocator", "recorder")
 
 
 @dataclass(frozen=True)
