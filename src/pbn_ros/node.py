@@ -53,12 +53,18 @@ class _Publisher:
             TRACE.append(("pub", self._node, self._name, t0, time.perf_counter_ns()))
 
     def get_subscription_count(self) -> int:
-        return self._pub.get_subscription_count()
+        """Matched subscribers; 0 once the context is shut down (a timer racing the stop)."""
+        try:
+            return self._pub.get_subscription_count()
+        except Exception:
+            if self._context.ok():
+                raise
+            return 0
 
     def wanted(self) -> bool:
         """Whether anyone subscribes: a publish costs ~35 us even with no reader (plus ~33 us per
         matched reader, benchmarks in docs/design.md), so optional outputs are built only if wanted."""
-        return self._pub.get_subscription_count() > 0
+        return self.get_subscription_count() > 0
 
 
 def publisher(node, topic: Topic) -> _Publisher:

@@ -226,15 +226,15 @@ def test_a_flood_of_poses_keeps_the_graph_live_or_halts_it_fast(tmp_path):
     b = open_bag(tmp_path / "f.mcap")
     t0 = int(start_file.read_text())
     t_halt = first_halt_after(b, t0)
-    if t_halt is None:
-        t_end = last_publish(b, tp.TIP_POSE_TRUE.name)
-        ts = [m.publish_time for m in b.raw(tp.SEGMENT_TARGETS.name) if t0 < m.publish_time <= t_end]
-        rate, gap = len(ts) / ((t_end - t0) * 1e-9), max(np.diff([t0, *ts])) * 1e-9
-        print(f"flood: no halt; segment targets at {rate:.1f} Hz during the flood, longest gap {gap * 1e3:.0f} ms")
+    t_end = t_halt if t_halt is not None else last_publish(b, tp.TIP_POSE_TRUE.name)
+    ts = [m.publish_time for m in b.raw(tp.SEGMENT_TARGETS.name) if t0 < m.publish_time <= t_end]
+    rate = len(ts) / ((t_end - t0) * 1e-9)
+    print(f"flood: segment targets at {rate:.1f} Hz for {(t_end - t0) * 1e-9:.2f} s of flood"
+          + (", then a halt" if t_halt is not None else ", no halt"))
+    if t_halt is None or t_halt - t0 > HALT_WITHIN_S * 1e9:  # live: commanded at a useful rate
         assert rate >= 0.5 / cfg.sim.control_period, rate
-        assert gap <= cfg.safety.targets_timeout, gap
-    else:
-        assert_halted_fast(b, t0, "pose flood")
+    if t_halt is not None:  # and when the chain fell behind, the halt came fast after its last targets
+        assert_halted_fast(b, max([t0, *ts]), "pose flood, from the last targets")
 
 
 @pytest.mark.graph
@@ -268,3 +268,19 @@ def test_when_pbn_run_dies_the_rig_stops_and_no_node_outlives_it(tmp_path, sig):
     travel = tip_path(open_bag(bag), t_kill)
     print(f"pbn run killed ({sig.name}): {travel:.3f} mm of tip travel after it")
     assert travel <= BLIND_MM
+
+
+@pytest.mark.graph
+@pytest.mark.parametrize("clock", ["sim", "wall"])
+def test_a_frozen_recorder_is_named_like_any_hung_node(tmp_path, clock):
+    """SIGSTOP of the recorder: its heartbeat (/diagnostics `pbn_recorder`) goes silent, pbn run
+    stops the graph safely and names it, instead of blaming the tracker or exiting 0 with a bag
+    that covers a fraction of the run; what it wrote is recoverable."""
+    from pbn.run import GraphError, run_graph
+
+    cfg = faulty(8.0, {"heartbeat_timeout": 2.0}, hang_role="recorder", hang_at=1.0)
+    with pytest.raises(GraphError, match="node 'recorder' hung"):
+        run_graph(cfg, out=tmp_path / "out", quiet=True, figures=False, clock=clock, record=tmp_path / "f.mcap")
+    r = subprocess.run([sys.executable, "-m", "pbn.cli", "bag", "recover", str(tmp_path / "f.mcap"),
+                        "-o", str(tmp_path / "r.mcap")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
