@@ -40,6 +40,25 @@ EXPECTED = ((tp.JOINT_STATES, 1, 2), (tp.TIP_POSE_TRUE, 1, 1), (tp.TIP_POSE, 1, 
             (tp.OFFSET_CMD, 1, 1), (tp.SEGMENT_TARGETS, 1, 1), (tp.START, 0, 1))
 # with the estimator: it and the safety supervisor read the poses, the HLC and the LLC its states
 EXPECTED_ESTIMATOR = (*EXPECTED, (tp.TIP_STATE, 1, 2))
+SIM_NODE, SIM_TRACKER = "pbn_sim.node", "pbn_sim.tracker_node"
+
+
+def expected_endpoints(cfg) -> tuple:
+    """EXPECTED (or EXPECTED_ESTIMATOR) for this graph's roles: only the sim's tracker reads
+    /pbn/tip_pose_true and only the needle sim reads /pbn/segment_targets, so with a real or an
+    external tracker (or sim / a driver) nobody else is waited for there; an external actuator
+    (a lab's rig) need not publish the true tip at all unless the sim's tracker runs here."""
+    g = cfg.graph
+    sim_here = "sim" not in g.external
+    sim_tracker_here = "tracker" not in g.external and g.tracker.split()[0] == SIM_TRACKER
+    out = []
+    for topic, pubs, subs in (EXPECTED_ESTIMATOR if cfg.estimator.enabled else EXPECTED):
+        if topic is tp.TIP_POSE_TRUE and not sim_tracker_here:
+            pubs, subs = (1 if sim_here else 0), 0
+        elif topic is tp.SEGMENT_TARGETS and not (sim_here and g.sim.split()[0] == SIM_NODE):
+            subs = 0
+        out.append((topic, pubs, subs))
+    return tuple(out)
 
 RECORDER_NODE = "pbn_recorder"
 
@@ -173,7 +192,7 @@ class Monitor(rclpy.node.Node):
 
     def _endpoints_missing(self) -> list[str]:
         out = []
-        for topic, pubs, subs in (EXPECTED_ESTIMATOR if self.cfg.estimator.enabled else EXPECTED):
+        for topic, pubs, subs in expected_endpoints(self.cfg):
             np_, ns_ = self.count_publishers(topic.name), self.count_subscribers(topic.name)
             own_subs = sum(s.topic_name == topic.name for s in [*self.subscriptions, *self.log_node.subscriptions])
             own_pubs = sum(p.topic_name == topic.name for p in self.publishers)

@@ -53,6 +53,11 @@ class TrackerSourceConfig:
                                                                doc="max |R^T R - I| of an accepted sensor rotation"))
     latency: float = field(default=0.0, metadata=spec(0.0, 1.0, unit="s",
                                                       doc="known delay from sample to reception, subtracted from the stamp"))
+    time_base: str = field(default="insertion", metadata=spec(
+        choices=("insertion", "ros"),
+        doc="insertion: stamps are the time since /pbn/start, as the driver's and the sim's (nothing is "
+            "published before it); ros: the source's own stamps (ROS clock, or the sender's with "
+            "igtl.stamp: message), published from the first sample"))
 
     def __post_init__(self):
         _rigid_error(self.registration, "registration")
@@ -91,7 +96,7 @@ class IGTLConfig:
     stamp: str = field(default="reception", metadata=spec(
         choices=("reception", "message"),
         doc="reception: ROS clock at reception minus tracking.latency; message: the message's own timestamp "
-            "(only if the sender's clock is the ROS clock's)"))
+            "(with tracking.time_base: ros, only if the sender's clock is the ROS clock's)"))
     reconnect_after: float = field(default=1.0, metadata=spec(0.0, 60.0, lo_open=True, unit="s",
                                                               doc="no message for this long: reconnect"))
 

@@ -7,7 +7,8 @@ stale_after, ...) and `igtl.*` (IGTLConfig: host, port, device, stamp, reconnect
 
 Polls the pyigtl client on a wall-clock timer at tracking.rate_hz; publishes only new, valid
 frames (repeats, bad frames and dropouts are counted, see `source` and `igtl_source`), stamped
-per igtl.stamp (default: ROS clock at reception). /diagnostics at 1 Hz, status `em_tracker`
+per igtl.stamp (default: ROS clock at reception) in tracking.time_base (default: the time since
+/pbn/start, nothing published before it; source_node). /diagnostics at 1 Hz, status `em_tracker`
 (WARN while no pose for tracking.stale_after s). Needs `pip install pyigtl`.
 """
 
@@ -52,7 +53,7 @@ class IGTLTrackerNode(PollingSourceNode):
         if not self.poller.connected():
             level, message = 1, f"connecting to {self.icfg.host}:{self.icfg.port}; " + message
         msgs.publish_diagnostics(self.pub_diag, self, tp.NODE_NAMES["tracker"], level, f"OpenIGTLink: {message}",
-                               self.poller.values())
+                               {**self.poller.values(), **self.time_base_values()})
 
     def destroy_node(self):
         try:

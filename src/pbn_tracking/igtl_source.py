@@ -19,7 +19,9 @@ pyigtl pitfalls this handles:
 Stamp (igtl.stamp): "reception" (default) = the poll's ROS clock time minus tracking.latency,
 i.e. late by up to one poll period plus the transport: independent of the sender's clock;
 "message" = the message's header timestamp (s since 1970), right only if the sender's clock is
-the ROS clock (same host, or PTP/NTP-synchronised).
+the ROS clock (same host, or PTP/NTP-synchronised). These are raw stamps: with tracking.time_base:
+insertion (the default) the node maps them to the time since /pbn/start (source.InsertionTime),
+which for "message" needs no synchronised clock, only a steady one.
 """
 
 from __future__ import annotations

@@ -46,7 +46,8 @@ class NDITrackerNode(PollingSourceNode):
         level, message = self.poller.core.status()
         if not self.poller.adapter.is_open:
             level, message = 2, f"NDI {self.ncfg.tracker_type} not open ({self.poller.last_error or 'opening'})"
-        msgs.publish_diagnostics(self.pub_diag, self, tp.NODE_NAMES["tracker"], level, f"NDI: {message}", self.poller.values())
+        msgs.publish_diagnostics(self.pub_diag, self, tp.NODE_NAMES["tracker"], level, f"NDI: {message}",
+                                 {**self.poller.values(), **self.time_base_values()})
 
     def destroy_node(self):
         try:

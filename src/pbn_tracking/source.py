@@ -93,3 +93,36 @@ class SourceCore:
             return 1, f"no pose for more than {self.cfg.stale_after:g} s" + (f" (last bad frame: {self.last_bad})"
                                                                             if self.last_bad else "")
         return 0, "tracking"
+
+
+class InsertionTime:
+    """The insertion's time base for a real source (tracking.time_base: insertion): the time since
+    /pbn/start, as the driver node stamps its joint states and the sim stamps k dt, so that one
+    real-time graph has one time base (the monitor's end of run, the bag's pairing of poses with
+    joint states and commands).
+
+    `start(now_ns)` at /pbn/start (its reception, on the ROS clock, as the driver takes it). A
+    source's raw stamp is on its own clock: the ROS clock at reception minus tracking.latency, or
+    a sender's clock (igtl.stamp: message, PLUS's or a device's, not necessarily synchronised).
+    At the first sample after the start the offset is fixed so that this sample's age is its
+    reception delay: offset = raw - (now - latency - start); every later stamp is raw - offset,
+    so the sender's own sample spacing is kept. For ROS-clock stamps the offset is the start
+    itself. Samples taken before the start (negative stamps), and every sample while not
+    started, give None: nothing is published. Pure, ns."""
+
+    def __init__(self, latency_ns: int = 0):
+        self.latency_ns = int(latency_ns)
+        self.start_ns: int | None = None
+        self.offset_ns: int | None = None
+
+    def start(self, now_ns: int) -> None:
+        if self.start_ns is None:
+            self.start_ns = int(now_ns)
+
+    def stamp(self, raw_ns: int, now_ns: int) -> int | None:
+        if self.start_ns is None:
+            return None
+        if self.offset_ns is None:
+            self.offset_ns = int(raw_ns) - (int(now_ns) - self.latency_ns - self.start_ns)
+        ns = int(raw_ns) - self.offset_ns
+        return ns if ns >= 0 else None

@@ -297,8 +297,13 @@ def test_rig_rehearsal_serial_driver_igtl_tracker_across_two_pcs(netns_pair, tmp
 
     # convergence: the true tip (the rig world's) against the HLC's virtual target, the last second
     # before the cut
+    # the poses (and so the virtual targets) are stamped in insertion time (tracking.time_base:
+    # insertion); the tracker's stamp_offset_ns maps them back to the TRANSFORM timestamps
+    offset = int(rig["tracker_diag"][-1]["stamp_offset_ns"])
+    assert offset > 0, rig["tracker_diag"][-1]
     vt = [(s, p) for s, p, t_log in rig["vt"] if t_log * 1e-9 < halt["cut_wall"]]
-    err = true_error_mm(w, vt)
+    assert 0 <= vt[0][0] * 1e-9 < 5.0, vt[0]  # insertion time, not the sender's clock
+    err = true_error_mm(w, [(s + offset, p) for s, p in vt])
     stamps = np.array([s for s, _ in vt]) * 1e-9
     final = float(np.sqrt(np.mean(err[stamps > stamps[-1] - 1.0] ** 2)))
     early = float(err[np.searchsorted(stamps, stamps[0] + 5.0)])
@@ -343,12 +348,14 @@ def open_rig_bag(path: Path) -> dict:
     assert b.scan.complete
     diag = [{"message": st.message, **{kv.key: kv.value for kv in st.values}}
             for _t, arr in decoded(b, tp.DIAGNOSTICS.name) for st in arr.status if st.name == "needle_sim"]
+    tracker = [{kv.key: kv.value for kv in st.values}
+               for _t, arr in decoded(b, tp.DIAGNOSTICS.name) for st in arr.status if st.name == "em_tracker"]
     from rclpy.serialization import deserialize_message
 
     js = [(r.publish_time, msgs.joint_positions_mm(deserialize_message(r.data, msgs.msg_class(tp.JOINT_STATES))))
           for r in b.raw(tp.JOINT_STATES.name)]
     vt = [(msgs.stamp_to_ns(m.header.stamp), msgs.read_pose(m)[0], t) for t, m in decoded(b, tp.VIRTUAL_TARGET.name)]
-    return {"driver_diag": diag, "joints": js, "vt": vt, "bag": b}
+    return {"driver_diag": diag, "tracker_diag": tracker, "joints": js, "vt": vt, "bag": b}
 
 
 def test_link_cut_with_the_simulated_driver_halts_the_rig(netns_pair, tmp_path):

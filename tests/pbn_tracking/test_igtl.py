@@ -69,7 +69,7 @@ def test_igtl_source_end_to_end(ros_domain, tmp_path):
         [sys.executable, "-m", "pbn_tracking.igtl_node", "--ros-args", "-p", f"igtl.port:={port}",
          "-p", "igtl.device:=Needle", "-p", "igtl.reconnect_after:=0.5", "-p", "tracking.rate_hz:=200.0",
          "-p", "tracking.stale_after:=0.1", "-p", f"tracking.registration:={flat(REG)}",
-         "-p", f"tracking.tip_offset:={flat(TIP)}"],
+         "-p", f"tracking.tip_offset:={flat(TIP)}", "-p", "tracking.time_base:=ros"],
         env=env, stdout=open(tmp_path / "node.log", "w"), stderr=subprocess.STDOUT)
     rclpy.init()
     ctx_node = rclpy.create_node("igtl_test")
@@ -144,5 +144,75 @@ def test_igtl_source_end_to_end(ros_domain, tmp_path):
         rc = interrupt(node)
         srv.stop()
         ctx_node.destroy_node()
+        rclpy.shutdown()
+    assert rc == 0, (tmp_path / "node.log").read_text()
+
+
+def test_igtl_source_stamps_in_insertion_time_and_waits_for_the_start(ros_domain, tmp_path):
+    """tracking.time_base: insertion (the default): nothing before /pbn/start, then stamps since
+    its reception (as the driver node stamps /joint_states), whatever the sender's clock
+    (igtl.stamp: message with a clock in s since the sender booted)."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PoseStamped
+
+    from pbn_interfaces_py import topics as tp
+    from pbn_ros import msgs
+
+    port = free_port()
+    srv = start_server(port)
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    node = subprocess.Popen(
+        [sys.executable, "-m", "pbn_tracking.igtl_node", "--ros-args", "-p", f"igtl.port:={port}",
+         "-p", "igtl.device:=Needle", "-p", "igtl.stamp:=message", "-p", "tracking.rate_hz:=200.0"],
+        env=env, stdout=open(tmp_path / "node.log", "w"), stderr=subprocess.STDOUT)
+    rclpy.init()
+    n = rclpy.create_node("igtl_start_test")
+    poses, diags = [], []
+    n.create_subscription(PoseStamped, tp.TIP_POSE.name, lambda m: poses.append((time.monotonic(), m)),
+                          msgs.qos(tp.TIP_POSE))
+    n.create_subscription(DiagnosticArray, tp.DIAGNOSTICS.name,
+                          lambda m: diags.extend(s for s in m.status if s.name == "em_tracker"), msgs.qos(tp.DIAGNOSTICS))
+    pub_start = n.create_publisher(msgs.msg_class(tp.START), tp.START.name, msgs.qos(tp.START))
+    boot = time.monotonic()
+
+    def send(k):  # the sender's clock: s since "boot", far from the epoch
+        srv.send_message(pyigtl.TransformMessage(sensor_T(k), timestamp=100.0 + time.monotonic() - boot,
+                                                 device_name="Needle"), wait=True)
+
+    def spin_until(cond, timeout):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and not cond():
+            rclpy.spin_once(n, timeout_sec=0.01)
+        return cond()
+
+    try:
+        assert spin_until(lambda: diags and srv.is_connected() and n.count_publishers(tp.TIP_POSE.name)
+                          and n.count_subscribers(tp.START.name), 30), (tmp_path / "node.log").read_text()
+        for k in range(20):  # before the start: polled, not published
+            send(k)
+            spin_until(lambda: False, 0.02)
+        assert poses == []
+        pub_start.publish(msgs.msg_class(tp.START)())
+        t_start = time.monotonic()
+        spin_until(lambda: False, 0.2)
+        for k in range(20, 120):
+            send(k)
+            spin_until(lambda: False, 0.02)
+        spin_until(lambda: False, 0.3)
+        assert len(poses) >= 80, len(poses)
+        stamps = np.array([msgs.stamp_to_ns(m.header.stamp) * 1e-9 for _, m in poses])
+        recv = np.array([t - t_start for t, _ in poses])
+        assert (np.diff(stamps) > 0).all() and stamps[0] >= 0.0
+        # insertion time: within a few tens of ms of the time since the start (not 100 s, not the epoch)
+        assert np.abs(stamps - recv).max() < 0.1, (stamps[:3], recv[:3])
+        spin_until(lambda: any(kv.key == "stamp_offset_ns" and int(kv.value) > 0 for kv in diags[-1].values), 3)
+        vals = {kv.key: kv.value for kv in diags[-1].values}
+        assert vals["time_base"] == "insertion" and vals["started"] == "True"
+        assert abs(int(vals["stamp_offset_ns"]) * 1e-9 - (100.0 + t_start - boot)) < 0.1, vals
+    finally:
+        rc = interrupt(node)
+        srv.stop()
+        n.destroy_node()
         rclpy.shutdown()
     assert rc == 0, (tmp_path / "node.log").read_text()

@@ -90,3 +90,33 @@ def test_igtl_message_stamps():
     poller = IGTLPoller(IGTLConfig(device="N", stamp="message"), SourceCore(TrackerSourceConfig(), 0), FakeClient, 0)
     FakeClient.made[-1].put("N", 1.0, 1700000000.25)
     assert abs(poller.poll(5 * MS)[2] - 1700000000250000000) < 1000  # float seconds, as pyigtl keeps them
+
+
+def test_insertion_time_base_stamps_since_the_start_and_nothing_before_it():
+    """tracking.time_base: insertion. ROS-clock stamps (reception) become the time since the
+    /pbn/start reception, as the driver's; before it, and for samples taken before it, None."""
+    from pbn_tracking.source import InsertionTime
+
+    EPOCH = 1_700_000_000 * 1_000_000_000  # a ROS clock (epoch) value
+    tb = InsertionTime(latency_ns=2 * MS)
+    assert tb.stamp(EPOCH - 2 * MS, EPOCH) is None  # not started: nothing to publish
+    tb.start(EPOCH + 1 * MS)
+    assert tb.stamp(EPOCH + 1 * MS - 2 * MS, EPOCH + 1 * MS) is None  # sampled before the start
+    # (the offset was fixed by that sample: for reception stamps it is the start itself)
+    assert tb.offset_ns == EPOCH + 1 * MS
+    assert tb.stamp(EPOCH + 11 * MS - 2 * MS, EPOCH + 11 * MS) == 8 * MS
+    tb.start(EPOCH + 500 * MS)  # a second /pbn/start (transient local, re-delivered) changes nothing
+    assert tb.stamp(EPOCH + 21 * MS - 2 * MS, EPOCH + 21 * MS) == 18 * MS
+
+
+def test_insertion_time_base_maps_a_senders_own_clock():
+    """igtl.stamp: message with an unsynchronised sender (PLUS's clock, a rig's): the first sample
+    after the start fixes the offset (its age = the latency), later ones keep the sender's spacing."""
+    from pbn_tracking.source import InsertionTime
+
+    tb = InsertionTime(latency_ns=0)
+    ros0 = 1_700_000_000 * 1_000_000_000
+    tb.start(ros0)
+    sender = 42 * 1_000_000_000  # s since the sender booted
+    assert tb.stamp(sender, ros0 + 30 * MS) == 30 * MS
+    assert tb.stamp(sender + 10 * MS, ros0 + 43 * MS) == 40 * MS  # the sender's 10 ms, not the 13 ms of transport
