@@ -59,11 +59,12 @@ def assert_actuator_commands_safe(cfg, b) -> None:
     dt_c = cfg.sim.dt * 10
     prev = None
     for _t, m in decoded(b, tp.SEGMENT_TARGETS.name):
-        S = np.array(msgs.joint_positions_mm(m))
+        S, ns = np.array(msgs.joint_positions_mm(m)), msgs.stamp_to_ns(m.header.stamp)
         assert np.all(np.isfinite(S)) and np.all(S >= ac.b_lower - 1e-9) and np.all(S <= ac.b_upper + 1e-9), S
-        if prev is not None:
-            assert np.all(np.abs(S - prev) <= ac.rate_max * dt_c * (1 + 1e-6) + 1e-9)
-        prev = S
+        if prev is not None:  # over the steps between them (none were sent while halted or without a pose)
+            periods = max(1, round((ns - prev[1]) * 1e-9 / dt_c))
+            assert np.all(np.abs(S - prev[0]) <= ac.rate_max * dt_c * periods * (1 + 1e-6) + 1e-9), (prev, S, ns)
+        prev = (S, ns)
     for _t, m in decoded(b, tp.SEGMENT_COMMANDS.name):
         assert all(math.isfinite(v) and ac.b_lower - 1e-9 <= v * 1000.0 <= ac.b_upper + 1e-9 for v in m.data)
 
