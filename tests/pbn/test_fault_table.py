@@ -15,6 +15,7 @@ import time
 import numpy as np
 import pytest
 
+from fault_figures import record
 from graph_helpers import gone, pids, read_until, start_pbn_run
 from pbn.processes import DomainBusy, DomainLock, claim_domain
 from pbn_interfaces_py import topics as tp
@@ -48,6 +49,7 @@ def assert_halted_fast(b, t_fault: int, what: str) -> tuple[float, float]:
     assert t_halt is not None, f"{what}: no halt after the fault"
     latency, travel = (t_halt - t_fault) * 1e-9, tip_path(b, t_fault)
     print(f"{what}: halt {latency * 1e3:.0f} ms after the fault, {travel:.3f} mm of tip travel after it")
+    record(what, halt_s=latency, travel_mm=travel)
     assert latency <= HALT_WITHIN_S, f"{what}: halted {latency:.3f} s after the fault"
     assert travel <= BLIND_MM, f"{what}: {travel:.3f} mm inserted after the fault"
     return latency, travel
@@ -141,6 +143,7 @@ def test_a_stray_false_on_the_halt_topic_does_not_resume(tmp_path):
     t_halt = next(t for t, h in seq if h)
     assert any(t > t_halt + 1e9 and not h for t, h in seq), "the intruder's false is in the bag"
     travel = tip_path(b, t_halt)
+    record("stray false on /pbn/halt", travel_mm=travel)
     assert travel <= 0.05, f"the tip moved {travel:.3f} mm after the halt"
     sim = json.loads((tmp_path / "out" / "metrics.json").read_text())["graph"]["diagnostics"]["needle_sim"]
     assert sim["halted"] == 1 and sim["ignored_clears"] > 0 and sim["resumes"] == 0, sim
@@ -177,6 +180,7 @@ def test_a_heartbeat_forged_under_a_nodes_name_does_not_hide_its_hang(tmp_path):
     t_fault = last_publish(b, tp.OFFSET_CMD.name, before_ns=first_halt_after(b, 0))
     assert_halted_fast(b, t_fault, "spoofed llc heartbeat + SIGSTOP llc")
     forged = json.loads((tmp_path / "out" / "metrics.json").read_text())["graph"]["forged_statuses"]
+    record("forged llc heartbeat", forged=forged.get("llc", 0))
     assert forged.get("llc", 0) >= 2, forged
 
 
@@ -231,6 +235,7 @@ def test_a_flood_of_poses_keeps_the_graph_live_or_halts_it_fast(tmp_path):
     rate = len(ts) / ((t_end - t0) * 1e-9)
     print(f"flood: segment targets at {rate:.1f} Hz for {(t_end - t0) * 1e-9:.2f} s of flood"
           + (", then a halt" if t_halt is not None else ", no halt"))
+    record("pose flood", targets_hz=rate, halted=t_halt is not None)
     if t_halt is None or t_halt - t0 > HALT_WITHIN_S * 1e9:  # live: commanded at a useful rate
         assert rate >= 0.5 / cfg.sim.control_period, rate
     if t_halt is not None:  # and when the chain fell behind, the halt came fast after its last targets
@@ -267,6 +272,7 @@ def test_when_pbn_run_dies_the_rig_stops_and_no_node_outlives_it(tmp_path, sig):
         bag = tmp_path / "r.mcap"
     travel = tip_path(open_bag(bag), t_kill)
     print(f"pbn run killed ({sig.name}): {travel:.3f} mm of tip travel after it")
+    record(f"pbn run {sig.name}", travel_mm=travel, orphans=len(alive))
     assert travel <= BLIND_MM
 
 

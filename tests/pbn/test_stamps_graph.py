@@ -9,6 +9,8 @@ import dataclasses
 import numpy as np
 import pytest
 
+from fault_figures import record
+
 from pbn_interfaces_py import topics as tp
 from pbn_ros import msgs
 from pbn_ros.bag import decoded
@@ -64,6 +66,8 @@ def test_a_pose_stamped_1000_s_ahead_is_rejected_and_commands_keep_flowing(tmp_p
     # counted (the HLC and the LLC both read /pbn/tip_pose), and no halt
     d = gr.metrics["graph"]["diagnostics"]
     readers = ("estimator",) if estimator else ("hlc", "llc")
+    record("pose stamped +1000 s", rejected=sum(d[r]["rejected_stamp_future"] for r in readers),
+           commands_after=len(after), halted=any(data for _t, data in halts(b)))
     for role in readers:
         assert d[role]["rejected_stamp_future"] == 1 and d[role]["level"] == 1, d[role]
     for role in ("estimator", "hlc", "llc", "allocator"):  # nothing else rejected: a real run trips nothing

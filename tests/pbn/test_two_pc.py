@@ -30,6 +30,7 @@ import pytest
 import yaml
 
 from graph_helpers import ROOT, free_port, next_domain
+from fault_figures import record
 from netns_helpers import PYTHON, NetnsPair, netns_pair, ros_env  # noqa: F401 - netns_pair: the fixture
 
 pytestmark = pytest.mark.graph
@@ -286,6 +287,7 @@ def test_rig_rehearsal_serial_driver_igtl_tracker_across_two_pcs(netns_pair, tmp
     halt = halt_after_cut(w, t_cut)
     print(f"rig halt after the cut: {halt['latency_s'] * 1e3:.0f} ms, insertion travel {halt['travel_mm']:.3f} mm, "
           f"segments moved {halt['segments_mm']:.4f} mm afterwards")
+    record("link cut, serial rig", halt_s=halt["latency_s"], travel_mm=halt["travel_mm"])
     assert halt["latency_s"] <= 0.5 and halt["travel_mm"] <= 0.5, halt
     assert halt["segments_mm"] < 1e-3, "the segments hold after the stop"
     rig = open_rig_bag(tmp_path / "rig.mcap")
@@ -394,6 +396,7 @@ def test_link_cut_with_the_simulated_driver_halts_the_rig(netns_pair, tmp_path):
     print(f"sim rig: stopped {(t_stop - cut_wall) * 1e3:.0f} ms after the cut, tip travel {travel:.3f} mm; "
           f"{len(before)} poses before the cut")
     assert len(before) > 100, "the insertion ran before the cut"
+    record("link cut, simulated rig", halt_s=t_stop - cut_wall, travel_mm=travel)
     assert t_stop - cut_wall <= 0.5 and travel <= 0.5
     driver = rig["driver_diag"][-1]
     assert int(driver["stale_events"]) >= 1 and "command_timeout" in driver["message"], driver
