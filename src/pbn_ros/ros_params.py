@@ -3,7 +3,8 @@
 `declare_config(node, "hlc", HLCConfig)` declares one parameter per field (`hlc.kb`, ...), with
 a ParameterDescriptor carrying the unit, the doc and the allowed range from the field's
 `spec(...)` metadata, then validates the values through `schema.build`, so a bad value stops
-the node with the same ConfigError message as `pbn simulate`. Tuples of numbers are double
+the node with the same ConfigError message as `pbn simulate`. They are read-only: a node reads
+its config once, so `ros2 param set` (or an outsider on the domain) is refused, not ignored. Tuples of numbers are double
 arrays; tuples of dataclasses (the disturbance terms) travel as one YAML string
 (`disturbance.terms_yaml`). `params_for(section, config)` is the inverse, for writing a
 params file.
@@ -49,8 +50,11 @@ def declare_config(node, section: str, cls):
         md = dict(f.metadata)
         tp = hints[f.name]
         default = getattr(defaults, f.name)
+        # read-only: the node reads its config once, so a change at run time would be a silent
+        # no-op (or, on the last-line limits, an outsider's way around them): refused instead
         desc = ParameterDescriptor(description=(md.get("doc") or f.name) + (f" [{md['unit']}]" if md.get("unit") else ""),
-                                   additional_constraints=f"allowed: {describe_range(md)}" if md else "")
+                                   additional_constraints=f"allowed: {describe_range(md)}" if md else "",
+                                   read_only=True)
         if _is_struct_tuple(tp):
             name = f"{section}.{f.name}_yaml"
             val = node.declare_parameter(name, yaml.safe_dump(to_dict(default), sort_keys=False), desc).value
