@@ -183,18 +183,19 @@ class FloorOrigin:
         self.k = -1          # < 0: probing until one round trip proves every hop matched
         self.sent: dict[int, int] = {}
         self.answered = -1
+        self.answered_probe: int | None = None  # when the first probe came back
         self.late = 0
         self.rtts: list[int] = []
         self.done = False
         self.timer = node.create_timer(period, self.tick)
 
     def tick(self) -> None:
-        if self.k < 0:  # probe (step -2, never counted) until the chain answers
-            if self.answered == -2:
-                self.k = 0
-            else:
-                self._send(-2)
-                return
+        if self.k < 0:  # probe (step -2, never counted) until the chain answers, then 1 s more
+            if self.answered_probe is None or time.perf_counter_ns() < self.answered_probe + 1_000_000_000:
+                if self.answered_probe is None:
+                    self._send(-2)
+                return  # (probes still queued behind the first answer arrive meanwhile)
+            self.k = 0
         if self.k > 0 and self.answered < self.k - 1:
             self.late += 1
         if self.k >= self.periods:
@@ -213,7 +214,8 @@ class FloorOrigin:
         k = int(msg.header.frame_id)
         t0 = self.sent.pop(k, None)
         if k == -2:
-            self.answered = -2
+            if self.answered_probe is None:
+                self.answered_probe = time.perf_counter_ns()
             return
         if t0 is not None:
             self.rtts.append(time.perf_counter_ns() - t0)
