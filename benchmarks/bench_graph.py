@@ -333,6 +333,22 @@ RT_LAYOUTS = (  # (label, graph.compose) of the real-time runs
 )
 
 
+class _HaltLines:
+    """A stderr that passes everything on and keeps the first line that reports a HALT (which
+    node halted, and why)."""
+
+    def __init__(self, stream):
+        self.stream, self.first = stream, None
+
+    def write(self, text: str) -> int:
+        if self.first is None and "HALT" in text:
+            self.first = text.strip()[:300]
+        return self.stream.write(text)
+
+    def flush(self) -> None:
+        self.stream.flush()
+
+
 def wall_graph(base, compose: tuple[str, ...], rate: float, duration: float, rt: int) -> dict:
     """`pbn run --clock wall` of Case 1 at `rate` Hz for `duration` s in a layout: the late
     periods and the state -> targets round trip as the sim counts them (its /diagnostics), the
@@ -343,6 +359,8 @@ def wall_graph(base, compose: tuple[str, ...], rate: float, duration: float, rt:
     cfg = dataclasses.replace(base, sim=dataclasses.replace(base.sim, duration=duration, tracker_rate=rate),
                               graph=dataclasses.replace(base.graph, compose=compose, realtime_priority=rt))
     failure = None
+    halts = _HaltLines(sys.stderr)  # the nodes' output comes through pbn run's stderr
+    sys.stderr = halts
     with tempfile.TemporaryDirectory() as d:
         try:
             m = run_graph(cfg, out=Path(d), quiet=True, figures=False, clock="wall").metrics
@@ -350,8 +368,10 @@ def wall_graph(base, compose: tuple[str, ...], rate: float, duration: float, rt:
             failure = str(exc)
             f = Path(d) / "metrics.json"
             m = json.loads(f.read_text()) if f.exists() else {}
+        finally:
+            sys.stderr = halts.stream
     diag = m.get("graph", {}).get("diagnostics", {}).get("needle_sim", {})
-    return {"periods": round(duration * rate), "failure": failure,
+    return {"periods": round(duration * rate), "failure": failure, "halt_line": halts.first,
             "final_error_mm": m.get("position_error_mm", {}).get("final"),
             **{k: diag.get(k) for k in ("late_periods", "latency_samples", "latency_p50_ms", "latency_p99_ms",
                                         "latency_max_ms", "late_run_max")}}
@@ -418,7 +438,13 @@ def realtime_markdown(res: dict, command: str) -> str:
             f"| {late} of {n}{pct} | {_f(g.get('latency_p50_ms'))} / {_f(g.get('latency_p99_ms'))} / "
             f"{_f(g.get('latency_max_ms'))} | {f.get('late_periods')} of {f.get('periods')} | "
             f"{_f(f.get('latency_p50_ms'))} / {_f(f.get('latency_p99_ms'))} / {_f(f.get('latency_max_ms'))} | "
-            f"{_f(g.get('final_error_mm'), '{:.4f}')} | {r['load_avg']:.1f} | {'yes: ' + g['failure'][:60] if g.get('failure') else 'no'} |")
+            f"{_f(g.get('final_error_mm'), '{:.4f}')} | {r['load_avg']:.1f} | {'yes (below)' if g.get('failure') else 'no'} |")
+    halts = [r for r in res["runs"] if r["graph"].get("failure")]
+    if halts:
+        lines += ["", "Runs that ended early (the late periods and round trips above are those until then):", ""]
+        lines += [f"- {r['layout']}, {r['rate_hz']:g} Hz, {'SCHED_FIFO ' + str(r['rt']) if r['rt'] else 'normal'}: "
+                  f"{r['graph']['failure']}" + (f" First halt line: `{r['graph']['halt_line']}`" if r["graph"].get("halt_line") else "")
+                  for r in halts]
     lk = res.get("lockstep")
     if lk:
         lines += ["", f"Lockstep (`--clock sim`), same graph, one process per role: {_f(lk['p50_ms'], '{:.2f}')} ms "
