@@ -128,12 +128,18 @@ def _add_resume(sub) -> None:
     rs = sub.add_parser("resume", help="ask the safety supervisor of a running graph to leave a halt")
     rs.add_argument("--domain", type=int, help="ROS_DOMAIN_ID of the graph (pbn run prints it)")
     rs.add_argument("--timeout", type=float, default=5.0, help="wait this long for the supervisor [s]")
+    rs.add_argument("--key-file", help="the run's key (default: the one pbn run left for the domain on this "
+                                       "machine, or $PBN_HALT_KEY_FILE)")
 
 
 def _resume(args: argparse.Namespace) -> int:
     from .resume import request_resume
 
-    return request_resume(args.domain, args.timeout)
+    import os
+
+    domain = args.domain if args.domain is not None else (
+        int(os.environ["ROS_DOMAIN_ID"]) if os.environ.get("ROS_DOMAIN_ID", "").isdigit() else None)
+    return request_resume(domain, args.timeout, args.key_file)
 
 
 def _add_bag(sub) -> None:

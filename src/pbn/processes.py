@@ -156,7 +156,27 @@ class DomainLock:
         self.f.write(str(os.getpid()))
         self.f.flush()
 
+    def key_file(self) -> Path:
+        return self.DIR / f"{self.domain}.key"
+
+    def write_key(self, key_hex: str) -> bool:
+        """Leave the run's key where `pbn resume --domain N` (same user) finds it: mode 0600, never
+        following a link; removed by release(). False if it could not be written."""
+        f = self.key_file()
+        try:
+            f.unlink(missing_ok=True)
+            fd = os.open(f, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
+        except OSError:
+            return False
+        with os.fdopen(fd, "w") as out:
+            out.write(key_hex + "\n")
+        self.wrote_key = True
+        return True
+
     def release(self) -> None:
+        if getattr(self, "wrote_key", False):
+            self.key_file().unlink(missing_ok=True)
+            self.wrote_key = False
         if not self.f.closed:
             self.f.close()
 

@@ -35,9 +35,26 @@ def _supervisor_listens(node, pub, deadline: float) -> bool:
     return True
 
 
-def _ask(node, pub, state: dict, deadline: float) -> tuple[int, str] | None:
-    """Publish the request every 0.3 s until the supervisor answers (or `deadline`)."""
+def request_key(domain: int | None, key_file: str | None) -> bytes | None:
+    """The key that signs the request: --key-file, else $PBN_HALT_KEY / $PBN_HALT_KEY_FILE, else
+    the one pbn run left for its domain on this machine (pbn.processes.DomainLock)."""
+    from pbn_interfaces_py.authority import KEY_FILE_ENV, load_key
+
+    from .processes import DomainLock
+
+    if key_file:
+        return load_key({KEY_FILE_ENV: key_file})
+    key = load_key()
+    if key is None and domain is not None and DomainLock.DIR.joinpath(f"{domain}.key").exists():
+        key = load_key({KEY_FILE_ENV: str(DomainLock.DIR / f"{domain}.key")})
+    return key
+
+
+def _ask(node, pub, state: dict, deadline: float, signer) -> tuple[int, str] | None:
+    """Publish the signed request every 0.3 s until the supervisor answers (or `deadline`)."""
     import rclpy
+
+    from pbn_interfaces_py.authority import REQUEST
 
     from pbn_interfaces_py import topics as tp
     from pbn_ros import msgs
@@ -48,13 +65,13 @@ def _ask(node, pub, state: dict, deadline: float) -> tuple[int, str] | None:
             return state["answer"]
         if time.monotonic() >= next_send:
             state.setdefault("sent_at", time.time())  # (ROS time of the log stamps: the system clock)
-            pub.publish(msgs.msg_class(tp.RESUME)())
+            pub.publish(msgs.msg_class(tp.RESUME)(data=signer.sign(REQUEST, time.time_ns())))
             next_send = time.monotonic() + 0.3
         rclpy.spin_once(node, timeout_sec=0.02)
     return None
 
 
-def request_resume(domain: int | None, timeout: float) -> int:
+def request_resume(domain: int | None, timeout: float, key_file: str | None = None) -> int:
     """Ask the safety supervisor of a running graph to leave a halt (/pbn/resume), and say whether
     it did. The request is repeated every 0.3 s until the supervisor answers in its log (/rosout):
     "RESUME: ..." (granted) or "resume request: ..." (refused, or not halted). A writer that has
@@ -62,6 +79,21 @@ def request_resume(domain: int | None, timeout: float) -> int:
     a single request could vanish; and the latched /pbn/halt history cannot be the answer, since
     its old samples may arrive late. Returns the exit code: 0 when resumed (or not halted), 1 when refused or
     unanswered within `timeout` s."""
+    import secrets
+
+    from pbn_interfaces_py.authority import Signer
+    from pbn_interfaces_py.errors import ConfigError
+
+    try:
+        key = request_key(domain, key_file)
+    except ConfigError as exc:
+        print(f"pbn: error: {exc}", file=sys.stderr)
+        return 2
+    if key is None:
+        print(f"pbn: error: no key to sign the request for domain {domain}: run `pbn resume` as the user of "
+              "pbn run on its machine, or pass --key-file (the PBN_HALT_KEY_FILE both sides use)", file=sys.stderr)
+        return 2
+    signer = Signer(key, "pbn_resume-" + secrets.token_hex(4))  # (one sender per request: its own sequence)
     if domain is not None:
         os.environ["ROS_DOMAIN_ID"] = str(domain)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # as pbn run's graph
@@ -87,7 +119,7 @@ def request_resume(domain: int | None, timeout: float) -> int:
             print(f"pbn: error: no safety supervisor subscribes {tp.RESUME.name} on {where} "
                   "(is the graph running? pass --domain)", file=sys.stderr)
             return 1
-        got = _ask(node, pub, state, deadline)
+        got = _ask(node, pub, state, deadline, signer)
         if got is not None:
             print(got[1], file=sys.stderr if got[0] else sys.stdout)
             return got[0]

@@ -182,6 +182,9 @@ class GraphRun:
         the signal handlers and the monitor node; nothing is started."""
         self.domain = claim_domain(self.cfg)  # (released in stop(), or by the kernel if we die)
         self.env = environment(self.cfg, self.domain.domain)
+        key = load_key(self.env)
+        if key is not None:
+            self.domain.write_key(key.hex())  # for `pbn resume --domain N`
         os.environ.update({k: self.env[k] for k in ROS_ENV if k in self.env})
         self.tmp = tempfile.TemporaryDirectory(prefix="pbn-run-")
         self.specs = node_specs(self.cfg, Path(self.tmp.name), self.clock, self.path)

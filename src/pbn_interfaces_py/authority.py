@@ -8,6 +8,8 @@ the wire:
 
 - resume grants of the safety supervisor and the heartbeat of `pbn run`, as tokens on
   /pbn/authority (std_msgs/String);
+- a user's resume request (`pbn resume`), on /pbn/resume (std_msgs/String): the supervisor
+  grants only signed requests;
 - every pbn node's /diagnostics status (its heartbeat), as the `auth` value.
 
 A token is `pbn1 <kind> <sender> <seq> <t_ns> <mac>`: HMAC-SHA256 over the rest, truncated to
@@ -15,8 +17,9 @@ A token is `pbn1 <kind> <sender> <seq> <t_ns> <mac>`: HMAC-SHA256 over the rest,
 a verifier accepts each only once and only within MAX_AGE_S of its own clock, so a recorded token
 cannot be replayed, in this run or a later one (two PCs must keep their clocks within that of each
 other: NTP/chrony). The key: `pbn run` makes a fresh one per run and gives it to the processes
-it starts in $PBN_HALT_KEY (hex); nodes on another machine (graph.external) read the same key
-from the file named by $PBN_HALT_KEY_FILE (README "Across machines"). Without a key a node
+it starts in $PBN_HALT_KEY (hex), and writes it for `pbn resume` to a file only its user can read
+(pbn.processes.DomainLock, removed at the end); nodes on another machine (graph.external) read
+the same key from the file named by $PBN_HALT_KEY_FILE (README "Across machines"). Without a key a node
 cannot verify anything: every halt is final and no heartbeat counts as signed.
 """
 
@@ -33,8 +36,8 @@ from .errors import ConfigError
 KEY_ENV = "PBN_HALT_KEY"
 KEY_FILE_ENV = "PBN_HALT_KEY_FILE"
 VERSION = "pbn1"
-RESUME, HEARTBEAT, DIAGNOSTICS = "resume", "heartbeat", "diagnostics"
-KINDS = (RESUME, HEARTBEAT, DIAGNOSTICS)
+RESUME, HEARTBEAT, DIAGNOSTICS, REQUEST = "resume", "heartbeat", "diagnostics", "request"
+KINDS = (RESUME, HEARTBEAT, DIAGNOSTICS, REQUEST)
 MAC_HEX = 32  # 128 bits
 MAX_AGE_S = 2.0  # a token older (or newer) than this by the verifier's clock is refused
 

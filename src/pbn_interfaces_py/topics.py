@@ -23,7 +23,7 @@ paper's millimetres; messages are converted only in `pbn_ros.msgs`.
 | /diagnostics | diagnostic_msgs/DiagnosticArray | every node, 1 Hz | health and counters (latency, late periods, rejected samples, limited allocations) |
 | /pbn/start | std_msgs/Empty | pbn run | the insertion starts (the graph is connected) |
 | /pbn/halt | std_msgs/Bool | safety supervisor, pbn run, any node that must stop | true: halt (no insertion, segments hold), sticky (pbn_interfaces_py.halt); false: the supervisor's state after a resume, clears nothing (transient-local) |
-| /pbn/resume | std_msgs/Empty | the user (`pbn resume`) | request to leave a halt |
+| /pbn/resume | std_msgs/String | the user (`pbn resume`) | request to leave a halt: a token signed with the run's key (pbn_interfaces_py.authority); unsigned ones are refused |
 | /pbn/authority | std_msgs/String | safety supervisor, pbn run | signed tokens (pbn_interfaces_py.authority): the supervisor's resume grants (the only thing that clears a halt), pbn run's heartbeat (20 Hz) |
 | /rosout | rcl_interfaces/Log | every node (rclpy) | log lines; recorded so a bag keeps the run's log |
 
@@ -77,7 +77,7 @@ DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")
 START = Topic("/pbn/start", "std_msgs/msg/Empty", latched=True)
 ROSOUT = Topic("/rosout", "rcl_interfaces/msg/Log", latched=True)  # every node's log (rclpy's own publisher)
 HALT = Topic("/pbn/halt", "std_msgs/msg/Bool", latched=True)  # true: stop inserting, hold the segments
-RESUME = Topic("/pbn/resume", "std_msgs/msg/Empty")  # a user's request to leave a halt
+RESUME = Topic("/pbn/resume", "std_msgs/msg/String")  # a user's signed request to leave a halt
 AUTHORITY = Topic("/pbn/authority", "std_msgs/msg/String")  # signed resume grants and pbn run's heartbeat
 
 ALL = (CLOCK, JOINT_STATES, TIP_POSE_TRUE, REALISED_COMMAND, TIP_POSE, TIP_STATE, COMMAND_REF, VIRTUAL_TARGET,

@@ -17,7 +17,7 @@ import time
 import rclpy.node
 
 from pbn_interfaces_py import topics as tp
-from pbn_interfaces_py.authority import KEY_ENV, RESUME, Signer, load_key
+from pbn_interfaces_py.authority import KEY_ENV, REQUEST, RESUME, Signer, Verifier, load_key
 from pbn_interfaces_py.halt import SUPERVISOR
 from pbn_interfaces_py.step_params import StepParams
 from pbn_ros import msgs
@@ -43,6 +43,7 @@ class SafetyNode(rclpy.node.Node):
         self.pub_auth = publisher(self, tp.AUTHORITY)
         key = load_key()
         self.signer = Signer(key, SUPERVISOR) if key is not None else None
+        self.requests = Verifier(key)  # users' resume requests (pbn resume signs them)
         self.own_true_at = self.resumed_at = -1.0
         self.pub_halt.publish(self.Bool(data=False))
         subscription(self, tp.TIP_POSE, self.on_pose)
@@ -75,10 +76,15 @@ class SafetyNode(rclpy.node.Node):
             self.own_true_at = time.monotonic()
             self.pub_halt.publish(self.Bool(data=True))
 
-    def on_resume(self, _msg) -> None:
+    def on_resume(self, msg) -> None:
         if self.signer is None and self.sup.state == "halted":
             self.get_logger().warning(f"resume request: refused, no {KEY_ENV}: this supervisor cannot sign a "
                                       "resume (pbn run sets it; README 'Across machines')")
+            return
+        tok = self.requests.verify(msg.data, time.time_ns())
+        if tok is None or tok.kind != REQUEST:
+            self.get_logger().warning("resume request: refused, not signed with this run's key (or replayed): "
+                                      "`pbn resume` on the machine of pbn run reads it, elsewhere pass --key-file")
             return
         d = self.sup.resume(time.monotonic())
         if not d.changed:

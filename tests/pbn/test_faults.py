@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -149,8 +151,26 @@ def test_tracker_dropout_in_lockstep_is_a_config_error(tmp_path):
         run_graph(faulty(2.0, tracker_dropout_at=1.0), out=tmp_path, quiet=True, figures=False)
 
 
+UNSIGNED_RESUME = """
+import time, rclpy
+from std_msgs.msg import String
+from pbn_interfaces_py import topics as tp
+from pbn_ros import msgs
+rclpy.init()
+n = rclpy.create_node("intruder")
+pub = n.create_publisher(String, tp.RESUME.name, msgs.qos(tp.RESUME))
+end = time.monotonic() + 1.5
+while time.monotonic() < end:
+    pub.publish(String(data="please resume"))
+    rclpy.spin_once(n, timeout_sec=0.1)
+"""
+
+
 @pytest.mark.graph
 def test_pbn_resume_leaves_a_manual_halt_once_poses_are_back(tmp_path):
+    """A tracker-loss halt stays (manual); an unsigned request on /pbn/resume is refused; `pbn
+    resume` (which signs with the key pbn run left for its domain) resumes."""
+    import os
     import subprocess
     import sys
 
@@ -164,9 +184,12 @@ def test_pbn_resume_leaves_a_manual_halt_once_poses_are_back(tmp_path):
     import time
 
     time.sleep(0.5)  # poses are back after 0.3 s; still halted (manual)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(p.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    subprocess.run([sys.executable, "-c", UNSIGNED_RESUME], env=env, timeout=60, check=True)  # refused
     r = subprocess.run([sys.executable, "-m", "pbn.cli", "resume", "--domain", str(p.domain_id)],
                        capture_output=True, text=True, timeout=60)
     out, _ = p.communicate(timeout=60)
+    assert "resume request: refused, not signed" in out, out
     assert r.returncode == 0 and "resumed: the insertion goes on" in r.stdout, r.stdout + r.stderr
     assert "RESUME: resumed by the user" in out, out
     if p.returncode == 0:
@@ -212,8 +235,15 @@ def test_pbn_resume_without_a_graph_says_so():
     import subprocess
     import sys
 
+    from pbn_interfaces_py.authority import new_key
+
     r = subprocess.run([sys.executable, "-m", "pbn.cli", "resume", "--domain", "99", "--timeout", "0.5"],
                        capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "no key to sign the request" in r.stderr and "--key-file" in r.stderr, r.stderr
+    key = Path(tempfile.mkdtemp()) / "key"
+    key.write_text(new_key())
+    r = subprocess.run([sys.executable, "-m", "pbn.cli", "resume", "--domain", "99", "--timeout", "0.5",
+                        "--key-file", str(key)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 1 and "no safety supervisor" in r.stderr
 
 
