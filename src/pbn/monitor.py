@@ -26,7 +26,7 @@ import rclpy.node
 from rclpy.serialization import deserialize_message
 
 from pbn_interfaces_py import topics as tp
-from pbn_interfaces_py.authority import DIAGNOSTICS, HEARTBEAT, Signer, Verifier
+from pbn_interfaces_py.authority import HEARTBEAT, Signer, Verifier
 from pbn_interfaces_py.halt import ORCHESTRATOR
 from pbn_record.recorder import cdr_time_ns
 from pbn_ros import msgs
