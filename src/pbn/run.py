@@ -393,10 +393,15 @@ class GraphRun:
                              f"no new tip pose for {stall:g} s")
 
     def _check_not_halted(self) -> None:
-        safety = self.mon.diagnostics.get("safety", {})
-        if safety.get("state") == "halted":
-            raise GraphError(f"the insertion ended HALTED by the safety supervisor: {safety.get('message', '?')} "
-                             "(the segments held; see /diagnostics and the log)")
+        """GraphError if the insertion ended halted, by the supervisor's word or by the actuator's
+        own (its latch's reason on /diagnostics, e.g. its targets deadline): said as it happened."""
+        d = self.mon.diagnostics
+        safety, actuator = d.get("safety", {}), d.get(NODE_NAMES["sim"], {})
+        own = actuator.get("halt_reason") if actuator.get("halted") == 1 else None
+        if safety.get("state") == "halted" or own:
+            why = safety.get("message", "?") if safety.get("state") == "halted" else "the supervisor saw no halt"
+            raise GraphError(f"the insertion ended HALTED: {why}" + (f"; the actuator: {own}" if own else "")
+                             + " (the segments held; see /diagnostics and the log)")
 
     def _from_monitor(self):
         """(metrics, RunResult, None) from the monitor's log; Nones if no step was logged."""
