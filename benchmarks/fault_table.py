@@ -36,6 +36,7 @@ ROWS = {
     "forged llc heartbeat": ("a forged `/diagnostics` status `llc` at 2 Hz", "not signed with the run's key: ignored and counted (`forged_statuses`)", "cannot hide a hang"),
     "spoofed llc heartbeat + SIGSTOP llc": ("... then SIGSTOP of the llc", "the targets deadline halts; pbn run names the llc", "halt <= 0.5 s, <= 0.5 mm"),
     "pose flood": ("a flood on `/pbn/tip_pose` (one publisher, as fast as Python goes)", "keep-last inputs: the chain stays live (or halts on the targets deadline)", "live, or a fast halt"),
+    "pose flood, halted": ("... when the chain falls behind under the flood", "the targets deadline halts", "<= 0.5 mm after the state the last targets answered"),
     "link cut, simulated rig": ("the link between controller PC and rig PC cut (network namespaces)", "the driver's command timeout halts the rig by itself", "halt <= 0.5 s, <= 0.5 mm"),
     "link cut, serial rig": ("the same, serial driver on the fake rig, OpenIGTLink tracker", "the same", "halt <= 0.5 s, <= 0.5 mm"),
 }

@@ -239,7 +239,14 @@ def test_a_flood_of_poses_keeps_the_graph_live_or_halts_it_fast(tmp_path):
     if t_halt is None or t_halt - t0 > HALT_WITHIN_S * 1e9:  # live: commanded at a useful rate
         assert rate >= 0.5 / cfg.sim.control_period, rate
     if t_halt is not None:  # and when the chain fell behind, the halt came fast after its last targets
-        assert_halted_fast(b, max([t0, *ts]), "pose flood, from the last targets")
+        # (by stamps: the recorder is flooded too, so its reception times of the tip lag)
+        answered = max(msgs.stamp_to_ns(m.header.stamp) for t, m in decoded(b, tp.SEGMENT_TARGETS.name) if t <= t_halt)
+        p = np.array([msgs.read_pose(m)[0] for _t, m in decoded(b, tp.TIP_POSE_TRUE.name)
+                      if msgs.stamp_to_ns(m.header.stamp) >= answered])
+        travel = float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+        print(f"flood: {travel:.3f} mm of tip travel after the state the last targets answered")
+        record("pose flood, halted", travel_mm=travel)
+        assert travel <= BLIND_MM, travel
 
 
 @pytest.mark.graph
