@@ -95,7 +95,8 @@ class DriverNode(rclpy.node.Node):
         self.JS = msgs.msg_class(tp.JOINT_STATES)
         self.Pose = msgs.msg_class(tp.TIP_POSE_TRUE)
         # every driver call happens on the worker's thread (connect and enable too), never here
-        self.worker = DriverWorker(self.driver, self.period, self.needle.v1, self.on_state, self.on_fault)
+        self.worker = DriverWorker(self.driver, self.period, self.needle.v1, self.on_state, self.on_fault,
+                                   limit=self._slew)
         self.S = self.worker.start()
         subscription(self, tp.SEGMENT_COMMANDS, self.on_command)
         subscription(self, tp.START, self.on_start)
@@ -133,16 +134,10 @@ class DriverNode(rclpy.node.Node):
             S_cmd = msgs.read_segment_command(msg)
         except ValueError:
             S_cmd = (float("nan"),) * 4
-        # the rate budget is per period from the targets the last period wrote (the measured offsets
-        # before any and after a stop), pulled to within limits.lag_periods periods of motion of the
-        # measured offsets (pbn_drivers.limits), so several commands within one period cannot add up
-        def limit(written):
-            return self.limits.guard(S_cmd, self.S, written, self.period)
-
-        if self.halted:  # checked, counted, not posted
-            S, clamped = limit(self.worker.written)
-        else:
-            S, clamped = self.worker.post_limited(limit)
+        # into the box now; the rate limit is the worker's, per period (DriverWorker.limit)
+        S, clamped = self.limits.box(S_cmd)
+        if S is not None and not self.halted:  # (while halted: checked, counted, not posted)
+            self.worker.post_goal(S)
         if S is None:
             self.counts["rejected"] += 1
             return
@@ -152,6 +147,12 @@ class DriverNode(rclpy.node.Node):
         if self.stale:
             self.stale = False
             self._apply_speed()
+
+    def _slew(self, goal, written, measured):
+        """The worker's per-period last line: the goal approached from the targets written last
+        (the measured offsets before any and after a stop), that reference pulled to within
+        limits.lag_periods periods of motion of the measured offsets (pbn_drivers.limits)."""
+        return self.limits.guard(goal, measured, written, self.period)
 
     def _apply_speed(self) -> None:
         self.worker.set_running(self.started and not self.halted and not self.stale and not self.done)
@@ -204,7 +205,7 @@ class DriverNode(rclpy.node.Node):
                                   else ", stale" if self.stale and self.started else ""),
                                {"step": self.k, "steps": self.n, "clock_mode": "wall",
                                 **self.halt.latch.log(), "halt_reason": self.halt.latch.reason,
-                                **self.counts, "driver_writes": w.writes, "driver_overruns": w.overruns,
+                                **self.counts, "slewed": w.slewed, "driver_writes": w.writes, "driver_overruns": w.overruns,
                                 "driver_busy_s": w.busy_for()})
 
     def destroy_node(self) -> None:

@@ -8,9 +8,12 @@ control period there:
 
     each period: [speed change] -> [newest targets] -> update(dt) -> read_positions() -> on_state(...)
 
-The node only posts requests (`post_targets`, `set_running`) and returns at once. The newest
-targets win: a period writes at most one set, and a `stop` is made before any targets still
-waiting. `busy_for()` tells the node how long the current driver call has lasted, so a driver
+The node only posts requests (`post_targets`, `post_goal`, `set_running`) and returns at once.
+The newest targets win: a period writes at most one set, and a `stop` is made before any
+targets still waiting. With a `limit` (the driver node's last line, pbn_drivers.limits), the
+node posts a *goal* instead: each period writes `limit(goal, written, measured)`, the goal
+approached by at most the rate budget per period; the goal stays until a newer one or a stop,
+so a period that got two commands is made up by the next that got none. `busy_for()` tells the node how long the current driver call has lasted, so a driver
 that stops answering is reported and ends the run instead of hanging it silently.
 
 Pure Python (threading, no rclpy); times in s, offsets in mm.
@@ -28,8 +31,13 @@ from .driver import ActuatorDriver, DriverError, Offsets
 class DriverWorker:
     def __init__(self, driver: ActuatorDriver, period: float, v_insert: float,
                  on_state: Callable[[int, Offsets, object], None],
-                 on_fault: Callable[[Exception], None], clock: Callable[[], float] = time.monotonic):
+                 on_fault: Callable[[Exception], None], clock: Callable[[], float] = time.monotonic,
+                 limit: Callable[[Offsets, Offsets | None, Offsets], tuple] | None = None):
         self.driver = driver
+        self.limit = limit  # (goal, written, measured) -> (targets, clamped?)
+        self._goal: Offsets | None = None
+        self.measured: Offsets | None = None  # the offsets read at the last period (or at start)
+        self.slewed = 0  # periods whose write the limit held short of the goal
         self.period = period
         self.v_insert = v_insert
         self.on_state = on_state
@@ -60,7 +68,7 @@ class DriverWorker:
             try:
                 self._call(self.driver.connect)
                 self._call(self.driver.enable)
-                out["S"] = tuple(self._call(self.driver.read_positions))
+                out["S"] = self.measured = tuple(self._call(self.driver.read_positions))
                 self.pose = self.driver.tip_pose()
             except Exception as exc:  # noqa: BLE001 - handed to the caller
                 out["error"] = exc
@@ -89,17 +97,11 @@ class DriverWorker:
             self._targets = tuple(S)
             self._cv.notify()
 
-    def post_limited(self, limit: Callable[[Offsets | None], tuple]) -> tuple:
-        """Post the targets `limit(written)` computes from the targets the last period took to write
-        (None before any and after a stop), atomically with respect to that take: (S, info) =
-        limit(written); S is posted unless None. So every set a period can write is limited
-        relative to the set the period before wrote (pbn_drivers.limits.LastLineLimits.guard)."""
+    def post_goal(self, S: Offsets) -> None:
+        """The targets (mm, finite, within the box) the periods approach through `limit`."""
         with self._cv:
-            S, info = limit(self.written)
-            if S is not None:
-                self._targets = tuple(S)
-                self._cv.notify()
-        return S, info
+            self._goal = tuple(S)
+            self._cv.notify()
 
     def set_running(self, running: bool) -> None:
         """Insert at v_insert (True) or stop and hold (False), at the start of the next driver
@@ -107,7 +109,7 @@ class DriverWorker:
         with self._cv:
             self._running = running
             if not running:
-                self._targets = None
+                self._targets = self._goal = None
                 self.written = None
             self._cv.notify()
 
@@ -128,6 +130,22 @@ class DriverWorker:
         return not self._thread.is_alive()
 
     # ------------------------------------------------------------------ worker thread
+    def _take(self) -> Offsets | None:
+        """The period's targets (None: write nothing), under the lock: the newest posted ones, or
+        with a `limit` the goal approached from what was written; they become `written`."""
+        if self.limit is None:
+            targets, self._targets = self._targets, None
+        elif self._goal is None:
+            targets = None
+        else:
+            targets, short = self.limit(self._goal, self.written, self.measured)
+            self.slewed += bool(short)
+            if targets is not None and targets == self.written:
+                targets = None  # nothing new to write
+        if targets is not None:
+            self.written = tuple(targets)
+        return targets
+
     def _call(self, fn, *args):
         self._call_started = self.clock()
         try:
@@ -161,14 +179,12 @@ class DriverWorker:
                         break
                     if self._running is not None:
                         continue
-                    targets, self._targets = self._targets, None
-                    if targets is not None:
-                        self.written = targets
+                    targets = self._take()
                 if targets is not None:
                     self._call(self.driver.write_targets, targets)
                     self.writes += 1
                 self._call(self.driver.update, self.period)
-                S = tuple(self._call(self.driver.read_positions))
+                S = self.measured = tuple(self._call(self.driver.read_positions))
                 self.pose = self.driver.tip_pose()
                 self.k += 1
                 self.on_state(self.k, S, self.pose)

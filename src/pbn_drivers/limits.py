@@ -26,10 +26,13 @@ S_ref +- rate_max dt. What S_ref is depends on the actuator:
   (lag_periods + 1) rate_max period (0.06 mm with the defaults) from where the segments are,
   and within W a healthy actuator's lag costs nothing. Before the first write, and after a stop
   (a halt, a stale stop: the worker forgets what it wrote), the reference is the measured offsets.
-  The cost: when two of the allocator's outputs reach the driver within one of its periods (the
-  tracker's clock and the driver's drift in phase) while it slews at full rate, the second is
-  clamped (by up to rate_max period) and the written targets trail the allocator's by that much
-  until it slows down; counted as `clamped` on /diagnostics.
+  The driver node applies this once per period, on its worker (DriverWorker.limit): a command is
+  checked and boxed when it arrives and becomes the goal; each period writes the goal approached
+  by at most the budget. When two of the allocator's outputs reach the driver within one period
+  (the tracker's clock and the driver's drift in phase), the period after, which got none,
+  catches up; a limit applied to each command as it came clamped the second for good, and the
+  written targets trailed the allocator's while it slewed (a rig rehearsal: 1.4 mm at 45 s).
+  Periods held short of the goal are counted (`slewed` on /diagnostics).
 """
 
 from __future__ import annotations
@@ -71,6 +74,10 @@ class LastLineLimits:
             out.append(min(max(v, self.b_lower), self.b_upper))
         clamped = any(abs(a - b) > 1e-12 for a, b in zip(out, S_cmd))
         return tuple(out), clamped
+
+    def box(self, S_cmd) -> tuple[tuple[float, ...] | None, bool]:
+        """(the command clamped into the offset box, clamped?); (None, True) if not finite."""
+        return self.apply(S_cmd, S_cmd, 0.0) if all(math.isfinite(v) for v in S_cmd) else (None, True)
 
     def reference(self, S_meas, S_written, period: float) -> tuple[float, ...]:
         """A real actuator's rate reference: the targets written last (None: none since the start

@@ -157,25 +157,32 @@ def test_connect_errors_reach_the_caller():
         w.start()
 
 
-def test_post_limited_sees_the_set_the_last_period_wrote_and_a_stop_forgets_it():
-    """What the driver node's last line limits against (pbn_drivers.limits.LastLineLimits.guard):
-    the targets the last period took to write; None before any write and after a stop."""
+def test_a_goal_is_approached_period_by_period_and_a_stop_forgets_it():
+    """With a limit (the driver node's last line), a posted goal is written approached by at most
+    the budget per period, relative to what the period before wrote (None before any write and
+    after a stop); a period with no new command catches up; nothing is rewritten once reached."""
     d = Recorder()
-    w, states, _ = make(d, period=0.02)
-    w.start()
     seen = []
 
-    def limit(written):
+    def limit(goal, written, measured):  # 1 mm per period from the written (else measured) offsets
         seen.append(written)
-        return (18.0,) * 4, False
+        ref = written or measured
+        S = tuple(min(max(g, r - 1.0), r + 1.0) for g, r in zip(goal, ref))
+        return S, S != tuple(goal)
 
-    assert w.post_limited(limit) == ((18.0,) * 4, False) and seen == [None]
+    w = DriverWorker(d, 0.02, 1.0, lambda k, S, p: None, lambda e: None, limit=limit)
+    w.start()
+    w.post_goal((21.0,) * 4)
     w.begin_periods()
-    assert wait_for(lambda: w.written == (18.0,) * 4)
-    w.post_limited(lambda written: (seen.append(written) or (19.0,) * 4, False))
-    assert seen[-1] == (18.0,) * 4
-    assert w.post_limited(lambda written: (None, True)) == (None, True)  # a rejected command posts nothing
-    assert wait_for(lambda: w.written == (19.0,) * 4)
+    assert wait_for(lambda: w.written is not None)
+    assert seen[0] is None
+    assert wait_for(lambda: w.written == (21.0,) * 4)  # several periods (from 17.5 mm), one goal
+    writes = [a for a in d.calls if a[0] == "write_targets"]
+    assert all(abs(b[2][0][0] - a[2][0][0]) <= 1.0 + 1e-12 for a, b in zip(writes, writes[1:])), writes
+    assert w.slewed >= 1
+    n = len(writes)
+    time.sleep(0.1)
+    assert len([a for a in d.calls if a[0] == "write_targets"]) == n  # reached: nothing rewritten
     w.set_running(False)
     assert w.written is None
     w.close()
