@@ -39,8 +39,9 @@ ROWS = {
     "pose flood, halted": ("... when the chain falls behind under the flood", "the targets deadline halts", "<= 0.5 mm after the state the last targets answered"),
     "link cut, simulated rig": ("the link between controller PC and rig PC cut (network namespaces)", "the driver's command timeout halts the rig by itself", "halt <= 0.5 s, <= 0.5 mm"),
     "link cut, serial rig": ("the same, serial driver on the fake rig, OpenIGTLink tracker", "the same", "halt <= 0.5 s, <= 0.5 mm"),
+    "rehearsal convergence": ("(the rig rehearsal before the cut: Aurora-like noise, controllers on the other PC)", "the insertion converges", "<= 0.3 mm"),
 }
-WORST = {"halt_s": max, "travel_mm": max, "orphans": max, "targets_hz": min, "rejected": max, "forged": min,
+WORST = {"final_mm": max, "halt_s": max, "travel_mm": max, "orphans": max, "targets_hz": min, "rejected": max, "forged": min,
          "commands_after": min, "halted": max}
 
 
@@ -72,6 +73,8 @@ def measured(r: dict) -> str:
         parts.append(f"halt {r['halt_s'] * 1e3:.0f} ms")
     if "travel_mm" in r:
         parts.append(f"{r['travel_mm']:.2f} mm after the fault")
+    if "final_mm" in r:
+        parts.append(f"converged to {r['final_mm']:.3f} mm (RMS, last 1 s before the cut)")
     if "orphans" in r:
         parts.append(f"{r['orphans']} orphans")
     if "targets_hz" in r:

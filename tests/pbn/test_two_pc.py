@@ -312,12 +312,10 @@ def test_rig_rehearsal_serial_driver_igtl_tracker_across_two_pcs(netns_pair, tmp
     print(f"true position error: {early:.3f} mm after 5 s, {final:.3f} mm (RMS, last 1 s) at the cut "
           f"after {stamps[-1] - stamps[0]:.1f} s")
     assert early > 1.0  # (the initial error, 2.8 mm, is there to converge from)
-    if final > FINAL_ERROR_MM:
-        pytest.xfail(f"the insertion did not converge across the two PCs: {final:.3f} mm > {FINAL_ERROR_MM} mm "
-                     "at the cut. Known cause: the allocator's rate budget is taken from the MEASURED offsets; "
-                     "with the actuator one driver period behind (targets written at the driver's next period), "
-                     "the segments move at about rate_max / 2 and the tuned Case 1 controllers saturate (with "
-                     "allocator.rate_max: 4 the same rehearsal converges to 0.05 mm)")
+    record("rehearsal convergence", final_mm=final)
+    # (was 1.6-2.4 mm while the allocator budgeted from the lagging measured offsets and the
+    # driver limited each command as it came; now 0.02-0.19 mm in three runs)
+    assert final <= FINAL_ERROR_MM, f"the insertion did not converge across the two PCs: {final:.3f} mm at the cut"
 
 
 def halt_after_cut(w: dict, t_cut: float) -> dict:
