@@ -81,7 +81,9 @@ class Monitor(rclpy.node.Node):
         self.cfg, self.recording, self.statuses = cfg, recording, statuses
         self.follow = (WALL_TIME_KEY,) if recording else LIVE_KEYS
         self.key_of = {ROW_TOPICS[k].name: k for k in self.follow}
-        self.clock_key = WALL_TIME_KEY if recording else "true"
+        # the insertion's progress: the HLC's outputs (a pose's stamp) when recording or when the
+        # actuator is another machine's (a rig publishes no true tip), else the sim's true tip
+        self.clock_key = WALL_TIME_KEY if recording or "sim" in cfg.graph.external else "true"
         self.raw: dict[str, list[bytes]] = {k: [] for k in self.follow}
         self.published_ns: list[int] = []  # source timestamps of the WALL_TIME_KEY messages
         self.last_t = -1.0
