@@ -88,6 +88,7 @@ class NeedleSimNode(rclpy.node.Node):
         self.start_timeout_ns = max(self.targets_timeout_ns, 1_000_000_000)
         self.waiting_steps = 0  # plant steps held at the start, before the first targets
         self.late_run = self.late_run_max = self.late_reported = 0
+        self.max_late = safety.max_late_periods
         self.halt = HaltFollower(self, self.on_halt, announce=True,
                                  heartbeat_timeout=safety.orchestrator_timeout if self.mode == "wall" else None)
         self.last_publish = None
@@ -123,6 +124,9 @@ class NeedleSimNode(rclpy.node.Node):
             self.pub_markers.publish(msgs.line_marker_array(self.trail, "needle", (0.0, 0.45, 0.85, 1.0)))
         lat, sw = summary_ms(self.latencies), summary_ms(self.step_walls)
         late_now, self.late_reported = self.late - self.late_reported, self.late  # since the last report
+        if late_now and not self.halted:
+            self.get_logger().warning(f"{late_now} late control periods in the last second (at most "
+                                      f"{self.late_run_max} in a row; a halt at safety.max_late_periods = {self.max_late})")
         level = 2 if self.halted else 1 if late_now else 0
         msgs.publish_diagnostics(self.pub_diag, self, tp.NODE_NAMES["sim"], level,
                                (f"HALTED ({self.halt.latch.reason}), " if self.halted else "")
@@ -200,16 +204,22 @@ class NeedleSimNode(rclpy.node.Node):
             self.pending = None
             self.advance(self.S, halted=True)
             return
+        if self.answered_ns < 0:  # no targets yet: the chain is starting up; hold, do not insert
+            self.waiting_steps += self.every
+            if self.t_ns() > self.start_timeout_ns:
+                self.halt.halt(f"no segment targets within {self.start_timeout_ns * 1e-9:g} s of the start")
+            self.advance(self.S, halted=True)
+            return
         if self.pending is None or self.pending[0] < self.t_ns():
             self.late += 1  # the targets answering the last published pose did not arrive in time
             self.late_run += 1
             self.late_run_max = max(self.late_run_max, self.late_run)
         else:
             self.late_run = 0
-        if self.answered_ns < 0:  # no targets yet: the chain is starting up; hold, do not insert
-            self.waiting_steps += self.every
-            if self.t_ns() > self.start_timeout_ns:
-                self.halt.halt(f"no segment targets within {self.start_timeout_ns * 1e-9:g} s of the start")
+        if self.max_late and self.late_run >= self.max_late:
+            self.halt.halt(f"the loop missed {self.late_run} consecutive control periods: the targets answering a "
+                           f"state came after the next period began (safety.max_late_periods = {self.max_late}); "
+                           "the chain cannot keep its period on this machine (see benchmarks/bench_graph.py)")
             self.advance(self.S, halted=True)
             return
         age = self.t_ns() - self.answered_ns

@@ -297,3 +297,21 @@ def test_a_frozen_recorder_is_named_like_any_hung_node(tmp_path, clock):
     r = subprocess.run([sys.executable, "-m", "pbn.cli", "bag", "recover", str(tmp_path / "f.mcap"),
                         "-o", str(tmp_path / "r.mcap")], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
+
+
+@pytest.mark.graph
+def test_a_loop_that_cannot_keep_its_period_halts_and_says_why(tmp_path):
+    """The controllers at 1 kHz (a 1 ms period no Python graph keeps on this machine): late periods
+    are WARNed, and after safety.max_late_periods in a row the sim halts, saying why; the tip moved
+    at most those periods' worth."""
+    from pbn.run import GraphError
+
+    cfg = faulty(4.0, {"max_late_periods": 20})
+    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, tracker_rate=1000.0))
+    with pytest.raises(GraphError, match="ended HALTED.*missed 20 consecutive control periods.*max_late_periods"):
+        run(cfg, tmp_path, clock="wall")
+    b = open_bag(tmp_path / "f.mcap")
+    t_halt = first_halt_after(b, 0)
+    travel = tip_path(b, t_halt - int(20 * cfg.sim.control_period * 1e9))
+    record("loop cannot keep its period", travel_mm=travel)
+    assert travel <= BLIND_MM, travel
