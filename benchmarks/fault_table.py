@@ -37,7 +37,7 @@ ROWS = {
     "spoofed llc heartbeat + SIGSTOP llc": ("... then SIGSTOP of the llc", "the targets deadline halts; pbn run names the llc", "halt <= 0.5 s, <= 0.5 mm"),
     "pose flood": ("a flood on `/pbn/tip_pose` (one publisher, as fast as Python goes)", "keep-last inputs: the chain stays live (or halts on the targets deadline)", "live, or a fast halt"),
     "pose flood, halted": ("... when the chain falls behind under the flood", "the targets deadline halts", "<= 0.5 mm after the state the last targets answered"),
-    "loop cannot keep its period": ("the controllers at 1 kHz (a period no Python graph keeps here)", "late periods WARNed; `safety.max_late_periods` (20) in a row halt", "a halt, said why; <= 0.5 mm"),
+    "loop cannot keep its period": ("the controllers at 1 kHz (a period no Python graph keeps here)", "late periods WARNed; `safety.max_late_periods` in a row (20 in the test, 50 by default) halt", "a halt, said why; <= 0.5 mm"),
     "link cut, simulated rig": ("the link between controller PC and rig PC cut (network namespaces)", "the driver's command timeout halts the rig by itself", "halt <= 0.5 s, <= 0.5 mm"),
     "link cut, serial rig": ("the same, serial driver on the fake rig, OpenIGTLink tracker", "the same", "halt <= 0.5 s, <= 0.5 mm"),
     "rehearsal convergence": ("(the rig rehearsal before the cut: Aurora-like noise, controllers on the other PC)", "the insertion converges", "<= 0.3 mm"),

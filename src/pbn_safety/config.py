@@ -53,9 +53,10 @@ class SafetyConfig:
         "real time: the actuator (sim or driver) halts when no segment targets came for this long "
         "(consecutive late control periods covering it): a hung or starved controller inserts at "
         "most this long blind")))
-    max_late_periods: int = field(default=20, metadata=spec(0, 100000, doc=(
+    max_late_periods: int = field(default=50, metadata=spec(0, 100000, doc=(
         "real time: the sim halts after this many consecutive control periods whose targets came late "
-        "(after the next period began): a loop that cannot keep its period; 0 = no such halt "
+        "(after the next period began): a loop that cannot keep its period (50: 0.5 s at 100 Hz; a new "
+        "participant joining the domain once stalled every process for 14 periods); 0 = no such halt "
         "(late periods are still counted and WARNed)")))
     orchestrator_timeout: float = field(default=0.5, metadata=spec(0.0, 60.0, lo_open=True, unit="s", doc=(
         "real time: the actuator halts when pbn run's signed heartbeat (20 Hz on /pbn/authority) "

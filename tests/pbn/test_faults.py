@@ -159,7 +159,9 @@ from pbn_ros import msgs
 rclpy.init()
 n = rclpy.create_node("intruder")
 pub = n.create_publisher(String, tp.RESUME.name, msgs.qos(tp.RESUME))
-end = time.monotonic() + 1.5
+while pub.get_subscription_count() == 0:  # (the supervisor's reader matched)
+    rclpy.spin_once(n, timeout_sec=0.05)
+end = time.monotonic() + 1.0
 while time.monotonic() < end:
     pub.publish(String(data="please resume"))
     rclpy.spin_once(n, timeout_sec=0.1)
