@@ -5,6 +5,12 @@ period advances the plant with the newest targets held; a period whose targets d
 in time is counted as late; the round trip from its state publish to the targets answering it
 is measured and reported on /diagnostics as latency_p50/p99/max_ms).
 In lockstep it reports the wall time per control step (step_wall_p50/p99/mean_ms) instead.
+Real time is safe as a rig's driver is (pbn_ros.halt, pbn_safety.config): the halt is sticky
+until the supervisor's signed resume; the sim inserts nothing before the first targets; it halts
+by itself when the newest targets answer a state older than safety.targets_timeout, after
+safety.max_late_periods late periods in a row (WARNed in the log each second before), and when
+pbn run's signed heartbeat is silent for safety.orchestrator_timeout. Every target passes the
+driver node's last-line limits (pbn_drivers.limits).
 
 Lockstep (sim time): on /pbn/start it publishes step 0; then, for the segment targets of the
 current step (/pbn/segment_targets, the stamped twin of /segment_controller/commands), it
@@ -200,33 +206,17 @@ class NeedleSimNode(rclpy.node.Node):
         """Wall mode: one control period of real time has passed."""
         if self.done:
             return
-        if self.halted:
-            self.pending = None
-            self.advance(self.S, halted=True)
-            return
-        if self.answered_ns < 0:  # no targets yet: the chain is starting up; hold, do not insert
+        if not self.halted and self.answered_ns < 0:  # no targets yet: the chain is starting up
             self.waiting_steps += self.every
             if self.t_ns() > self.start_timeout_ns:
                 self.halt.halt(f"no segment targets within {self.start_timeout_ns * 1e-9:g} s of the start")
-            self.advance(self.S, halted=True)
+            self.advance(self.S, halted=True)  # (hold, do not insert)
             return
-        if self.pending is None or self.pending[0] < self.t_ns():
-            self.late += 1  # the targets answering the last published pose did not arrive in time
-            self.late_run += 1
-            self.late_run_max = max(self.late_run_max, self.late_run)
-        else:
-            self.late_run = 0
-        if self.max_late and self.late_run >= self.max_late:
-            self.halt.halt(f"the loop missed {self.late_run} consecutive control periods: the targets answering a "
-                           f"state came after the next period began (safety.max_late_periods = {self.max_late}); "
-                           "the chain cannot keep its period on this machine (see benchmarks/bench_graph.py)")
-            self.advance(self.S, halted=True)
-            return
-        age = self.t_ns() - self.answered_ns
-        if age > self.targets_timeout_ns:
-            self.halt.halt(f"the newest segment targets answer a state {age * 1e-9:.3f} s old "
-                           f"(safety.targets_timeout = {self.targets_timeout_ns * 1e-9:g} s): a controller "
-                           "hung, starved or too slow")
+        reason = None if self.halted else self.deadline_missed()
+        if reason:
+            self.halt.halt(reason)
+        if self.halted:
+            self.pending = None
             self.advance(self.S, halted=True)
             return
         S = self.pending[1] if self.pending is not None else self.S  # else hold the last targets
@@ -235,6 +225,26 @@ class NeedleSimNode(rclpy.node.Node):
         for old in [s for s in self.sent_at if s < self.t_ns() - 10 * self.every * int(self.sim.dt * 1e9)]:
             del self.sent_at[old]
         self.advance(S)
+
+    def deadline_missed(self) -> str | None:
+        """Count this period late if its targets did not come in time; the reason to halt if the
+        loop missed safety.max_late_periods periods in a row, or if the newest targets answer a
+        state older than safety.targets_timeout (a hung, starved or too slow controller)."""
+        if self.pending is None or self.pending[0] < self.t_ns():
+            self.late += 1  # the targets answering the last published pose did not arrive in time
+            self.late_run += 1
+            self.late_run_max = max(self.late_run_max, self.late_run)
+        else:
+            self.late_run = 0
+        if self.max_late and self.late_run >= self.max_late:
+            return (f"the loop missed {self.late_run} consecutive control periods: the targets answering a state "
+                    f"came after the next period began (safety.max_late_periods = {self.max_late}); the chain "
+                    "cannot keep its period on this machine (see benchmarks/bench_graph.py)")
+        age = self.t_ns() - self.answered_ns
+        if age > self.targets_timeout_ns:
+            return (f"the newest segment targets answer a state {age * 1e-9:.3f} s old (safety.targets_timeout = "
+                    f"{self.targets_timeout_ns * 1e-9:g} s): a controller hung, starved or too slow")
+        return None
 
     def within_limits(self, S_cmd):
         """Targets clamped to the offset bounds and the rate per control period from the offsets
