@@ -12,13 +12,15 @@ a slow device cannot delay a halt, the stale-command stop or /diagnostics. Every
 driver.update(dt), reads the measured offsets and publishes /joint_states (and, for a simulated
 driver, /pbn/tip_pose_true). Stamps are the time since /pbn/start, the time base of the
 simulation, so bags from the rig and from the sim line up. Targets from
-/segment_controller/commands pass the last-line limits before they are posted: the offset box and
-the rate per period relative to the targets the last period wrote, kept within reach of the
-measured offsets (pbn_drivers.limits.LastLineLimits.guard; the reference is the measured offsets
-before the first write and after a stop).
-The insertion runs at needle.v1 from /pbn/start until `duration`, and stops (segments held)
-while /pbn/halt is true or when no command came for `command_timeout` (stale); fresh commands
-resume it. A driver call stuck beyond `driver_timeout` or a DriverError ends the process with
+/segment_controller/commands pass the last-line limits: the offset box when they come, then on
+the worker, each period, the rate relative to the targets the last period wrote, kept within
+reach of the measured offsets (pbn_drivers.limits; the measured offsets before the first write
+and after a stop).
+The insertion runs at needle.v1 from /pbn/start until `duration`. It waits (segments held) for
+the first command; once commands have flowed, none for `command_timeout` (a hung controller, a
+cut link) is a halt of its own, announced on /pbn/halt, and so is pbn run's signed heartbeat
+silent for safety.orchestrator_timeout. Every halt is sticky (pbn_ros.halt): only the safety
+supervisor's signed resume ends it. A driver call stuck beyond `driver_timeout` or a DriverError ends the process with
 exit code 1, and `pbn run` then halts and stops the graph.
 """
 
