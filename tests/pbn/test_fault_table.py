@@ -315,3 +315,17 @@ def test_a_loop_that_cannot_keep_its_period_halts_and_says_why(tmp_path):
     travel = tip_path(b, t_halt - int(20 * cfg.sim.control_period * 1e9))
     record("loop cannot keep its period", travel_mm=travel)
     assert travel <= BLIND_MM, travel
+
+
+def test_pbn_run_leaves_its_key_for_pbn_resume_readable_only_by_its_user():
+    import stat
+
+    lock = DomainLock(78)
+    try:
+        assert lock.write_key("ab" * 32)
+        f = lock.key_file()
+        assert f.read_text().strip() == "ab" * 32
+        assert stat.S_IMODE(f.stat().st_mode) == 0o600
+    finally:
+        lock.release()
+    assert not f.exists()

@@ -94,3 +94,15 @@ def test_a_stalled_supervisor_defers_its_verdict_by_one_tick():
     assert not s.tick(0.6).halted and s.deferred == 2
     d = s.tick(0.61)
     assert d.halted and "tracker loss" in d.reason
+
+
+def test_a_halt_another_node_announces_is_adopted_and_can_be_resumed_but_not_auto():
+    sup = SafetySupervisor(SafetyConfig(resume="auto"))
+    sup.start(0.0)
+    sup.pose(0.05)
+    d = sup.announced()
+    assert d.halted and d.changed and "announced on /pbn/halt" in d.reason
+    assert not sup.announced().changed  # once
+    assert not sup.pose(0.1).changed  # auto resume is for tracker losses only: the cause is elsewhere
+    d = sup.resume(0.1)
+    assert d.changed and not d.halted
