@@ -334,14 +334,16 @@ RT_LAYOUTS = (  # (label, graph.compose) of the real-time runs
 
 
 class _HaltLines:
-    """A stderr that passes everything on and keeps the first line that reports a HALT (which
-    node halted, and why)."""
+    """A stderr that passes everything on and keeps the first line that reports a HALT with its
+    cause (which node halted, and why), not a node following another's halt on /pbn/halt."""
+
+    ECHOES = ("announced on /pbn/halt", "halt requested on /pbn/halt")
 
     def __init__(self, stream):
         self.stream, self.first = stream, None
 
     def write(self, text: str) -> int:
-        if self.first is None and "HALT" in text:
+        if self.first is None and "HALT" in text and not any(e in text for e in self.ECHOES):
             self.first = text.strip()[:300]
         return self.stream.write(text)
 
@@ -413,17 +415,18 @@ def realtime_markdown(res: dict, command: str) -> str:
     lines = [
         "# Real time on a small machine (generated)",
         "",
-        f"Written by `{command}` ({time.strftime('%Y-%m-%d %H:%M')}, {res['cpus']} CPUs); do not edit by hand.",
+        f"Written by `python benchmarks/bench_graph.py --realtime --docs` ({time.strftime('%Y-%m-%d %H:%M')}, "
+        f"{res['cpus']} CPUs) from the runs of `{command}`; do not edit by hand.",
         "",
-        "Case 1 (`config/case1.yaml`, the estimator on, no recorder) through `pbn run --clock wall` for "
-        f"{res['duration_s']:g} s per row. **graph**: the late periods and the state -> targets round trip "
+        "Case 1 (`config/case1.yaml`, the estimator on, no recorder) through `pbn run --clock wall`, one row per "
+        "run, in the order run. **graph**: the late periods and the state -> targets round trip "
         "(six hops: tracker, estimator, HLC, LLC, allocator, back) as the sim counts them on /diagnostics. "
         "**floor**, measured just before in the same run: the same message chain (the same message types, "
         "QoS, executor and processes as the layout) with no computation, driven by a timer at the same "
         "rate; what the platform itself costs. Goals: at 100 Hz <= 1 % late and p99 <= 10 ms; at 40 Hz "
         "0 late and no halt. `load` is the 1-minute load average after the row (other work on the machine).",
         "",
-        "| layout (`graph.compose`) | rate | scheduler | graph late periods | graph round trip p50 / p99 / max (ms) "
+        "| layout (`graph.compose`) | rate, duration | scheduler | graph late periods | graph round trip p50 / p99 / max (ms) "
         "| floor late | floor round trip p50 / p99 / max (ms) | final error (mm) | load | halt |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -434,7 +437,7 @@ def realtime_markdown(res: dict, command: str) -> str:
         late = g.get("late_periods")
         pct = f" ({100 * late / n:.2f} %)" if isinstance(late, int) and n else ""
         lines.append(
-            f"| {r['layout']} `{comp}` | {r['rate_hz']:g} Hz | {'SCHED_FIFO ' + str(r['rt']) if r['rt'] else 'normal'} "
+            f"| {r['layout']} `{comp}` | {r['rate_hz']:g} Hz, {n / r['rate_hz']:g} s | {'SCHED_FIFO ' + str(r['rt']) if r['rt'] else 'normal'} "
             f"| {late} of {n}{pct} | {_f(g.get('latency_p50_ms'))} / {_f(g.get('latency_p99_ms'))} / "
             f"{_f(g.get('latency_max_ms'))} | {f.get('late_periods')} of {f.get('periods')} | "
             f"{_f(f.get('latency_p50_ms'))} / {_f(f.get('latency_p99_ms'))} / {_f(f.get('latency_max_ms'))} | "
@@ -464,8 +467,11 @@ def realtime_main(args) -> None:
     out = Path(args.out or ROOT / "benchmarks/results/bench_graph_realtime.json")
     command = "python benchmarks/bench_graph.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     if args.from_json:
-        res = json.loads(Path(args.from_json).read_text())
-        command = res.get("command", command)
+        parts = [json.loads(Path(f).read_text()) for f in args.from_json]
+        res = {**parts[0], "runs": [r for p in parts for r in p["runs"]],
+               "lockstep": next((p["lockstep"] for p in parts if p.get("lockstep")), None),
+               "commands": [p.get("command", "?") for p in parts]}
+        command = "; ".join(res["commands"])
     else:
         args.wall_duration = args.rt_duration
         base = load_config(ROOT / "config/case1.yaml")
@@ -510,7 +516,8 @@ def main() -> None:
     ap.add_argument("--sched", choices=("normal", "fifo", "both"), default="both", help="--realtime: schedulers")
     ap.add_argument("--docs", nargs="?", const=str(ROOT / "docs/realtime.md"), default=None,
                     help="--realtime: also write the table to docs/realtime.md (or the path given)")
-    ap.add_argument("--from-json", help="--realtime --docs: write the docs from this results file, run nothing")
+    ap.add_argument("--from-json", nargs="+", help="--realtime --docs: write the docs from these results files "
+                    "(their rows one after the other), run nothing")
     ap.add_argument("--floor", help=argparse.SUPPRESS)    # (a process of the floor: its roles)
     ap.add_argument("--period", type=float, help=argparse.SUPPRESS)
     ap.add_argument("--periods", type=int, help=argparse.SUPPRESS)
