@@ -350,6 +350,9 @@ class _HaltLines:
     def flush(self) -> None:
         self.stream.flush()
 
+    def __getattr__(self, name: str):  # fileno (faulthandler), isatty, encoding, ...: the stream's
+        return getattr(self.stream, name)
+
 
 def wall_graph(base, compose: tuple[str, ...], rate: float, duration: float, rt: int) -> dict:
     """`pbn run --clock wall` of Case 1 at `rate` Hz for `duration` s in a layout: the late
