@@ -77,7 +77,6 @@ class Monitor(rclpy.node.Node):
         self.verifier = Verifier(key) if key is not None else None
         self.forged: dict[str, int] = {}  # status name -> statuses under it not signed with the key
         self.pub_auth = publisher(self, tp.AUTHORITY)
-        self.next_beat = 0.0
         self.cfg, self.recording, self.statuses = cfg, recording, statuses
         self.follow = (WALL_TIME_KEY,) if recording else LIVE_KEYS
         self.key_of = {ROW_TOPICS[k].name: k for k in self.follow}
@@ -144,12 +143,11 @@ class Monitor(rclpy.node.Node):
 
     # ---------------------------------------------------------------- the graph's health
     def heartbeat(self) -> None:
-        """Publish our signed heartbeat (/pbn/authority) if 50 ms have passed since the last: the
-        actuator side halts when it is silent for safety.orchestrator_timeout."""
-        now = time.monotonic()
-        if self.signer is not None and now >= self.next_beat:
-            self.next_beat = now + 0.05
+        """Publish our signed heartbeat (/pbn/authority): the actuator side halts when it is silent
+        for safety.orchestrator_timeout. Called by HeartbeatThread every 50 ms."""
+        if self.signer is not None:
             self.pub_auth.publish(msgs.msg_class(tp.AUTHORITY)(data=self.signer.sign(HEARTBEAT, time.time_ns())))
+
 
     def on_diag(self, msg) -> None:
         for st in msg.status:
@@ -213,3 +211,44 @@ class Monitor(rclpy.node.Node):
     def destroy_node(self) -> None:
         self.log_node.destroy_node()
         super().destroy_node()
+
+
+class HeartbeatThread:
+    """pbn run's heartbeat on a thread of its own, so that it keeps its 20 Hz while the main loop
+    collects and checks; under SCHED_FIFO (graph.realtime_priority) at the chain's priority, since
+    on the normal scheduler the real-time chain starved it into a false "orchestrator silent" halt.
+    It beats only while the main loop is alive (`alive()` within the last 0.3 s): a hung pbn run
+    must go silent."""
+
+    PERIOD, STALE = 0.05, 0.3
+
+    def __init__(self, mon: Monitor, rt_priority: int = 0):
+        import threading
+
+        self.mon, self.rt = mon, rt_priority
+        self.last_alive = time.monotonic()
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="pbn-heartbeat", daemon=True)
+        self.thread.start()
+
+    def alive(self) -> None:
+        self.last_alive = time.monotonic()
+
+    def _run(self) -> None:
+        import os
+
+        if self.rt:
+            try:  # (this thread only: pid 0 is the calling thread)
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt))
+            except OSError:
+                pass
+        while not self.stop.wait(self.PERIOD):
+            if time.monotonic() - self.last_alive < self.STALE:
+                try:
+                    self.mon.heartbeat()
+                except Exception:  # noqa: BLE001 - the context went down with the run's end
+                    return
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(1.0)

@@ -230,7 +230,7 @@ class GraphRun:
         while True:
             self.ex.spin_once(timeout_sec=0.02)
             self.mon.collect()
-            self.mon.heartbeat()
+            self.beat.alive()
             now = time.monotonic()
             if now < next_check:  # one callback per message: check the rest 50 times a second, not each time
                 continue
@@ -303,7 +303,7 @@ class GraphRun:
 
         from pbn_ros.node import make_executor
 
-        from .monitor import Monitor
+        from .monitor import HeartbeatThread, Monitor
 
         # Ctrl-C must reach us as KeyboardInterrupt (to stop the graph in order), not shut rclpy down;
         # SIGTERM (e.g. from a supervisor) and SIGHUP (the terminal closed) are treated the same way
@@ -313,12 +313,14 @@ class GraphRun:
         self.statuses = pbn_statuses(self.cfg) + (("pbn_recorder",) if self.record is not None else ())
         self.mon = Monitor(self.cfg, recording=self.record is not None, statuses=self.statuses,
                            key=load_key(self.env))
+        self.beat = HeartbeatThread(self.mon, self.cfg.graph.realtime_priority if self.clock == "wall" else 0)
         self.ex = make_executor()
         self.ex.add_node(self.mon)
 
     def _close_ros(self) -> None:
         import rclpy
 
+        self.beat.close()
         self.mon.destroy_node()
         rclpy.try_shutdown()
         for s, handler in self.prev_signals.items():
@@ -329,7 +331,7 @@ class GraphRun:
         end = time.monotonic() + seconds
         while True:
             self.ex.spin_once(timeout_sec=timeout)
-            self.mon.heartbeat()
+            self.beat.alive()
             if then is not None:
                 then()
             if time.monotonic() >= end:
