@@ -51,7 +51,7 @@ class StepChain:
         self.ideal = cfg.llc.mode == "ideal"
         self.hlc = HLCStepper(cfg.hlc, path, nd.v1, nd.kmax, cfg.safety, dt)
         self.llc = LLCStepper(nd, cfg.llc, cfg.safety, dt, pairing)
-        self.alloc = AllocatorStepper(nd, cfg.allocator, dt, pairing)
+        self.alloc = AllocatorStepper(nd, cfg.allocator, dt, pairing, safety=cfg.safety)
         self.est = EstimatorStepper(cfg.estimator, nd, cfg.safety, pairing) if cfg.estimator.enabled else None
 
     def on_halt(self, halted: bool) -> None:

@@ -25,6 +25,9 @@ from .config import RunConfig
 from .graph import NodeSpec
 
 CHAIN_ROLES = ("sim", "tracker", "estimator", "hlc", "llc", "allocator")  # the pose -> command path
+# what gets graph.realtime_priority (SCHED_FIFO): the chain, and the supervisor that watches it (on
+# the normal scheduler a loaded machine starved it into false halts of a healthy FIFO chain)
+REALTIME_ROLES = (*CHAIN_ROLES, "safety")
 RECORDER = "recorder"
 
 
@@ -87,9 +90,9 @@ class Proc:
 
 def start_processes(specs: list[NodeSpec], env: dict, rt_priority: int, into: list[Proc]) -> list[Proc]:
     """One process per spec, in order, appended to `into` as each starts (so that a failure to
-    start one leaves the others to be stopped); `rt_priority` (SCHED_FIFO) for the control chain."""
+    start one leaves the others to be stopped); `rt_priority` (SCHED_FIFO) for REALTIME_ROLES."""
     for s in specs:
-        into.append(Proc(s, env, rt_priority if any(s.plays(r) for r in CHAIN_ROLES) else 0))
+        into.append(Proc(s, env, rt_priority if any(s.plays(r) for r in REALTIME_ROLES) else 0))
     return into
 
 

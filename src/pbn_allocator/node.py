@@ -21,6 +21,7 @@ from pbn_ros import msgs
 from pbn_ros.halt import HaltFollower
 from pbn_ros.node import publisher, run_node, subscription
 from pbn_ros.ros_params import declare_config
+from pbn_safety.config import SafetyConfig
 from pbn_safety.stamps import node_clock
 
 from .config import AllocatorConfig
@@ -35,7 +36,8 @@ class AllocatorNode(rclpy.node.Node):
         step = declare_config(self, "step", StepParams)
         dt, pairing = step.control_period, step.joints_pairing
         self.core = AllocatorStepper(needle, cfg, dt, pairing, error=self.get_logger().error,
-                                     clock=node_clock(step.clock_mode))
+                                     clock=node_clock(step.clock_mode),
+                                     safety=declare_config(self, "safety", SafetyConfig))
         self.pub = publisher(self, tp.SEGMENT_COMMANDS)
         self.pub_targets = publisher(self, tp.SEGMENT_TARGETS)
         self.JointState = msgs.msg_class(tp.SEGMENT_TARGETS)
