@@ -56,6 +56,7 @@ class Topic:
     type: str  # "pkg/msg/Type"
     latched: bool = False
     keep_last: int = 0  # > 0: a node's subscription keeps the last this many samples (QoS above); 0: all
+    bounded: int = 0  # > 0: every writer and reader keeps the last this many (a stopped reader never blocks a writer)
 
 
 CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock")
@@ -78,7 +79,8 @@ START = Topic("/pbn/start", "std_msgs/msg/Empty", latched=True)
 ROSOUT = Topic("/rosout", "rcl_interfaces/msg/Log", latched=True)  # every node's log (rclpy's own publisher)
 HALT = Topic("/pbn/halt", "std_msgs/msg/Bool", latched=True)  # true: stop inserting, hold the segments
 RESUME = Topic("/pbn/resume", "std_msgs/msg/String")  # a user's signed request to leave a halt
-AUTHORITY = Topic("/pbn/authority", "std_msgs/msg/String")  # signed resume grants and pbn run's heartbeat
+AUTHORITY = Topic("/pbn/authority", "std_msgs/msg/String", bounded=10)  # signed resume grants and pbn run's heartbeat
+# (bounded: a frozen node's reader filled pbn run's keep-all writer, whose publish then blocked holding the GIL)
 
 ALL = (CLOCK, JOINT_STATES, TIP_POSE_TRUE, REALISED_COMMAND, TIP_POSE, TIP_STATE, COMMAND_REF, VIRTUAL_TARGET,
        TRACKING_ERROR, REFERENCE_PATH, OFFSET_CMD, SEGMENT_COMMANDS, SEGMENT_TARGETS, DIAGNOSTICS, PATH_MARKERS, NEEDLE_MARKERS, START,

@@ -23,6 +23,9 @@ def qos(topic: Topic, subscription: bool = False):
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     durability = DurabilityPolicy.TRANSIENT_LOCAL if topic.latched else DurabilityPolicy.VOLATILE
+    if topic.bounded > 0:  # every side (topic.bounded): tokens, not data
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=topic.bounded,
+                          reliability=ReliabilityPolicy.RELIABLE, durability=durability)
     if subscription and topic.keep_last > 0:
         return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=topic.keep_last,
                           reliability=ReliabilityPolicy.RELIABLE, durability=durability)

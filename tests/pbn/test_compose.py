@@ -147,9 +147,8 @@ def test_realtime_priority_puts_the_control_chain_under_sched_fifo(tmp_path):
     out, _ = p.communicate(timeout=60)
     assert p.returncode == 0, head + out
     assert "SCHED_FIFO 10 on the control chain" in head
-    for role in ("sim", "tracker", "controllers"):
+    for role in ("sim", "tracker", "controllers", "safety"):  # the chain and its watchdog
         assert policies[role] == os.SCHED_FIFO and prio[role] == 10, (role, policies, prio)
-    assert policies["safety"] == os.SCHED_OTHER  # off the pose -> command path
     assert threads == {os.SCHED_FIFO}  # DDS's threads too
 
 

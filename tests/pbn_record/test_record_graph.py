@@ -45,6 +45,15 @@ def recorded(tmp_path_factory):
     return cfg, gr, tmp / "run.mcap", published, sorted(f.stem for f in counts_dir.glob("*.json"))
 
 
+def recorder_statuses(bag) -> int:
+    """/diagnostics messages of the bag whose status is the recorder's own heartbeat."""
+    from pbn_record.reader import open_bag
+    from pbn_ros.bag import decoded
+
+    return sum(1 for _t, m in decoded(open_bag(bag), tp.DIAGNOSTICS.name)
+               if any(st.name == "pbn_recorder" for st in m.status))
+
+
 @pytest.mark.graph
 def test_every_published_message_is_in_the_bag(recorded):
     cfg, gr, bag, published, nodes = recorded
@@ -56,8 +65,11 @@ def test_every_published_message_is_in_the_bag(recorded):
     # the graph is connected, when a writer may not have matched the recorder yet: those few may
     # be missing; everything published from the start of the insertion is in the bag
     diag = tp.DIAGNOSTICS.name
-    assert 0 <= expected.pop(diag) - counts[diag] <= 2 * len(nodes)
-    assert {t: n for t, n in counts.items() if t not in UNCOUNTED and n > 0 and t != diag} == expected
+    own = recorder_statuses(bag)  # the recorder's heartbeat (it is not one of the counted nodes)
+    assert 0 <= expected.pop(diag) - (counts[diag] - own) <= 2 * len(nodes)
+    auth = tp.AUTHORITY.name  # pbn run's own heartbeat (20 Hz), not counted by the nodes
+    assert counts[auth] > 0
+    assert {t: n for t, n in counts.items() if t not in UNCOUNTED and n > 0 and t not in (diag, auth)} == expected
     # every control step's pose (+ the final state; the sim re-sends a step whose reply is lost)
     assert counts[tp.TIP_POSE_TRUE.name] >= gr.metrics["graph"]["control_steps"] + 1
     assert set(counts) == {t.name for t in tp.RECORDED}  # every contract topic has its channel

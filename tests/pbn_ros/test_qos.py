@@ -41,9 +41,21 @@ def test_the_controllers_input_subscriptions_keep_the_last_samples():
     assert tp.CONTROL_DEPTH >= 2
 
 
+def test_bounded_topics_keep_the_last_samples_on_every_side():
+    """/pbn/authority carries tokens, not data: a frozen reader must never block its writer."""
+    assert tp.AUTHORITY.bounded > 0
+    n = FakeNode()
+    pnode.subscription(n, tp.AUTHORITY, lambda m: None)
+    pnode.publisher(n, tp.AUTHORITY)
+    for q in (n.subs[tp.AUTHORITY.name], n.pubs[tp.AUTHORITY.name], msgs.qos(tp.AUTHORITY)):
+        assert q.history == HistoryPolicy.KEEP_LAST and q.depth == tp.AUTHORITY.bounded
+
+
 def test_other_subscriptions_and_every_publisher_keep_all():
     n = FakeNode()
     for t in tp.ALL + tp.RECORDED_EXTRA:
+        if t.bounded:
+            continue
         if t not in CONTROLLER_INPUTS:
             pnode.subscription(n, t, lambda m: None)
             assert n.subs[t.name].history == HistoryPolicy.KEEP_ALL, t.name
@@ -58,7 +70,8 @@ def test_the_sinks_keep_all():
     from pbn_record.node import CONTRACT, RecorderNode
 
     for name in CONTRACT:
-        assert RecorderNode._qos(None, name).history == HistoryPolicy.KEEP_ALL, name
+        if not CONTRACT[name].bounded:
+            assert RecorderNode._qos(None, name).history == HistoryPolicy.KEEP_ALL, name
     import inspect
 
     from pbn import monitor
