@@ -314,8 +314,11 @@ def test_a_loop_that_cannot_keep_its_period_halts_and_says_why(tmp_path):
     with pytest.raises(GraphError, match="ended HALTED.*missed 20 consecutive control periods.*max_late_periods"):
         run(cfg, tmp_path, clock="wall")
     b = open_bag(tmp_path / "f.mcap")
-    t_halt = first_halt_after(b, 0)
-    travel = tip_path(b, t_halt - int(20 * cfg.sim.control_period * 1e9))
+    # the whole run's tip travel, in stamp order (at 1 kHz the recorder receives late, so its
+    # reception times are no clock here): the loop was late from its first targets on
+    rows = sorted((msgs.stamp_to_ns(m.header.stamp), msgs.read_pose(m)[0]) for _t, m in decoded(b, tp.TIP_POSE_TRUE.name))
+    p = np.array([r[1] for r in rows])
+    travel = float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
     record("loop cannot keep its period", travel_mm=travel)
     assert travel <= BLIND_MM, travel
 
