@@ -159,9 +159,9 @@ from pbn_ros import msgs
 rclpy.init()
 n = rclpy.create_node("intruder")
 pub = n.create_publisher(String, tp.RESUME.name, msgs.qos(tp.RESUME))
-while pub.get_subscription_count() == 0:  # (the supervisor's reader matched)
+while pub.get_subscription_count() < 2:  # (the supervisor's reader matched, not only the recorder's)
     rclpy.spin_once(n, timeout_sec=0.05)
-end = time.monotonic() + 1.0
+end = time.monotonic() + 1.5
 while time.monotonic() < end:
     pub.publish(String(data="please resume"))
     rclpy.spin_once(n, timeout_sec=0.1)
