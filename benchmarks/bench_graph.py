@@ -60,6 +60,18 @@ VARIANTS = (  # (label, graph.compose)
 )
 
 
+def _stop(procs) -> None:
+    """SIGTERM each process still running, then SIGKILL what has not exited 5 s later."""
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+    for p in procs:
+        try:
+            p.wait(5)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
 def _cls(t: str):
     import importlib
 
@@ -136,13 +148,7 @@ def ring(n: int, env: dict) -> dict:
         node.destroy_node()
         rclpy.shutdown()
     finally:
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(5)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        _stop(procs)
     rtts.sort()
     return {"round_trips": len(rtts), "median_ms": 1e3 * statistics.median(rtts),
             "p99_ms": 1e3 * rtts[int(0.99 * (len(rtts) - 1))]}
@@ -293,14 +299,7 @@ def wall_floor(compose: tuple[str, ...], rate: float, duration: float, rt: int, 
         try:
             origin.wait(duration + 120)
         finally:
-            for p in procs:
-                if p.poll() is None:
-                    p.terminate()
-            for p in procs:
-                try:
-                    p.wait(5)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+            _stop(procs)
         return json.loads(out.read_text()) if out.exists() else {}
 
 
