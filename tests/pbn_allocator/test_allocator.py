@@ -14,7 +14,7 @@ from pbn_allocator import AllocationProblem, AllocatorConfig, SegmentAllocator
 from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.needle import SEGMENT_ANGLES, B, project
 
-CFG = AllocatorConfig()
+CFG = AllocatorConfig(backend="qpsolvers")
 QP = SegmentAllocator(CFG)
 CF = SegmentAllocator(AllocatorConfig(backend="closed_form"))
 BACKENDS = {"qpsolvers": QP, "closed_form": CF}
@@ -206,7 +206,7 @@ def test_request_within_reach_by_hand():
 def test_unknown_solver_raises_config_error_listing_available():
     import qpsolvers
     with pytest.raises(ConfigError) as exc:
-        SegmentAllocator(AllocatorConfig(solver="no_such_solver"))
+        SegmentAllocator(AllocatorConfig(backend="qpsolvers", solver="no_such_solver"))
     msg = str(exc.value)
     assert "allocator.solver" in msg and "no_such_solver" in msg
     for name in qpsolvers.available_solvers:
