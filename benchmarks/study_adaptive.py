@@ -6,6 +6,9 @@ disturbance amplitude (disturbance.scale), adaptation gain (llc.gamma: the updat
 1/gamma), anti-windup, and the EFM's nonlinearity (needle.kmin).
 
     .venv/bin/python benchmarks/study_adaptive.py [--dt 0.01] [--out benchmarks/results/study_adaptive.json]
+
+Importable: CONDITIONS and `overrides(over, mode, dt)` (a condition's changes to config/case2.yaml
+as nested config sections) are what tools/gen_tuning_docs.py runs for docs/tuning.md, section 4.
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ from pbn.loop import run
 from pbn.metrics import compute_metrics
 
 ROOT = Path(__file__).resolve().parents[1]
+BASE = "case2"  # config/case2.yaml: the conditions below change it
+MODES = ("pd", "adaptive")
 
 CONDITIONS = [
     ("Case 2 as tuned", {}),
@@ -42,6 +47,16 @@ CONDITIONS = [
 ]
 
 
+def overrides(over: dict, mode: str, dt: float) -> dict:
+    """A condition's changes to config/case2.yaml as nested sections: the condition's own, the LLC
+    mode, the closed-form allocator (the QP's result, faster) and the plant step dt."""
+    out: dict = {"allocator": {"backend": "closed_form"}, "sim": {"dt": dt}}
+    for section, kv in over.items():
+        out[section] = {**out.get(section, {}), **kv}
+    out["llc"] = {**out.get("llc", {}), "mode": mode}
+    return out
+
+
 def with_overrides(cfg, over: dict):
     for section, kv in over.items():
         cfg = dataclasses.replace(cfg, **{section: dataclasses.replace(getattr(cfg, section), **kv)})
@@ -53,16 +68,15 @@ def main() -> None:
     ap.add_argument("--dt", type=float, default=0.01)
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/study_adaptive.json"))
     args = ap.parse_args()
-    base = load_config(ROOT / "config/case2.yaml").with_overrides(dt=args.dt)
-    base = dataclasses.replace(base, allocator=dataclasses.replace(base.allocator, backend="closed_form"))
+    base = load_config(ROOT / "config" / f"{BASE}.yaml")
     rows = []
     head = (f"{'condition':48s} {'LLC':8s} {'final mm':>9s} {'RMS mm':>8s} {'cmd RMS vy':>11s} "
             f"{'cmd RMS vz':>11s} {'viol':>4s}")
     print(head)
     print("-" * len(head))
     for name, over in CONDITIONS:
-        for mode in ("pd", "adaptive"):
-            cfg = with_overrides(base, {**over, "llc": {**over.get("llc", {}), "mode": mode}})
+        for mode in MODES:
+            cfg = with_overrides(base, overrides(over, mode, args.dt))
             m = compute_metrics(run(cfg))
             p, c = m["position_error_mm"], m["command_error"]
             rows.append({"condition": name, "llc": mode, **{k: m[k] for k in
