@@ -1,4 +1,4 @@
-"""Command line: `pbn simulate|run|record|resume|bag|report|replay|sweep ...` (`pbn --help`).
+"""Command line: `pbn simulate|run|record|resume|bag|report|replay|sweep|tune ...` (`pbn --help`).
 
 One function adds each subcommand's arguments and one runs it (the COMMANDS table).
 Exit codes: 0 success, 2 invalid configuration or input (message names the key), 1 other errors.
@@ -188,7 +188,7 @@ def _bag(args: argparse.Namespace) -> int:
     return 0
 
 
-# ------------------------------------------------------------------ report, replay, sweep
+# ------------------------------------------------------------------ report, replay, sweep, tune
 def _add_report(sub) -> None:
     rp = sub.add_parser("report", help="metrics, the paper's figures and an HTML page from one or more bags")
     rp.add_argument("bags", nargs="+", help="bags written by `pbn run --record` or `pbn record`; two or more are overlaid")
@@ -248,10 +248,40 @@ def _sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_tune(sub) -> None:
+    tn = sub.add_parser("tune", help="optimise controller gains over a distribution of scenarios (optuna; resumable)")
+    tn.add_argument("--config", required=True, help="base run configuration YAML (e.g. config/case1.yaml)")
+    tn.add_argument("--spec", required=True, help="tune spec YAML (e.g. studies/tune_case1.yaml)")
+    tn.add_argument("--out", required=True, help="output directory (journal.log, trials.csv, history.png, best.yaml, "
+                    "summary.json); rerun the same command to resume")
+    tn.add_argument("--trials", type=int, help="finished trials to reach (default: the spec's trials)")
+    tn.add_argument("--workers", type=int, help="worker processes for a trial's scenarios (default: CPU count; "
+                    "0 = serial in-process)")
+    tn.add_argument("--validate", type=int, metavar="N", help="rerun the best gains on N fresh scenarios at the end "
+                    "(default: the spec's validate; 0 = skip)")
+    tn.add_argument("--force", action="store_true", help="discard a study of another spec or config in --out and start over")
+    tn.add_argument("--no-fast", action="store_true", help="always the per-run path (pbn.loop.run), not pbn_fast")
+    tn.add_argument("--no-figures", action="store_true", help="skip history.png")
+    tn.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _tune(args: argparse.Namespace) -> int:
+    from .tune import result_lines, tune
+
+    argv = [a for a in args.argv_used if a != "--force"]  # the command that resumes (as recorded in best.yaml)
+    r = tune(args.config, args.spec, Path(args.out), trials=args.trials, workers=args.workers, force=args.force,
+             validate=args.validate, figures=not args.no_figures, quiet=args.quiet, fast=not args.no_fast, argv=argv)
+    print("\n".join(result_lines(r)))
+    if r.stopped:
+        print("[pbn] resume with: pbn " + " ".join(argv), file=sys.stderr)
+        return 130
+    return 0
+
+
 # ------------------------------------------------------------------ main
 COMMANDS = {"simulate": (_add_simulate, _simulate), "run": (_add_run, _run), "record": (_add_record, _record),
             "resume": (_add_resume, _resume), "bag": (_add_bag, _bag), "report": (_add_report, _report),
-            "replay": (_add_replay, _replay), "sweep": (_add_sweep, _sweep)}
+            "replay": (_add_replay, _replay), "sweep": (_add_sweep, _sweep), "tune": (_add_tune, _tune)}
 
 
 def parser() -> argparse.ArgumentParser:

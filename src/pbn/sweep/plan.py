@@ -40,7 +40,8 @@ def _parts(key: str) -> list:
     return [int(p) if p.isdigit() else p for p in key.split(".")]
 
 
-def _get(d: Any, key: str) -> Any:
+def get_key(d: Any, key: str) -> Any:
+    """The value of the dotted `key` (`sim.initial_error.0`) in the config dict `d`."""
     for p in _parts(key):
         d = d[p]
     return d
@@ -57,7 +58,7 @@ def _scaled(base: Any, factor: float) -> Any:
 def _relative(key: str, value: Any, where: str, base: dict) -> Any:
     """`value` (a factor) times the base config's value of `key`."""
     try:
-        b = _get(base, key)
+        b = get_key(base, key)
     except (KeyError, IndexError, TypeError):
         raise ConfigError(where, value, f"a config key with a numeric base value to scale ('{key}' not in the config)") from None
     try:
@@ -74,7 +75,7 @@ def apply(cfgd: dict, key: str, value: Any, relative: bool, where: str, base: di
         value = _relative(key, value, where, base)
     section = ".".join(map(str, parts[:-1]))
     try:
-        parent = _get(cfgd, section) if len(parts) > 1 else cfgd
+        parent = get_key(cfgd, section) if len(parts) > 1 else cfgd
     except (KeyError, IndexError, TypeError):
         raise ConfigError(where, value, f"a dotted key of the run configuration ('{section}' "
                                         "is not a section of it)") from None
@@ -109,13 +110,14 @@ def _fmt_params(params: dict) -> str:
 
 
 # ------------------------------------------------------------------ the plan
-def _validate(cfgd: dict, base_cfg) -> None:
+def validate_config(cfgd: dict, base_cfg) -> None:
+    """ConfigError if the config dict `cfgd` is not a valid run config (named and located as `base_cfg`)."""
     from ..config import parse_config
 
     parse_config(copy.deepcopy(cfgd), name=base_cfg.name, base_dir=base_cfg.base_dir)
 
 
-def _fixed_base(base_cfg, spec: SweepSpec) -> dict:
+def fixed_base(base_cfg, spec: SweepSpec) -> dict:
     """The base config with the spec's `fixed` overrides; a key the config does not know fails
     here, naming the spec key."""
     from pbn_interfaces_py.schema import to_dict
@@ -124,7 +126,7 @@ def _fixed_base(base_cfg, spec: SweepSpec) -> dict:
     for k, v in spec.fixed.items():
         apply(base, k, v, False, f"fixed.{k}", base)
     try:
-        _validate(base, base_cfg)
+        validate_config(base, base_cfg)
     except ConfigError as exc:
         bad = next((k for k in spec.fixed if exc.key == k or exc.key.startswith(k + "[")), None)
         if bad is not None:
@@ -175,7 +177,7 @@ def iter_plan(base_cfg, spec: SweepSpec) -> Iterator[tuple[PlannedRun, str | Non
     (run, None) for a valid run, (run, error) for an invalid one with on_invalid: record; with
     on_invalid: error an invalid run raises ConfigError when it is reached. A run id seen before
     (a duplicate) is skipped."""
-    base = _fixed_base(base_cfg, spec)
+    base = fixed_base(base_cfg, spec)
     seen: set[str] = set()
     # sample-major: the grid points of one sample are adjacent, so a partial sweep stays paired
     for smp in _samples(spec):
@@ -185,7 +187,7 @@ def iter_plan(base_cfg, spec: SweepSpec) -> Iterator[tuple[PlannedRun, str | Non
                 continue
             seen.add(pr.run_id)
             try:
-                _validate(pr.config, base_cfg)
+                validate_config(pr.config, base_cfg)
             except ConfigError as exc:
                 if spec.on_invalid != "record":
                     raise _invalid(spec, pr, exc) from exc

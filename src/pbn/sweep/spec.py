@@ -133,18 +133,19 @@ def _random_param(key: str, v: Any, where: str) -> Param:
     return Param(key, dist.relative, dist=name, sampler=dist)
 
 
-def _random(rnd: Any) -> tuple[tuple[Param, ...], int, int]:
-    """(random params, n, seed) of the `random:` section (none: (), 1, 0)."""
+def random_section(rnd: Any, where: str = "random") -> tuple[tuple[Param, ...], int, int]:
+    """(random params, n, seed) of the `random:` section (none: (), 1, 0); errors name `where`
+    (pbn.tune parses its `scenarios:` with it)."""
     if rnd is None:
         return (), 1, 0
     if not isinstance(rnd, dict):
-        raise ConfigError("random", rnd, "a mapping {n: N, seed: S, params: {KEY: {dist: ...}}}")
-    only(rnd, "random", ("n", "seed", "params"))
-    sec = build_at(RandomSection, {k: v for k, v in rnd.items() if k != "params"}, "random")
+        raise ConfigError(where, rnd, "a mapping {n: N, seed: S, params: {KEY: {dist: ...}}}")
+    only(rnd, where, ("n", "seed", "params"))
+    sec = build_at(RandomSection, {k: v for k, v in rnd.items() if k != "params"}, where)
     pd = rnd.get("params")
     if not isinstance(pd, dict) or not pd:
-        raise ConfigError("random.params", pd, "a non-empty mapping of dotted config keys to distributions")
-    return tuple(_random_param(str(k), v, f"random.params.{k}") for k, v in pd.items()), sec.n, sec.seed
+        raise ConfigError(f"{where}.params", pd, "a non-empty mapping of dotted config keys to distributions")
+    return tuple(_random_param(str(k), v, f"{where}.params.{k}") for k, v in pd.items()), sec.n, sec.seed
 
 
 def _mapping(data: dict, key: str, allowed: str) -> dict:
@@ -170,7 +171,7 @@ def parse_spec(data: Any) -> SweepSpec:
     fixed = _mapping(data, "fixed", "a mapping of dotted config keys to values")
     grid_d = _mapping(data, "grid", "a mapping of dotted config keys to value lists")
     grid = tuple(_grid_param(str(k), v, f"grid.{k}") for k, v in grid_d.items())
-    rnd, n, seed = _random(data.get("random"))
+    rnd, n, seed = random_section(data.get("random"))
     _check_varied(fixed, grid, rnd)
     success = build_at(Success, data.get("success") or DEFAULT_SUCCESS, "success")
     opts = build(Options, {k: str(data[k]) if k == "description" else data[k]
