@@ -1,0 +1,41 @@
+"""pbn_fast: the in-process control chain compiled with numba (issue 15).
+
+    from pbn_fast import supports, run, run_batch
+    ok, why = supports(cfg)          # does the kernel run exactly what pbn.loop.run would?
+    result = run(cfg)                # a pbn.loop.RunResult, the same log columns
+    results = run_batch(cfgs)        # N needles on all cores (numba prange)
+
+The readable cores (pbn_sim, pbn_hlc, pbn_llc, pbn_allocator, pbn.loop, pbn.chain) stay the
+source of truth; `pbn_fast.kernels` holds their compiled twins, tested against them component by
+component and over whole runs (tests/pbn_fast). A config the kernel does not cover is refused by
+`supports()` with the reason; callers then run pbn.loop.run.
+
+Compilation is cached on disk (numba cache=True): next to the source in __pycache__ when that is
+writable, else in $XDG_CACHE_HOME/pbn/numba (~/.cache/pbn/numba); NUMBA_CACHE_DIR overrides both.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+
+def _cache_dir() -> None:
+    """Point numba's cache at a user directory when the package's own __pycache__ is not writable
+    (must run before numba is imported)."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return
+    here = Path(__file__).resolve().parent
+    pyc = here / "__pycache__"
+    if os.access(pyc if pyc.is_dir() else here, os.W_OK):
+        return
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    os.environ["NUMBA_CACHE_DIR"] = str(base / "pbn" / "numba")
+
+
+_cache_dir()
+
+from .api import Unsupported, iter_batch, run, run_batch  # noqa: E402
+from .support import supports  # noqa: E402
+
+__all__ = ["Unsupported", "iter_batch", "run", "run_batch", "supports"]

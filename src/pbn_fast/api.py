@@ -1,0 +1,197 @@
+"""`run(cfg)` and `run_batch(cfgs)`: pbn.loop.run's results from the compiled kernels.
+
+A run the kernel leaves early (the pose gate rejected a pose, the pitch left the model's domain,
+the allocator blocked an allocation: pbn_fast.layout.STATUS) is run again by pbn.loop.run, which
+handles it (or raises what it raises): the result is always the loop's.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Iterable, Iterator
+
+import numba
+import numpy as np
+
+from pbn import loop
+from pbn.config import RunConfig, build_path, check_insertion
+from pbn.loop import COLUMNS, RunResult
+from pbn_hlc import ReferencePath
+from pbn_hlc.path_config import make_path
+
+from . import kernels as K
+from . import layout as L
+from .pack import Packed, pack
+from .support import supports
+
+log = logging.getLogger("pbn_fast")
+
+BATCH_LOG_BYTES = 256 << 20  # the logs of one batch chunk in memory at most (more needles: more chunks)
+
+
+class Unsupported(ValueError):
+    """The config has a field the kernel does not implement (the message says which)."""
+
+
+def _result(cfg: RunConfig, path: ReferencePath, arr: np.ndarray, wall: float) -> RunResult:
+    return RunResult(cfg, path, {c: arr[:, i] for i, c in enumerate(COLUMNS)}, wall, cfg.sim.steps, None)
+
+
+def _check(cfg: RunConfig, fallback: bool) -> bool:
+    """Whether the kernel runs cfg (else Unsupported, or False with fallback)."""
+    ok, why = supports(cfg)
+    if not ok and not fallback:
+        raise Unsupported(f"pbn_fast does not run this config: {why}")
+    return ok
+
+
+def run(cfg: RunConfig, *, path: ReferencePath | None = None, fallback: bool = False) -> RunResult:
+    """pbn.loop.run(cfg) through the kernel: the same RunResult, log to round-off (<= 1e-9 mm,
+    tested). wall_time_s is the kernel's. An unsupported config raises Unsupported, or runs in
+    pbn.loop.run with fallback=True."""
+    if not _check(cfg, fallback):
+        return loop.run(cfg, path=path)
+    path = path or build_path(cfg)
+    pk = pack(cfg, path)
+    z = K.gauss_from_uniforms(pk.u)
+    arr = np.empty((pk.n_ctrl, L.N_COLUMNS))
+    t0 = time.perf_counter()
+    status, kc = K.run_one(pk.sp, pk.hp, pk.lp, pk.ap, pk.gp, pk.pp, pk.P, pk.R, pk.K, pk.terms, pk.mu, z, arr)
+    wall = time.perf_counter() - t0
+    if status != L.ST_OK:
+        return _python_again(cfg, path, status, kc)
+    return _result(cfg, path, arr, wall)
+
+
+def _python_again(cfg: RunConfig, path: ReferencePath, status: int, kc: int) -> RunResult:
+    log.info("pbn_fast: %s (%s) at control step %d: running it in pbn.loop.run", cfg.name, L.STATUS[status], kc)
+    return loop.run(cfg, path=path)
+
+
+# ======================================================================= batch
+class _Paths:
+    """Reference paths by their config section, built once per batch (build_path's checks per run)."""
+
+    def __init__(self):
+        self.paths: dict = {}
+
+    def get(self, cfg: RunConfig) -> ReferencePath:
+        key = (cfg.path, cfg.base_dir)
+        path = self.paths.get(key)
+        if path is None:
+            path = self.paths[key] = make_path(cfg.path, math.inf, cfg.base_dir)
+        path.check_curvature(cfg.needle.kmax)  # = build_path(cfg), the table built once
+        check_insertion(cfg, path)
+        return path
+
+
+class _Chunk:
+    """Needles packed for one call of kernels.run_many."""
+
+    def __init__(self):
+        self.items: list[tuple[int, RunConfig, ReferencePath, Packed]] = []
+        self.rows = 0
+
+    def add(self, i: int, cfg: RunConfig, path: ReferencePath, pk: Packed) -> None:
+        self.items.append((i, cfg, path, pk))
+        self.rows += pk.n_ctrl
+
+    def run(self, threads: int) -> Iterator[tuple[int, RunResult | Exception]]:
+        args, log_rng = self._arrays()
+        log = np.empty((int(log_rng[-1, 1]) if len(log_rng) else 0, L.N_COLUMNS))
+        status = np.zeros((len(self.items), 2), dtype=np.int64)
+        numba.set_num_threads(threads)
+        t0 = time.perf_counter()
+        K.run_many(*args, log, log_rng, status)
+        # per needle: the chunk's wall time shared by the needles each thread ran
+        wall = (time.perf_counter() - t0) * min(threads, len(self.items)) / len(self.items)
+        for j, (i, cfg, path, _) in enumerate(self.items):
+            if status[j, 0] != L.ST_OK:
+                yield i, _guarded(lambda: _python_again(cfg, path, int(status[j, 0]), int(status[j, 1])))
+            else:
+                yield i, _result(cfg, path, log[log_rng[j, 0]:log_rng[j, 1]], wall)
+
+    def _arrays(self):
+        """run_many's inputs but the log, and each needle's rows of the log."""
+        pks = [pk for _, _, _, pk in self.items]
+        rows = lambda name: np.stack([getattr(pk, name) for pk in pks])  # noqa: E731
+        tables, path_rng = _unique_tables(pks)
+        terms, term_rng = _concat([pk.terms for pk in pks], (0, L.TERM_LEN))
+        mu, mu_rng = _concat([pk.mu for pk in pks], (0,))
+        z, z_rng = _concat([K.gauss_from_uniforms(pk.u) for pk in pks], (0,))
+        _, log_rng = _concat([np.empty(pk.n_ctrl) for pk in pks], (0,))
+        return (rows("sp"), rows("hp"), rows("lp"), rows("ap"), rows("gp"), rows("pp"), *tables, path_rng,
+                terms, term_rng, mu, mu_rng, z, z_rng), log_rng
+
+
+def _concat(arrays: list[np.ndarray], empty_shape: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """The arrays one after the other, and each one's (start, end) row."""
+    ends = np.cumsum([0] + [len(a) for a in arrays])
+    data = np.concatenate(arrays) if ends[-1] else np.zeros(empty_shape)
+    return np.ascontiguousarray(data, dtype=float), np.stack([ends[:-1], ends[1:]], axis=1).astype(np.int64)
+
+
+def _unique_tables(pks: list[Packed]):
+    """The path tables (P, R, K) once per distinct table, and each needle's (start, end) row."""
+    seen: dict[int, int] = {}
+    tables: list[Packed] = []
+    idx = []
+    for pk in pks:
+        key = id(pk.P)
+        if key not in seen:
+            seen[key] = len(tables)
+            tables.append(pk)
+        idx.append(seen[key])
+    P, rng = _concat([t.P for t in tables], (0, 3))
+    R, _ = _concat([t.R for t in tables], (0, 9))
+    Kt, _ = _concat([t.K for t in tables], (0, 2))
+    return (P, R, Kt), rng[idx]
+
+
+def iter_batch(cfgs: Iterable[RunConfig], *, threads: int | None = None, fallback: bool = False,
+               chunk_bytes: int = BATCH_LOG_BYTES) -> Iterator[tuple[int, RunResult | Exception]]:
+    """(index, RunResult) for each config, in chunks of needles stepped together on `threads`
+    threads (default: numba's, i.e. all cores), each chunk's logs at most `chunk_bytes`. A config
+    whose path or insertion check fails gives (index, the exception); an unsupported one raises
+    Unsupported, or runs in pbn.loop.run with fallback=True. Results are yielded per chunk (a
+    study can reduce each to its metrics and drop the log)."""
+    threads = threads or numba.config.NUMBA_NUM_THREADS
+    paths, chunk = _Paths(), _Chunk()
+    for i, cfg in enumerate(cfgs):
+        if not _check(cfg, fallback):
+            yield i, _guarded(lambda: loop.run(cfg))
+            continue
+        try:
+            path = paths.get(cfg)
+        except Exception as exc:  # noqa: BLE001 - handed to the caller, as pbn sweep records it
+            yield i, exc
+            continue
+        pk = pack(cfg, path)
+        if chunk.items and (chunk.rows + pk.n_ctrl) * L.N_COLUMNS * 8 > chunk_bytes:
+            yield from chunk.run(threads)
+            chunk = _Chunk()
+        chunk.add(i, cfg, path, pk)
+    if chunk.items:
+        yield from chunk.run(threads)
+
+
+def _guarded(fn):
+    try:
+        return fn()
+    except Exception as exc:  # noqa: BLE001
+        return exc
+
+
+def run_batch(cfgs: Iterable[RunConfig], *, threads: int | None = None, fallback: bool = False,
+              errors: str = "raise") -> list[RunResult | Exception]:
+    """[run(cfg) for cfg in cfgs], the needles stepped together on all cores. errors = "raise"
+    raises the first run's exception (a path check, a StateError); "return" puts it in the list."""
+    cfgs = list(cfgs)
+    out: list = [None] * len(cfgs)
+    for i, res in iter_batch(cfgs, threads=threads, fallback=fallback):
+        if isinstance(res, Exception) and errors == "raise":
+            raise res
+        out[i] = res
+    return out

@@ -1,0 +1,156 @@
+"""A RunConfig (and its ReferencePath) as the arrays the kernels take (pbn_fast.layout).
+
+Every value is taken from the object the Python loop itself uses (the path's table, the
+disturbance's precompiled terms, the LLC's RBF centres, the needle's B), so that both start
+from the same doubles.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass
+
+import numpy as np
+
+from pbn.config import RunConfig
+from pbn.loop import initial_state
+from pbn_hlc import ReferencePath
+from pbn_interfaces_py.needle import B as B_MATRIX
+from pbn_llc.rbf import GaussianRBF
+from pbn_sim.tracker import TrackerModel
+
+from . import layout as L
+
+
+@dataclass
+class Packed:
+    """One needle's kernel inputs."""
+
+    sp: np.ndarray
+    hp: np.ndarray
+    lp: np.ndarray
+    ap: np.ndarray
+    gp: np.ndarray
+    pp: np.ndarray
+    P: np.ndarray
+    R: np.ndarray
+    K: np.ndarray
+    terms: np.ndarray
+    mu: np.ndarray
+    u: np.ndarray  # the tracker model's uniforms (random.Random(sim.seed).random(), in order)
+    n_ctrl: int
+
+
+def pack_path(path: ReferencePath) -> tuple[np.ndarray, ...]:
+    """(pp, P (n, 3), R (n, 9), K (n, 2)): the table ReferencePath.lookup reads."""
+    pp = np.zeros(L.PP_LEN)
+    pp[L.P_S0], pp[L.P_DS], pp[L.P_N] = path._s0, path._ds, path._n
+    pp[L.P_SMIN], pp[L.P_SMAX] = path.s_min, path.s_max
+    P = np.ascontiguousarray(path._p, dtype=float)
+    R = np.ascontiguousarray(path._R, dtype=float)
+    K = np.ascontiguousarray(path._k, dtype=float)
+    return pp, P, R, K
+
+
+def pack_terms(cfg: RunConfig) -> np.ndarray:
+    """The disturbance's terms as Disturbance.__call__ reads them: (is_y, kind, amp * scale, omega, phase, t_start)."""
+    fast = cfg.disturbance._fast  # the precompiled tuples of the Python hot loop itself
+    return np.array(fast, dtype=float).reshape(len(fast), L.TERM_LEN)
+
+
+def rbf_centres(cfg: RunConfig) -> np.ndarray:
+    """The LLC's RBF centres (rows layout), as AdaptiveLLC builds them."""
+    c = cfg.llc
+    return np.ascontiguousarray(GaussianRBF(c.n_rbf, c.rbf_min, c.rbf_max, c.sigma).centres, dtype=float)
+
+
+def draws_per_step(cfg: RunConfig) -> int:
+    """Gaussian draws of the tracker model per control step (pbn_sim.tracker: bias walk, then noise)."""
+    tm = TrackerModel(cfg.sim)
+    if tm.perfect:
+        return 0
+    return 6 * tm.drifts + 6 * tm.noisy
+
+
+def tracker_uniforms(cfg: RunConfig, n_ctrl: int) -> np.ndarray:
+    """The uniforms random.Random(sim.seed) gives its gauss() for the whole run: two per pair of
+    draws (pbn_sim.tracker.TrackerModel draws only gauss() when there is no dropout)."""
+    n = draws_per_step(cfg) * n_ctrl
+    if n == 0:
+        return np.zeros(0)
+    rnd = random.Random(cfg.sim.seed).random
+    return np.array([rnd() for _ in range(2 * ((n + 1) // 2))])
+
+
+def _sim(cfg: RunConfig, path: ReferencePath) -> np.ndarray:
+    sc, nd = cfg.sim, cfg.needle
+    tm = TrackerModel(sc)
+    sp = np.zeros(L.SP_LEN)
+    sp[L.V_V1], sp[L.V_KMIN], sp[L.V_KMAX], sp[L.V_OFF] = nd.v1, nd.kmin, nd.kmax, nd.offset_ref
+    sp[L.S_DT], sp[L.S_DTC], sp[L.N_EVERY], sp[L.N_STEPS] = sc.dt, sc.control_period, sc.control_every, sc.steps
+    sp[L.S_NCTRL] = -(-sc.steps // sc.control_every)
+    sp[L.S_X0:L.S_X0 + 6] = initial_state(cfg, path)
+    sp[L.S_S0:L.S_S0 + 4] = [float(v) for v in sc.initial_offsets]
+    sp[L.B0:L.B0 + 8] = B_MATRIX.reshape(-1)
+    sp[L.N_DELAY], sp[L.N_DRIFTS], sp[L.N_NOISY], sp[L.N_PERFECT] = (
+        sc.tracker_delay_steps, tm.drifts, tm.noisy, tm.perfect)
+    sp[L.T_NOISE_MM], sp[L.T_NOISE_RAD] = sc.tracker_noise_mm, sc.tracker_noise_rad
+    sp[L.T_WALK_MM], sp[L.T_WALK_RAD] = sc.tracker_bias_walk_mm, sc.tracker_bias_walk_rad
+    return sp
+
+
+def _hlc(cfg: RunConfig) -> np.ndarray:
+    c = cfg.hlc
+    hp = np.zeros(L.HP_LEN)
+    hp[L.H_KA], hp[L.H_KB], hp[L.H_KC], hp[L.H_D1], hp[L.H_D2] = c.ka, c.kb, c.kc, c.d1, c.d2
+    hp[L.H_G] = c.c2 / c.c1
+    hp[L.H_SY] = 1.0 if c.printed_signs else -1.0
+    hp[L.H_PRINTED], hp[L.H_SATURATE] = c.printed_signs, c.saturate
+    return hp
+
+
+def _llc(cfg: RunConfig) -> np.ndarray:
+    c = cfg.llc
+    lp = np.zeros(L.LP_LEN)
+    lp[L.L_MODE] = L.MODES[c.mode]
+    lp[L.L_KP], lp[L.L_KD], lp[L.L_GAMMA], lp[L.L_LAM] = c.kp, c.kd, c.gamma, c.lam
+    lp[L.L_K] = -0.5 / (c.sigma ** 2)
+    lp[L.L_DERIV_TAU], lp[L.L_EST_TAU] = c.deriv_tau, c.estimator_tau
+    lp[L.L_GUARD] = L.GUARDS[guard_of(c)]
+    lp[L.L_AMAX] = getattr(c, "a_max", math.inf)
+    lp[L.L_GAIN_READING] = L.GAMMA_READINGS[getattr(c, "gamma_reading", "inverse")]
+    lp[L.L_KNOM] = cfg.needle.efm.mean
+    return lp
+
+
+def guard_of(llc) -> str:
+    """The LLC's effective adaptation guard (LLCConfig.guard; anti_windup before it existed)."""
+    g = getattr(llc, "guard", None)
+    return g if g is not None else ("freeze" if llc.anti_windup else "off")
+
+
+def _alloc(cfg: RunConfig) -> np.ndarray:
+    a = cfg.allocator
+    ap = np.zeros(L.AP_LEN)
+    ap[L.A_BLO], ap[L.A_BUP], ap[L.A_RATE], ap[L.A_NEUTRAL] = a.b_lower, a.b_upper, a.rate_max, a.neutral
+    ap[L.A_W0:L.A_W0 + 4] = a.weights
+    return ap
+
+
+def _gate(cfg: RunConfig) -> np.ndarray:
+    s = cfg.safety
+    gp = np.zeros(L.GP_LEN)
+    gp[L.G_JUMP_MM], gp[L.G_JUMP_RAD], gp[L.G_QTOL] = s.max_jump_mm, s.max_jump_rad, s.quaternion_tol
+    gp[L.G_WS_MIN:L.G_WS_MIN + 3] = s.workspace_min
+    gp[L.G_WS_MAX:L.G_WS_MAX + 3] = s.workspace_max
+    return gp
+
+
+def pack(cfg: RunConfig, path: ReferencePath) -> Packed:
+    """The kernel inputs of one run (call pbn_fast.supports first)."""
+    sp = _sim(cfg, path)
+    n_ctrl = int(sp[L.S_NCTRL])
+    pp, P, R, K = pack_path(path)
+    return Packed(sp, _hlc(cfg), _llc(cfg), _alloc(cfg), _gate(cfg), pp, P, R, K, pack_terms(cfg),
+                  rbf_centres(cfg), tracker_uniforms(cfg, n_ctrl), n_ctrl)
