@@ -1,7 +1,10 @@
 """The run configuration: one YAML file with a section per component.
 
     path:        pbn_hlc.path_config.PathConfig (paper, straight, helix, csv)
-    needle:      pbn_interfaces_py.needle.NeedleParams
+    needle:      pbn_interfaces_py.needle.NeedleParams (the model every controller uses)
+    plant:       pbn_sim.plant_config.PlantConfig (the true needle the sim integrates: scales of
+                 needle's kmin, kmax, offset_ref, the EFM's shape, tissue layers, an actuator model;
+                 by default the model itself)
     disturbance: pbn_sim.Disturbance (terms of f(omega))
     hlc:         pbn_hlc.HLCConfig
     estimator:   pbn_estimator.EstimatorConfig (the tip-state filter; off unless enabled)
@@ -44,6 +47,7 @@ from pbn_safety.config import SafetyConfig
 from pbn_sim import Disturbance
 from pbn_sim.config import SimConfig
 from pbn_sim.faults import FaultConfig
+from pbn_sim.plant_config import PlantConfig
 from pbn_tracking.config import IGTLConfig, NDIConfig, TrackerSourceConfig
 from pbn_tracking.slicer_config import SlicerSinkConfig
 
@@ -127,6 +131,7 @@ class RunConfig:
 
     path: PathConfig = field(default_factory=PathConfig)
     needle: NeedleParams = field(default_factory=NeedleParams)
+    plant: PlantConfig = field(default_factory=PlantConfig)
     disturbance: Disturbance = field(default_factory=Disturbance)
     hlc: HLCConfig = field(default_factory=HLCConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
@@ -176,6 +181,7 @@ def parse_config(data: Any, *, name: str = "run", base_dir: str = ".") -> RunCon
     data.setdefault("base_dir", base_dir)
     cfg = build(RunConfig, data)
     check_eq6(cfg.hlc)
+    cfg.plant.check(cfg.needle, cfg.sim.dt)
     grouped = [r for g in cfg.graph.compose for r in cfg.graph.group_roles(g) if r in cfg.absent_roles]
     if grouped:
         raise ConfigError("graph.compose", list(cfg.graph.compose), f"roles this run has ('{grouped[0]}' is "

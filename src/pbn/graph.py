@@ -64,7 +64,7 @@ def command_for(role: str, value: str) -> list[str]:
 
 # the config sections each role's node reads (the real tracker sources of pbn_tracking read
 # tracking/igtl/ndi, the sim's tracker sim/faults); every role also gets the `step` parameters
-SECTIONS = {"sim": ("needle", "sim", "disturbance", "safety"), "tracker": ("sim", "faults", "tracking", "igtl", "ndi"),
+SECTIONS = {"sim": ("needle", "plant", "sim", "disturbance", "safety"), "tracker": ("sim", "faults", "tracking", "igtl", "ndi"),
             "estimator": ("needle", "estimator", "safety"),
             "hlc": ("needle", "path", "hlc", "safety"), "llc": ("needle", "llc", "safety"),
             "allocator": ("needle", "allocator", "safety"), "safety": ("safety",)}

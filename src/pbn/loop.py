@@ -8,12 +8,19 @@ at t_k:
  1. the tracker model samples the true tip pose (optional noise);
  2. the chain steps on that pose and the offsets S the segments hold: the tip-state estimator
     (when estimator.enabled), HLC (eqs. 3-5), LLC (eqs. 10-12), allocator (eqs. 8-9) -> new
-    segment targets S, which pass the sim's last-line limits;
- 3. the plant integrates eq. (1) over the control period in steps of sim.dt, S held.
+    segment targets, which pass the sim's last-line limits (rate relative to the last accepted
+    targets);
+ 3. the plant integrates eq. (1) over the control period in steps of sim.dt. The plant is the
+    `plant` section's true needle (`pbn_sim.plant_config`; by default the model, `needle`), and
+    its actuator model takes the targets to the offsets S the segments hold, one plant step at a
+    time (by default S = the targets, held over the period).
 
 One log row per control step, the values at t_k, as the graph's monitor logs them: the true
-state, the virtual target s, the commands, the realised v at t_k, the estimate, f(t_k), and the
-offsets S held over [t_k, t_k+1). With llc.mode = ideal the plant realises v = v_ref exactly.
+state, the virtual target s, the commands, the realised v at t_k (the first plant step's), the
+estimate, f(t_k), and the offsets S the segments hold at the period's end (the next
+/joint_states; the targets held over [t_k, t_k+1) without an actuator model), with dy, dz their
+projection by the model's needle.offset_ref (eq. 9). With llc.mode = ideal the plant realises
+v = v_ref exactly.
 """
 
 from __future__ import annotations
@@ -30,6 +37,7 @@ from pbn_interfaces_py.needle import project
 from pbn_interfaces_py.rotations import euler_zyx, quaternion_to_rotation, rotation, rotation_to_quaternion
 from pbn_interfaces_py.units import through_metres
 from pbn_sim import NeedlePlant
+from pbn_sim.actuator import SegmentActuator
 from pbn_sim.plant import rk4_commands
 from pbn_sim.tracker import TrackerModel
 
@@ -68,12 +76,13 @@ def run(cfg: RunConfig, *, path: ReferencePath | None = None,
     """Run the closed loop for sim.duration seconds. `progress(t, position_error_mm)` is called ~100 times."""
     path = path or build_path(cfg)
     sc, nd = cfg.sim, cfg.needle
-    plant = NeedlePlant(nd, cfg.disturbance)
+    plant = cfg.plant.plant(nd, cfg.disturbance)
     chain = StepChain(cfg, path)
     tracker = TrackerModel(sc)
     limits = cfg.limits
     x = initial_state(cfg, path)
-    S = tuple(float(v) for v in sc.initial_offsets)
+    S = S_target = tuple(float(v) for v in sc.initial_offsets)  # the segments' offsets, their targets
+    actuator = cfg.plant.actuator(sc.dt, S)
     every, dt = sc.control_every, sc.dt
     n_ctrl = -(-sc.steps // every)  # control steps (the last period may be cut at sim.duration)
     report = max(1, n_ctrl // 100)
@@ -87,11 +96,11 @@ def run(cfg: RunConfig, *, path: ReferencePath | None = None,
         out = chain.step(round(t * 1e9), _tracker_sample(tracker, x), through_metres(S))
         cmd = out.commands[-1] if out.commands else None
         if out.targets:  # the sim's last-line limits, as the sim node applies them
-            S = limits.apply(through_metres(out.targets[-1][1]), S, sc.control_period)[0] or S
+            S_target = limits.apply(through_metres(out.targets[-1][1]), S_target, sc.control_period)[0] or S_target
         if cmd is not None and cmd.s is not None:
             s_virtual = cmd.s
         est = _estimate_error(out, x)
-        row, x = _period(plant, chain, cmd, x, S, k, min(every, sc.steps - k), dt)
+        row, x, S = _period(plant, actuator, chain, cmd, x, S_target, k, min(every, sc.steps - k), nd.offset_ref)
         rows.append((t, *row[:6], s_virtual, *row[6:], *est))
         if progress is not None and kc % report == 0 and cmd is not None and cmd.errors is not None:
             progress(t, math.sqrt(sum(e * e for e in cmd.errors[:3])))
@@ -135,24 +144,42 @@ def _tracker_sample(tracker: TrackerModel, x):
     return None if sample is None else (through_metres(sample[0]), rotation_to_quaternion(sample[1]))
 
 
-def _period(plant: NeedlePlant, chain: StepChain, cmd, x, S, k: int, steps: int, dt: float):
-    """Integrate `steps` plant steps from step k with S held (llc.mode ideal: v = v_ref); the log
-    row at t_k without t and s, and the state at the end."""
-    nd = plant.params
+def _period(plant: NeedlePlant, actuator: SegmentActuator, chain: StepChain, cmd, x, S_target, k: int,
+            steps: int, offset_ref: float):
+    """Integrate `steps` plant steps from step k toward the targets S_target (llc.mode ideal:
+    v = v_ref); the log row at t_k without t and s (dy, dz by the model's `offset_ref`), the state
+    and the segments' offsets at the end."""
+    dt = actuator.dt
     t = k * dt
     x0 = x
     f = plant.disturbance(t)
     vy_ref, vz_ref = (cmd.vy, cmd.vz) if cmd is not None else (0.0, 0.0)
-    dy, dz = project(S, nd.offset_ref)
     v_est = chain.llc.v_used
     if chain.ideal:
         vy, vz = vy_ref, vz_ref
         for _ in range(steps):
-            x = rk4_commands(x, nd.v1, vy, vz, dt)
+            S = actuator.step(S_target)
+            x = rk4_commands(x, plant.params.v1, vy, vz, dt)
     else:
-        vy, vz = plant.commands(t, dy, dz, f)
-        for j in range(steps):
-            x = plant.step((k + j) * dt, x, dy, dz, dt)
+        S, x, (vy, vz) = _integrate(plant, actuator, x, S_target, k, steps, f)
     limited = chain.alloc.limited_now and not chain.ideal
     sat = bool(cmd is not None and cmd.saturated)
-    return (*x0, vy_ref, vz_ref, vy, vz, *v_est, *f, dy, dz, *S, sat, limited), x
+    dy, dz = project(S, offset_ref)
+    return (*x0, vy_ref, vz_ref, vy, vz, *v_est, *f, dy, dz, *S, sat, limited), x, S
+
+
+def _integrate(plant: NeedlePlant, actuator: SegmentActuator, x, S_target, k: int, steps: int, f):
+    """`steps` RK4 steps of the plant from step k, each with the offsets the actuator holds over
+    it (eqs. 9, 10, 1); (the offsets at the end, the state, the realised v of the first step)."""
+    dt, off = actuator.dt, plant.params.offset_ref
+    S = actuator.step(S_target)
+    dy, dz = project(S, off)
+    v = plant.commands(k * dt, dy, dz, f)
+    for j in range(steps):
+        if j:
+            S_j = actuator.step(S_target)
+            if S_j != S:
+                S = S_j
+                dy, dz = project(S, off)
+        x = plant.step((k + j) * dt, x, dy, dz, dt)
+    return S, x, v

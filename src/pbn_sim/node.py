@@ -17,6 +17,13 @@ current step (/pbn/segment_targets, the stamped twin of /segment_controller/comm
 realises the offsets, integrates the plant for one control period (several RK4 steps of sim.dt
 with the offsets held) and publishes the next state: /clock, /joint_states, /pbn/tip_pose_true,
 plus /pbn/realised_command for the period just simulated. It exits after sim.duration.
+
+The plant is the `plant` section's true needle (`pbn_sim.plant_config`, by default the model
+`needle`), as in the in-process loop: its actuator model takes the accepted targets to the offsets
+the segments hold, one plant step at a time, and /joint_states reports those. The last-line rate
+limit is relative to the last accepted targets (the ros2_control norm; they are the held offsets
+without an actuator model). The layers' depth is the arc length inserted (v1 times the plant
+steps not halted).
 """
 
 from __future__ import annotations
@@ -38,7 +45,7 @@ from pbn_safety.config import SafetyConfig
 
 from .disturbance import Disturbance
 from .config import SimConfig
-from .plant import NeedlePlant
+from .plant_config import PlantConfig
 
 
 def summary_ms(samples_ns: list[int]) -> dict[str, float]:
@@ -60,7 +67,10 @@ class NeedleSimNode(rclpy.node.Node):
         self.sim = declare_config(self, "sim", SimConfig)
         self.limits = declare_config(self, "limits", LastLineLimits)  # the driver node's, the same rule
         self.target_counts = {"clamped_targets": 0, "rejected_targets": 0}
-        self.plant = NeedlePlant(self.needle, declare_config(self, "disturbance", Disturbance))
+        truth = declare_config(self, "plant", PlantConfig)
+        truth.check(self.needle, self.sim.dt)
+        self.plant = truth.plant(self.needle, declare_config(self, "disturbance", Disturbance))
+        self.inserted_steps = 0  # plant steps not halted: the depth inserted is v1 dt times this
         step = declare_config(self, "step", StepParams)
         self.x = step.initial_state
         self.every = self.sim.control_every
@@ -75,7 +85,8 @@ class NeedleSimNode(rclpy.node.Node):
         self.pub_markers = publisher(self, tp.NEEDLE_MARKERS)
         self.trail: list = []
         self.diag_timer = self.create_timer(1.0, self.publish_diagnostics)
-        self.S = tuple(self.sim.initial_offsets)
+        self.S = self.targets = tuple(self.sim.initial_offsets)  # the segments' offsets, the last accepted targets
+        self.actuator = truth.actuator(self.sim.dt, self.S)
         self.k, self.n = 0, self.sim.steps
         self.started = self.done = False
         self.exit_code = 0
@@ -219,9 +230,9 @@ class NeedleSimNode(rclpy.node.Node):
             self.pending = None
             self.advance(self.S, halted=True)
             return
-        S = self.pending[1] if self.pending is not None else self.S  # else hold the last targets
+        S = self.pending[1] if self.pending is not None else self.targets  # else hold the last targets
         self.pending = None
-        S = self.within_limits(S) or self.S
+        S = self.within_limits(S) or self.targets
         for old in [s for s in self.sent_at if s < self.t_ns() - 10 * self.every * int(self.sim.dt * 1e9)]:
             del self.sent_at[old]
         self.advance(S)
@@ -247,9 +258,9 @@ class NeedleSimNode(rclpy.node.Node):
         return None
 
     def within_limits(self, S_cmd):
-        """Targets clamped to the offset bounds and the rate per control period from the offsets
-        now held (pbn_drivers.limits, as on the rig); None for non-finite or malformed ones. Counted."""
-        S, clamped = self.limits.apply(S_cmd, self.S, self.every * self.sim.dt)
+        """Targets clamped to the offset bounds and the rate per control period from the last
+        accepted targets (pbn_drivers.limits, as on the rig); None for non-finite or malformed ones. Counted."""
+        S, clamped = self.limits.apply(S_cmd, self.targets, self.every * self.sim.dt)
         if S is None:
             self.target_counts["rejected_targets"] += 1
         else:
@@ -257,30 +268,40 @@ class NeedleSimNode(rclpy.node.Node):
         return S
 
     def advance(self, S, halted: bool = False) -> None:
-        """Realise offsets S (mm) and integrate one control period (halted: time passes, the tip
-        and the segments do not move)."""
-        off = self.needle.offset_ref
-        dy, dz = project(S, off)
-        dt = self.sim.dt
-        t0 = self.k * dt
-        vy, vz = self.plant.commands(t0, dy, dz) if not halted else (0.0, 0.0)
-        real = msgs.fill_command(self.msgs[tp.REALISED_COMMAND.name](), vy, vz, self.needle.v1, self.t_ns())
-        rates = tuple((a - b) / (self.every * dt) for a, b in zip(S, self.S))
-        self.S = S
-        for _ in range(self.every):
+        """Drive the segments toward targets S (mm) and integrate one control period (halted:
+        time passes, the tip and the segments do not move)."""
+        ns, S_start, self.targets = self.t_ns(), self.S, S
+        v = (0.0, 0.0)  # the realised commands at the period's start
+        for j in range(self.every):
             if self.k >= self.n:
                 break
             if not halted:
-                self.x = self.plant.step(self.k * dt, self.x, dy, dz, dt)
+                v = self.plant_step(S, first=j == 0) or v
             elif self.halted:  # (not while waiting for the first targets)
                 self.halted_steps += 1
             self.k += 1
+        real = msgs.fill_command(self.msgs[tp.REALISED_COMMAND.name](), *v, self.needle.v1, ns)
+        rates = tuple((a - b) / (self.every * self.sim.dt) for a, b in zip(self.S, S_start))
         self.publish_state(rates)  # the final state too: it holds the last step's segment offsets
         if self.pub_real.wanted():  # (after the state, which the chain waits for)
             self.pub_real.publish(real)
         if self.k >= self.n:
             self.publish_diagnostics()
             self.done = True
+
+    def plant_step(self, S_target, first: bool) -> tuple[float, float] | None:
+        """One plant step of sim.dt at step k: the actuator toward the targets, then eq. (1) with
+        the offsets it holds (projected by the true needle, eq. 9); the realised commands at the
+        step's start (eq. 10) if `first`."""
+        S = self.actuator.step(S_target)
+        if first or S != self.S:
+            self.S, self.delta = S, project(S, self.plant.params.offset_ref)
+        dt = self.sim.dt
+        t, depth = self.k * dt, self.needle.v1 * (self.inserted_steps * dt)
+        v = self.plant.commands(t, *self.delta, depth=depth) if first else None
+        self.x = self.plant.step(t, self.x, *self.delta, dt, depth=depth)
+        self.inserted_steps += 1
+        return v
 
 
 # the node class `pbn_ros.container` (graph.compose) instantiates

@@ -18,11 +18,16 @@ nonholonomic constraint w_x = 0). The ZYX kinematics are
 With phi = 0 these are exactly eq. (1) with the secant on psi' (as printed, the secant sits on
 theta'; the paper's own error model, T = diag(1, sec theta_e), and the ZYX rate equations put
 it on psi'). phi' is the roll that w_x = 0 implies; eq. (1) drops it. See docs/derivation.md.
+
+The plant may be another needle than the controllers' model (`pbn_sim.plant_config`, the `plant`
+section): its own NeedleParams, its own gradient model in place of eq. (16) (`gain`), and a
+multiplier of K by insertion depth (`curvature_scale`, tissue layers). By default it is the model.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 from pbn_interfaces_py.errors import StateError
 from pbn_interfaces_py.needle import NeedleParams
@@ -33,12 +38,15 @@ PITCH_LIMIT = math.radians(80.0)  # rad; ZYX Euler angles are singular at +-90 d
 
 
 def realised_commands(t: float, delta: tuple[float, float], params: NeedleParams,
-                      disturbance: Disturbance, f: tuple[float, float] | None = None) -> tuple[float, float]:
+                      disturbance: Disturbance, f: tuple[float, float] | None = None,
+                      K: float | None = None) -> tuple[float, float]:
     """(v_y, v_z) in rad/s realised by projected offsets delta at time t, eq. (10) + EFM eq. (16).
 
-    f: the disturbance at t if the caller has it already."""
+    f: the disturbance at t if the caller has it already; K: the curvature gradient if the caller
+    has it (a true plant's, `NeedlePlant.gain`), else eq. (16) of params."""
     dy, dz = delta
-    K = params.efm.gain_of_offset(dy, dz)
+    if K is None:
+        K = params.efm.gain_of_offset(dy, dz)
     fy, fz = disturbance(t) if f is None else f
     return (K + fy) * dy * params.v1, (K + fz) * dz * params.v1
 
@@ -64,24 +72,39 @@ class NeedlePlant:
     """Fixed-step RK4 integration of `dynamics` (the paper used Simulink's ODE4).
 
     The projected offsets are held over a step; the disturbance is evaluated at t, t+h/2, t+h.
+    `gain`: the gradient model (`gain_of_offset(dy, dz)`; default eq. 16 of params);
+    `curvature_scale(depth mm)`: a multiplier of K by insertion depth (None: 1), evaluated at the
+    step's start and held over it, as the offsets are. The depth is v1 t unless the caller gives
+    it (a sim that halts inserts less than v1 t).
     """
 
-    def __init__(self, params: NeedleParams, disturbance: Disturbance | None = None):
+    def __init__(self, params: NeedleParams, disturbance: Disturbance | None = None, *,
+                 gain=None, curvature_scale: Callable[[float], float] | None = None):
         self.params = params
         self.disturbance = disturbance or Disturbance()
-        self._efm = params.efm
+        self._efm = gain if gain is not None else params.efm
+        self.curvature_scale = curvature_scale
 
-    def commands(self, t: float, dy: float, dz: float, f: tuple[float, float] | None = None) -> tuple[float, float]:
+    def gain(self, t: float, dy: float, dz: float, depth: float | None = None) -> float:
+        """The curvature gradient K (1/mm) of eq. (10) for offsets (dy, dz) at time t (depth: mm)."""
+        K = self._efm.gain_of_offset(dy, dz)
+        if self.curvature_scale is None:
+            return K
+        return K * self.curvature_scale(self.params.v1 * t if depth is None else depth)
+
+    def commands(self, t: float, dy: float, dz: float, f: tuple[float, float] | None = None,
+                 depth: float | None = None) -> tuple[float, float]:
         """Realised (v_y, v_z) in rad/s at time t for projected offsets (dy, dz); f = disturbance(t) if known."""
-        return realised_commands(t, (dy, dz), self.params, self.disturbance, f)
+        return realised_commands(t, (dy, dz), self.params, self.disturbance, f, self.gain(t, dy, dz, depth))
 
     def step(self, t: float, x: tuple[float, ...], dy: float, dz: float, h: float,
-             f0: tuple[float, float] | None = None) -> tuple[float, ...]:
+             f0: tuple[float, float] | None = None, depth: float | None = None) -> tuple[float, ...]:
         """State after one RK4 step of h seconds from x at time t with offsets (dy, dz) held.
 
-        f0: the disturbance at t if the caller has it (saves one evaluation)."""
+        f0: the disturbance at t if the caller has it (saves one evaluation); depth: the insertion
+        depth (mm) at t if not v1 t."""
         v1 = self.params.v1
-        K = self._efm.gain_of_offset(dy, dz)
+        K = self.gain(t, dy, dz, depth)
         dist = self.disturbance
         fy, fz = dist(t) if f0 is None else f0
         k1 = kinematics(x, v1, (K + fy) * dy * v1, (K + fz) * dz * v1)
