@@ -41,10 +41,14 @@ the configs, else pbn.sweep.run_one on worker processes), sampler (TPE, random, 
 (`tune`, end to end), outputs.
 """
 
-from .evaluate import Evaluator
-from .objective import Objective, Score, score
-from .spec import Gain, TuneSpec, load_spec, parse_spec
-from .study import TuneResult, result_lines, tune
+from .._optional import require
+
+require("optuna", "tune", "pbn tune")
+
+from .evaluate import Evaluator  # noqa: E402
+from .objective import Objective, Score, score  # noqa: E402
+from .spec import Gain, TuneSpec, load_spec, parse_spec  # noqa: E402
+from .study import TuneResult, result_lines, tune  # noqa: E402
 
 __all__ = ["Evaluator", "Gain", "Objective", "Score", "TuneResult", "TuneSpec", "load_spec", "parse_spec",
            "result_lines", "score", "tune"]

@@ -63,8 +63,20 @@ def with_gains(scen: Scenarios, gains: tuple[Gain, ...], values: dict) -> list[d
 
 
 def base_values(scen: Scenarios, gains: tuple[Gain, ...]) -> dict:
-    """The base config's gains (1.0 for a relative gain)."""
-    return {g.key: 1.0 if g.relative else float(get_key(scen.base, g.key)) for g in gains}
+    """The base config's gains (1.0 for a relative gain); ConfigError naming gains.KEY for a key
+    the config does not have or a value that is not a number."""
+    out = {}
+    for g in gains:
+        where = f"gains.{g.key}"
+        try:
+            v = get_key(scen.base, g.key)
+        except (KeyError, IndexError, TypeError):
+            apply(copy.deepcopy(scen.base), g.key, g.low, False, where, scen.base)  # raises, naming the known keys
+            raise ConfigError(where, None, "a dotted key of the run configuration") from None
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ConfigError(where, v, "a numeric config value (a gain)")
+        out[g.key] = 1.0 if g.relative else float(v)
+    return out
 
 
 def check_gains(base_cfg, scen: Scenarios, gains: tuple[Gain, ...]) -> None:

@@ -164,7 +164,7 @@ def parse_spec(data: Any) -> TuneSpec:
     fixed = data.get("fixed") or {}
     if not isinstance(fixed, dict):
         raise ConfigError("fixed", fixed, "a mapping of dotted config keys to values")
-    if "scenarios" not in data:
+    if data.get("scenarios") is None:
         raise ConfigError("scenarios", None, "required: {n: N, seed: S, params: {KEY: {dist: ...}}} (the same "
                           "scenarios for every trial)")
     scen, n, sseed = random_section(data["scenarios"], "scenarios")

@@ -27,6 +27,7 @@ from typing import Any
 
 from pbn_interfaces_py.errors import ConfigError
 
+from .._optional import require
 from ..outputs import make_dir, write_json
 from ..sweep.execute import probe_columns
 from ..sweep.plan import validate_config
@@ -347,6 +348,8 @@ def tune(config: str | Path | Any, spec: str | Path | TuneSpec | dict, out: str 
     base_cfg = config if isinstance(config, RunConfig) else load_config(config)
     config_file = "" if isinstance(config, RunConfig) else str(config)
     sp, spec_file, spec_sha = _spec_of(spec)
+    if sp.sampler == "cma":
+        require("cma", "tune", "sampler: cma (CMA-ES of pycma)")
     target = sp.trials if trials is None else trials
     if target < 1:
         raise ConfigError("--trials", target, "an integer >= 1")

@@ -1,0 +1,41 @@
+# Case 2: the HLC's and the LLC's gains tuned for margin over a distribution of scenarios (issue 14).
+#   pbn tune --config config/case2.yaml --spec studies/tune_case2.yaml --out runs/tune_case2
+# Every trial runs its gains on the SAME 16 scenarios (drawn once with scenarios.seed: common random
+# numbers), so trials differ by their gains only. Interrupt (Ctrl-C) and rerun the same command to
+# resume; OUT/best.yaml is config/case2.yaml with the best gains, its header saying where they came from.
+description: "Case 2: HLC c2, kb, kc, d1, d2 and LLC kp, kd, lam over disturbance, initial error, Kmin/Kmax, noise"
+gains:                      # log-uniform: a gain's scale matters, not its offset
+  hlc.c2: {low: 0.01, high: 1.5, log: true}     # tuned 0.066 (paper 1.24)
+  hlc.kb: {low: 1.0, high: 20.0, log: true}     # tuned 5 (paper 15) [1/s]
+  hlc.kc: {low: 1.0, high: 20.0, log: true}     # tuned 5 (paper 15) [1/s]
+  hlc.d1: {low: 20.0, high: 300.0, log: true}   # tuned 70 (paper 150) [mm]
+  hlc.d2: {low: 20.0, high: 300.0, log: true}   # tuned 70 (paper 150) [mm]
+  llc.kp: {low: 10.0, high: 160.0, log: true}   # 40 (paper)
+  llc.kd: {low: 2.5, high: 40.0, log: true}     # 10 (paper)
+  llc.lam: {low: 0.5, high: 15.0, log: true}    # 3.5 (paper) [1/s]
+fixed:
+  sim.dt: 0.01              # dt = 0.01 s agrees with 0.001 s to 1e-3 mm (docs/tuning.md); 10x faster
+scenarios:
+  n: 16
+  seed: 15
+  params:
+    disturbance.scale: {dist: uniform, low: 0.5, high: 1.5}                   # x f(omega) of Case 2 (Case 1 + high-frequency terms)
+    sim.initial_error: {dist: uniform, low: 0.0, high: 1.5, relative: true}    # x [-2.2, 1.1, 1.3 mm, 0.02, 0.01, -0.03 rad]
+    # the needle's Kmin/Kmax (model and plant alike) +-5 %; with the plant: section (true plant apart
+    # from the model) use plant.kmin_scale / plant.kmax_scale for mismatch instead.
+    # NB: Kmax below 0.951 x 0.015 1/mm cannot follow the paper path (a failed run, the penalty).
+    needle.kmin: {dist: uniform, low: 0.95, high: 1.05, relative: true}
+    needle.kmax: {dist: uniform, low: 0.95, high: 1.05, relative: true}
+    sim.tracker_noise_mm: {dist: uniform, low: 0.0, high: 0.02}               # 0-20 um, 1 sigma
+    sim.seed: {dist: randint, low: 0, high: 999999}                            # the noise stream
+objective:
+  metric: position_error_mm.rms       # RMS of |r| for t >= 20 s [mm]
+  aggregate: mean                     # or max, or quantile (q: 0.9) for the worst scenarios
+  failure_penalty: 10.0               # [mm] a failed run's value, and the cap of a finished one's
+  constraints:
+    - {metric: bound_violations, below: 1}    # a run that leaves the offset box or rate counts as failed
+trials: 200
+sampler: tpe
+seed: 0
+baseline: true                        # trial 0 = config/case2.yaml's gains, the number to beat
+validate: {n: 32}                     # the best gains on 32 fresh scenarios at the end (overfitting check)
