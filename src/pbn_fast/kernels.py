@@ -117,6 +117,63 @@ def project(S, B, offset_ref):
             (B[4] * s0 + B[5] * s1 + B[6] * s2 + B[7] * s3) / offset_ref)
 
 
+@njit(cache=True)
+def _dl_split(x):
+    """Veltkamp's split of x into hi + lo (Dekker 5.5, 5.6)."""
+    t = x * 134217729.0
+    hi = t - (t - x)
+    return hi, x - hi
+
+
+@njit(cache=True)
+def _dl_mul(x, y):
+    """x y exactly as hi + lo (Dekker 5.12)."""
+    xh, xl = _dl_split(x)
+    yh, yl = _dl_split(y)
+    p = xh * yh
+    q = xh * yl + xl * yh
+    z = p + q
+    return z, p - z + q + xl * yl
+
+
+@njit(cache=True)
+def _dl_sum(a, b):
+    """a + b exactly as hi + lo, |a| >= |b|."""
+    x = a + b
+    return x, (a - x) + b
+
+
+@njit(cache=True)
+def hypot(a, b):
+    """CPython 3.11's math.hypot of two finite floats, bit for bit (Modules/mathmodule.c,
+    vector_norm: scaled, compensated, one differential correction); libm's hypot, what numba
+    calls, differs in the last bit for ~0.6 % of arguments, and the cores use math.hypot."""
+    a, b = abs(a), abs(b)
+    mx = max(a, b)
+    if math.isinf(mx) or mx == 0.0:
+        return mx
+    if math.isnan(a) or math.isnan(b):
+        return math.nan
+    e = math.frexp(mx)[1]
+    if e < -1021:
+        return math.hypot(a, b)  # (subnormal scale: never met by the cores' arguments)
+    scale = math.ldexp(1.0, -e)
+    csum, frac1, frac2 = 1.0, 0.0, 0.0
+    for x in (a * scale, b * scale):
+        ph, pl = _dl_mul(x, x)
+        csum, sl = _dl_sum(csum, ph)
+        frac1 += pl
+        frac2 += sl
+    h = math.sqrt(csum - 1.0 + (frac1 + frac2))
+    ph, pl = _dl_mul(-h, h)
+    csum, sl = _dl_sum(csum, ph)
+    frac1 += pl
+    frac2 += sl
+    x = csum - 1.0 + (frac1 + frac2)
+    h += x / (2.0 * h)
+    return h / scale
+
+
 # ===================================================================== plant: eqs. (1), (10), (16)
 @njit(cache=True)
 def disturbance(terms, t):
@@ -308,7 +365,7 @@ def hlc_step(hp, v1, kmax, pp, P, R, K, s, p, Rn, dt):
     saturated = False
     if hp[H_SATURATE] != 0.0:
         vmax = kmax * v1
-        nv = math.hypot(vy, vz)
+        nv = hypot(vy, vz)
         if nv > vmax:
             vy, vz, saturated = vy * vmax / nv, vz * vmax / nv, True
     s_new = min(max(s + sdot * dt, pp[P_SMIN]), pp[P_SMAX])
@@ -476,7 +533,7 @@ def closed_form(ap, d0, d1, sp, dt):
         S[i] = min(max(S[i], lo[i]), hi[i])
     da0 = _R2 * (S[0] - S[1] - S[2] + S[3])
     da1 = _R2 * (S[0] + S[1] - S[2] - S[3])
-    if feasible and math.hypot(da0 - d0, da1 - d1) > 1e-9:
+    if feasible and hypot(da0 - d0, da1 - d1) > 1e-9:
         feasible = False
     return (S[0], S[1], S[2], S[3]), not feasible
 
@@ -654,7 +711,7 @@ def _controllers(sp, lp, ap, mu, llc_st, est, R_prev, a, G, ctl, ns, Rm, vy_ref,
     Sm = (through_metres(S[0]), through_metres(S[1]), through_metres(S[2]), through_metres(S[3]))
     vy, vz = estimator_update(est, R_prev, lp[L_EST_TAU], ns * 1e-9, Rm)
     d_real = project(Sm, B, 1.0)
-    limited = ctl[0] != 0.0 and math.hypot(d_real[0] - ctl[1], d_real[1] - ctl[2]) > LIMIT_TOL_MM
+    limited = ctl[0] != 0.0 and hypot(d_real[0] - ctl[1], d_real[1] - ctl[2]) > LIMIT_TOL_MM
     cdy, cdz = llc_step(lp, llc_st, a, G, mu, vy_ref, vz_ref, vy, vz, d_real[0] / off, d_real[1] / off,
                         limited, dtc, v1)
     ctl[0], ctl[1], ctl[2] = 1.0, cdy * off, cdz * off

@@ -1,0 +1,105 @@
+"""Whole runs: pbn_fast.run against pbn.loop.run, every log column to <= 1e-9 (mm, rad, rad/s).
+
+The shipped Case 1 and Case 2 configs enable the tip-state estimator, which the kernel does not
+compile (supports() refuses it); these runs switch it off, on both sides.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import pbn_fast
+from pbn.config import load_config
+from pbn.loop import COLUMNS, run as loop_run
+from pbn.metrics import compute_metrics
+
+CONFIG = Path(__file__).resolve().parents[2] / "config"
+TOL = 1e-9
+
+
+def case(name: str, duration: float | None = 20.0, **sim) -> object:
+    cfg = load_config(CONFIG / f"{name}.yaml")
+    sc = replace(cfg.sim, **sim) if duration is None else replace(cfg.sim, duration=duration, **sim)
+    return replace(cfg, estimator=replace(cfg.estimator, enabled=False), sim=sc)
+
+
+def assert_same_run(cfg, tol: float = TOL) -> None:
+    ok, why = pbn_fast.supports(cfg)
+    assert ok, why
+    fast, ref = pbn_fast.run(cfg), loop_run(cfg)
+    assert fast.steps == ref.steps and set(fast.log) == set(COLUMNS)
+    for c in COLUMNS:
+        a, b = fast.log[c], ref.log[c]
+        assert a.shape == b.shape, c
+        if c in ("est_err", "est_sd"):
+            assert np.isnan(a).all() and np.isnan(b).all()
+            continue
+        err = float(np.max(np.abs(a - b)))
+        assert err <= tol, f"{c}: |fast - loop| = {err:.3g}"
+    mf, mr = compute_metrics(fast), compute_metrics(ref)
+    for key in ("position_error_mm", "angle_error_rad", "segments"):
+        for k, v in mr[key].items():
+            assert abs(mf[key][k] - v) <= tol or (np.isnan(v) and np.isnan(mf[key][k])), (key, k)
+
+
+@pytest.mark.parametrize("name", ["case1", "case2"])
+def test_case_20s(name):
+    assert_same_run(case(name))
+
+
+@pytest.mark.parametrize("llc", [{"mode": "pd"}, {"mode": "ideal"}, {"adaptation_guard": "projection"},
+                                 {"gamma_reading": "gain", "gamma": 0.2}, {"estimator_tau": 0.02}],
+                         ids=lambda d: ",".join(f"{k}={v}" for k, v in d.items()))
+def test_llc_readings(llc):
+    cfg = case("case1", 10.0)
+    assert_same_run(replace(cfg, llc=replace(cfg.llc, **llc)))
+
+
+@pytest.mark.parametrize("sim", [
+    {"tracker_noise_mm": 0.02, "tracker_noise_rad": 0.002, "seed": 11},
+    {"tracker_noise_mm": 0.01, "tracker_bias_walk_mm": 0.005, "tracker_bias_walk_rad": 5e-4,
+     "tracker_latency": 0.03, "seed": 12},
+    {"tracker_rate": 0.0},            # the controllers at 1 kHz, every plant step
+    {"tracker_rate": 40.0, "dt": 0.005},
+], ids=["noise", "bias+latency", "1kHz", "40Hz"])
+def test_tracker_and_rates(sim):
+    assert_same_run(case("case2", 5.0 if sim.get("tracker_rate") == 0.0 else 15.0, **sim))
+
+
+def test_straight_path_paper_allocator():
+    """Eq. (8) as printed (neutral 0), another path, another needle."""
+    cfg = case("case1", 10.0)
+    cfg = replace(cfg, path=replace(cfg.path, kind="helix", curvature=0.008, torsion=0.02),
+                  allocator=replace(cfg.allocator, neutral=0.0), sim=replace(cfg.sim, initial_offsets=(0.0,) * 4),
+                  needle=replace(cfg.needle, v1=1.3))
+    assert_same_run(cfg)
+
+
+def test_a_gate_rejection_runs_in_the_loop():
+    """A pose the gate rejects is not the kernel's: the run is the loop's, held commands and all."""
+    cfg = case("case1", 5.0, tracker_noise_mm=0.5, seed=2)
+    cfg = replace(cfg, safety=replace(cfg.safety, max_jump_mm=0.6))
+    ref = loop_run(cfg)
+    fast = pbn_fast.run(cfg)
+    for c in COLUMNS[:24]:
+        assert np.array_equal(fast.log[c], ref.log[c]), c
+
+
+def test_unsupported_raises_or_falls_back():
+    cfg = load_config(CONFIG / "case1.yaml")  # estimator enabled
+    cfg = replace(cfg, sim=replace(cfg.sim, duration=1.0))
+    assert pbn_fast.supports(cfg) == (False, "estimator.enabled = True: the kernel implements False")
+    with pytest.raises(pbn_fast.Unsupported, match="estimator.enabled"):
+        pbn_fast.run(cfg)
+    res = pbn_fast.run(cfg, fallback=True)
+    assert res.estimator is not None  # the loop ran it, filter and all
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["case1", "case2"])
+def test_case_full_length(name):
+    assert_same_run(case(name, None))
