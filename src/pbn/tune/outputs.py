@@ -86,7 +86,10 @@ def write_history(out: Path, rows: list[dict], sp: TuneSpec, validation: dict | 
                    label=f"base config's gains (trial {base['trial']})")
     if validation and validation.get("best") is not None:
         ax.axhline(validation["best"], color="C2", ls=":", lw=1.5,
-                   label=f"best, on {validation['n']} fresh scenarios")
+                   label=f"best, on {validation['scenarios']} fresh scenarios (validation)")
+        if validation.get("base") is not None:
+            ax.axhline(validation["base"], color="0.4", ls=":", lw=1,
+                       label="base config's gains, on the fresh scenarios")
     fin = [v for v in y if math.isfinite(v) and v > 0]
     if fin and max(fin) / min(fin) > 20:
         ax.set_yscale("log")
