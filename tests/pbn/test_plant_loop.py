@@ -108,3 +108,26 @@ def test_sweep_varies_keys_of_the_plant_section():
     with pytest.raises(ConfigError) as exc:
         plan(cfg, parse_spec({"grid": {"plant.kmin_scale": [1.5]}}))
     assert exc.value.key == "grid.plant.kmin_scale"
+
+
+@pytest.mark.graph
+def test_the_graph_sim_node_integrates_the_same_true_plant_as_the_loop(tmp_path):
+    from graph_helpers import config
+
+    from pbn.run import run_graph
+
+    cfg = config(5.0)
+    cfg = dataclasses.replace(cfg, plant=PlantConfig(
+        kmin_scale=1.1, kmax_scale=1.15, offset_ref_scale=1.05, layers=(CurvatureLayer(2.0, 0.85),),
+        actuator_tau=0.05, actuator_backlash=0.01, actuator_delay=0.005))
+    gr = run_graph(cfg, out=tmp_path, quiet=True, figures=False)
+    glog = gr.result.log
+    assert gr.metrics["graph"]["control_steps"] == 500
+    r = run(cfg)
+    assert np.array_equal(np.round(r.log["t"] * 1e6), np.round(glog["t"] * 1e6))
+    for c in ("x", "y", "z", "S1", "S2", "S3", "S4", "dy", "dz"):
+        assert np.max(np.abs(r.log[c] - glog[c])) < 1e-6, c
+    for c in ("vy", "vz"):
+        assert np.max(np.abs(r.log[c] - glog[c])) < 1e-9, c
+    model = run(config(5.0)).log
+    assert np.max(np.abs(r.log["z"] - model["z"])) > 0.01  # the plant made a difference
