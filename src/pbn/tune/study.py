@@ -167,7 +167,7 @@ def _abandon_stale(study, log: Callable[[str], None]) -> None:
 
     for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
         study.tell(t.number, state=TrialState.FAIL)
-        log(f"[pbn] tune: trial {t.number} was cut short earlier; recorded as failed and run again")
+        log(f"[pbn] tune: trial {t.number} was cut short earlier; recorded as failed (not counted)")
 
 
 class _StopOnCtrlC:
@@ -381,7 +381,7 @@ def tune(config: str | Path | Any, spec: str | Path | TuneSpec | dict, out: str 
             log(f"[pbn] tune: study {name} in {outp / JOURNAL}: {n0} of {target} trials done; {len(scen)} scenarios "
                 f"per trial on {ev.describe()}")
             bar = _bar(target, min(n0, target), quiet)
-            say = bar.write if not quiet else log
+            say = (lambda s: bar.write(s, file=sys.stderr)) if not quiet else log
             try:
                 with _StopOnCtrlC(say) as stop:
                     while len(_complete(study)) < target and not stop.requested:
