@@ -3,7 +3,7 @@
 # Every trial runs its gains on the SAME 16 scenarios (drawn once with scenarios.seed: common random
 # numbers), so trials differ by their gains only. Interrupt (Ctrl-C) and rerun the same command to
 # resume; OUT/best.yaml is config/case1.yaml with the best gains, its header saying where they came from.
-description: "Case 1: HLC c2, kb, kc, d1, d2 and LLC kp, kd, lam over disturbance, initial error, Kmin/Kmax, noise"
+description: "Case 1: HLC c2, kb, kc, d1, d2 and LLC kp, kd, lam over disturbance, initial error, plant Kmin/Kmax, noise"
 gains:                      # log-uniform: a gain's scale matters, not its offset
   hlc.c2: {low: 0.01, high: 1.5, log: true}     # tuned 0.066 (paper 1.24)
   hlc.kb: {low: 1.0, high: 20.0, log: true}     # tuned 5 (paper 15) [1/s]
@@ -21,11 +21,11 @@ scenarios:
   params:
     disturbance.scale: {dist: uniform, low: 0.5, high: 1.5}                   # x f(omega) of Case 1
     sim.initial_error: {dist: uniform, low: 0.0, high: 1.5, relative: true}    # x [-2.2, 1.1, 1.3 mm, 0.02, 0.01, -0.03 rad]
-    # the needle's Kmin/Kmax (model and plant alike) +-5 %; with the plant: section (true plant apart
-    # from the model) use plant.kmin_scale / plant.kmax_scale for mismatch instead.
-    # NB: Kmax below 0.951 x 0.015 1/mm cannot follow the paper path (a failed run, the penalty).
-    needle.kmin: {dist: uniform, low: 0.95, high: 1.05, relative: true}
-    needle.kmax: {dist: uniform, low: 0.95, high: 1.05, relative: true}
+    # plant mismatch: the TRUE needle's Kmin/Kmax +-5 % of the model's, which every controller keeps
+    # (needle:). (needle.kmin/kmax, relative: true, would vary model and plant alike instead; a model
+    # Kmax below 0.951 x 0.015 1/mm cannot plan the paper path: a failed run.)
+    plant.kmin_scale: {dist: uniform, low: 0.95, high: 1.05}
+    plant.kmax_scale: {dist: uniform, low: 0.95, high: 1.05}
     sim.tracker_noise_mm: {dist: uniform, low: 0.0, high: 0.02}               # 0-20 um, 1 sigma
     sim.seed: {dist: randint, low: 0, high: 999999}                            # the noise stream
 objective:

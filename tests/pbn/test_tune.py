@@ -53,6 +53,7 @@ def _study(out: Path, name: str):
     return optuna.load_study(study_name=name, storage=JournalStorage(JournalFileBackend(str(out / "journal.log"))))
 
 
+@pytest.mark.slow  # 6-13 s (3 + 2 trials, the validation and three output writes; the machine's load)
 def test_tiny_tune_writes_every_output_and_resumes(tmp_path, monkeypatch):
     counter = tmp_path / "runs.txt"
     monkeypatch.setenv("PBN_SWEEP_COUNTER", str(counter))  # one line per executed run (pbn.sweep.run_one)
@@ -105,7 +106,7 @@ def test_tiny_tune_writes_every_output_and_resumes(tmp_path, monkeypatch):
     assert len({(t.params["hlc.kb"], t.params["llc.kp"]) for t in study.trials}) == 5  # no draw repeated
     # and once done, rerunning runs nothing (the validation is reused when the best has not changed)
     before = _ran(counter)
-    r3 = tune(CASE1, spec, out, trials=5, workers=0, quiet=True, fast=False, validate=0)
+    r3 = tune(CASE1, spec, out, trials=5, workers=0, quiet=True, fast=False, validate=0, figures=False)
     assert r3.ran == 0 and _ran(counter) == before and r3.trials == 5
 
 
@@ -157,8 +158,19 @@ def test_ctrl_c_stops_after_the_current_trial(tmp_path, monkeypatch):
     assert "incomplete" in (out / "best.yaml").read_text()
     assert not json.loads((out / "summary.json").read_text())["complete"]
     monkeypatch.setattr(Evaluator, "evaluate", real)
-    r = tune(CASE1, spec, out, workers=0, quiet=True, fast=False)
+    _study(out, r.study).ask()  # a process killed in a trial leaves it running in the journal
+    said = []
+    r = tune(CASE1, spec, out, workers=0, quiet=True, fast=False, log=said.append)
     assert not r.stopped and r.trials == 4 and r.ran == 2
+    assert any("trial 2 was cut short earlier; recorded as failed (not counted)" in s for s in said), said
+    assert [x["state"] for x in _trials(out)] == ["complete", "complete", "fail", "complete", "complete"]
+    # the same spec and config, but scenarios that resolve differently (pbn changed): a warning, not a refusal
+    rec = json.loads((out / "scenarios.json").read_text())
+    rec[0]["run_id"] = "000000000000"
+    (out / "scenarios.json").write_text(json.dumps(rec))
+    said.clear()
+    assert tune(CASE1, spec, out, workers=0, quiet=True, fast=False, log=said.append).ran == 0
+    assert any("scenarios' resolved configs differ" in s for s in said), said
 
 
 def test_unknown_metric_refused_before_anything_is_written(tmp_path):

@@ -3,8 +3,8 @@ open (or resume) the optuna study in OUT/journal.log, run trials until the study
 finished ones (each: the sampler's gains on every scenario, through the Evaluator, scored by the
 objective), then validate the best gains on fresh scenarios and write the outputs.
 
-The study's name is the hash of the spec's identity, the base config and the scenarios, so the
-same command resumes it, and a changed spec or config with the same OUT is refused (--force
+The study's name is the hash of the spec's identity and the base config (as its file says it),
+so the same command resumes it, and a changed spec or config with the same OUT is refused (--force
 discards the old study and starts over). One process per OUT (OUT/.lock). Ctrl-C stops after
 the current trial (a second Ctrl-C abandons it: it is recorded as failed and not counted).
 """
@@ -74,10 +74,28 @@ def _spec_of(spec) -> tuple[TuneSpec, str, str]:
     return load_spec(spec), str(spec), _sha256_file(Path(spec))
 
 
-def _config_identity(base_cfg) -> dict:
+def _config_identity(base_cfg, config) -> dict:
+    """The base config as its file says it (the `extends` chain resolved), so that a field pbn
+    gains later (with its default) does not make a running study another one; a RunConfig: all of it."""
     from pbn_interfaces_py.schema import to_dict
 
-    return {k: v for k, v in to_dict(base_cfg).items() if k not in ("name", "base_dir", "description")}
+    from ..config import resolve_extends
+
+    data = resolve_extends(Path(config)) if isinstance(config, (str, Path)) else to_dict(base_cfg)
+    return {k: v for k, v in data.items() if k not in ("name", "base_dir", "description")}
+
+
+def _check_scenarios(out: Path, scen: Scenarios, log: Callable[[str], None]) -> None:
+    """Warn when the scenarios' resolved configs are not those OUT/scenarios.json recorded: same
+    spec and config, but pbn changed (e.g. a config field added); the trials record which they saw."""
+    try:
+        old = [r["run_id"] for r in json.loads((out / SCENARIOS_JSON).read_text())]
+    except (OSError, ValueError, KeyError, TypeError):
+        return
+    if old != scen.ids:
+        log(f"[pbn] tune: warning: the scenarios' resolved configs differ from those in {out / SCENARIOS_JSON} "
+            "(pbn changed since the study began, e.g. a new config field); the trials' `scenarios` digest in "
+            "the journal tells them apart")
 
 
 def _check_metrics(scen: Scenarios, sp: TuneSpec) -> tuple[str, ...]:
@@ -361,13 +379,14 @@ def tune(config: str | Path | Any, spec: str | Path | TuneSpec | dict, out: str 
     scen = draw(base_cfg, sp)
     check_gains(base_cfg, scen, sp.gains)
     report = _check_metrics(scen, sp)
-    identity = {"spec": sp.identity(), "config": _config_identity(base_cfg), "scenarios": scen.ids}
+    identity = {"spec": sp.identity(), "config": _config_identity(base_cfg, config)}
     name = "tune-" + digest(identity)[:12]
     outp = make_dir(Path(out))
     meta = {"study": name, "config_file": config_file, "spec_file": spec_file, "spec_sha256": spec_sha, "argv": argv}
     with _lock(outp):
         study = _open_study(outp, name, identity, force, log)
         write_json(outp / TUNE_JSON, {**{k: v for k, v in meta.items() if k != "argv"}, "identity": identity})
+        _check_scenarios(outp, scen, log)
         write_json(outp / SCENARIOS_JSON, [{"scenario": i, "run_id": r.run_id, **r.params}
                                            for i, r in enumerate(scen.runs)])
         _abandon_stale(study, log)
