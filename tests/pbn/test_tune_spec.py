@@ -207,3 +207,17 @@ def test_cma_sampler_resumes_where_it_stopped():
     run(part, 6)
     assert [t.params for t in part.trials] == [t.params for t in whole.trials]
     assert whole.best_value < f(start)  # and it does optimise
+
+
+def test_no_baseline_trial_for_a_base_value_outside_its_range():
+    import optuna
+
+    from pbn.tune.study import _enqueue_baseline
+
+    said = []
+    study = optuna.create_study()
+    sp = parse_spec(_spec(gains={"hlc.kb": {"low": 6, "high": 10}}))
+    _enqueue_baseline(study, sp, {"hlc.kb": 5.0}, said.append)
+    assert not study.trials and "hlc.kb = 5 is outside [6, 10]" in said[0]
+    _enqueue_baseline(study, parse_spec(_spec()), {"hlc.kb": 5.0, "llc.kp": 1.0}, said.append)
+    assert len(study.trials) == 1 and study.trials[0].user_attrs == {"baseline": True}

@@ -188,6 +188,17 @@ def _abandon_stale(study, log: Callable[[str], None]) -> None:
         log(f"[pbn] tune: trial {t.number} was cut short earlier; recorded as failed (not counted)")
 
 
+def _enqueue_baseline(study, sp: TuneSpec, base: dict, log: Callable[[str], None]) -> None:
+    """Trial 0 = the base config's gains, unless one is outside its range (the samplers model
+    the ranges only; the validation still runs the base config's gains)."""
+    out = [f"{g.key} = {base[g.key]:g} is outside [{g.low:g}, {g.high:g}]" for g in sp.gains
+           if not g.low <= base[g.key] <= g.high]
+    if out:
+        log(f"[pbn] tune: no baseline trial: the base config's {'; '.join(out)}")
+        return
+    study.enqueue_trial(base, user_attrs={"baseline": True})
+
+
 class _StopOnCtrlC:
     """First Ctrl-C: stop after the current trial; the second: KeyboardInterrupt now."""
 
@@ -392,7 +403,7 @@ def tune(config: str | Path | Any, spec: str | Path | TuneSpec | dict, out: str 
         _abandon_stale(study, log)
         n0 = len(_complete(study))
         if sp.baseline and not study.trials:
-            study.enqueue_trial(base_values(scen, sp.gains), user_attrs={"baseline": True})
+            _enqueue_baseline(study, sp, base_values(scen, sp.gains), log)
         study.sampler = make_sampler(sp, len(study.trials), base_values(scen, sp.gains))
         workers = min(workers, len(scen)) if workers is not None else None
         ran, stopped, result = 0, False, None
