@@ -10,14 +10,14 @@ stamp fails the stamp check (pbn_safety.stamps, per input) is dropped and counte
 it changes nothing. `clock`: the node's monotonic clock (ns) in real time, None in lockstep and
 in-process; `safety`: the stamp check's limits (defaults without it).
 
-The rate budget (|S - S_ref| <= rate_max dt) starts from S_ref:
-* lockstep (`stamp`): the joint state of the step, the offsets the sim realised; the sim holds
-  exactly the targets it was given, so this is also our last target;
-* real time (`latest`): our own last published target, the ros2_control norm (a forward command
-  controller's limits are relative to the last command). A real actuator's measured offsets lag
-  the last target by about one driver period; a budget from them would let the segments move at
-  about rate_max / 2 only. The measured offsets are the reference before our first target and
-  after a halt (the segments may have been moved meanwhile). The offset bounds still hold (the
+The rate budget (|S - S_ref| <= rate_max dt) starts from S_ref, our own last published target,
+in lockstep (`stamp`) and real time (`latest`) alike: the ros2_control norm (a forward command
+controller's limits are relative to the last command). A real actuator's measured offsets lag
+the last target (by about one driver period, or by the lag, backlash and delay of the sim's
+actuator model, plant.actuator_*); a budget from them would let the segments move at a fraction
+of rate_max only (0.36 of it behind a 50 ms lag at 100 Hz) and stop them behind a backlash wider
+than 2 rate_max dt. The measured offsets (the step's joint state) are the reference before our
+first target and after a halt (the segments may have been moved meanwhile). The offset bounds still hold (the
   box), and the driver node's last line keeps targets within reach of the measured offsets
   (pbn_drivers.limits.CommandGuard) if the actuator stops following.
 
@@ -53,7 +53,7 @@ class AllocatorStepper:
         self.sync = StampSync(["cmd", "joints"] if pairing == "stamp" else ["cmd"])
         self.last_ns: int | None = None
         self.last_S: tuple[float, ...] | None = None
-        self.rate_ref: tuple[float, ...] | None = None  # real time: our last published target
+        self.rate_ref: tuple[float, ...] | None = None  # our last published target (None: use the joints)
         self.halted = False
         self.limited_now = False
         self.steps = self.blocked = self.limited_steps = 0
@@ -85,7 +85,7 @@ class AllocatorStepper:
             off = self.needle.offset_ref
             dy, dz = d["cmd"]
             prev = tuple(d["joints"])
-            if self.pairing == "latest" and self.rate_ref is not None:
+            if self.rate_ref is not None:
                 prev = self.rate_ref
             sol = self.alloc.solve(AllocationProblem((dy * off, dz * off), prev, self.dt))
             self.limited_steps += sol.limited
@@ -99,7 +99,6 @@ class AllocatorStepper:
                 continue
             self.last_ns, self.last_S = step_ns, tuple(sol.S)
             if not self.halted:
-                if self.pairing == "latest":
-                    self.rate_ref = self.last_S
+                self.rate_ref = self.last_S
                 out.append((step_ns, self.last_S))
         return out

@@ -103,13 +103,27 @@ def test_real_time_rate_budget_starts_again_from_the_measured_offsets_after_a_ha
     assert _rate_ok(S3, moved)
 
 
-def test_lockstep_rate_budget_is_unchanged_the_paired_joint_state():
-    """Lockstep pairs by stamp: the budget starts from the step's joint state, whatever we sent
-    before (the sim realises targets exactly, so the two are equal there)."""
+def test_lockstep_rate_budget_starts_from_the_last_target_behind_a_lagging_actuator():
+    """Lockstep too (issue 14, plant.actuator_*): the sim's segments lag our targets, so the
+    budget starts from our last target, not from the step's joint state."""
+    s = stepper()
+    off = CFG.needle.offset_ref
+    big = (5.0, 5.0)
+    s.add("cmd", 0, big)
+    (_, S1), = s.add("joints", 0, S0)
+    s.add("cmd", MS, big)
+    (_, S2), = s.add("joints", MS, S0)  # the segments have not moved
+    want = SegmentAllocator(CFG.allocator).solve(AllocationProblem((5.0 * off, 5.0 * off), S1, DT)).S
+    assert S2 == tuple(want) and S2 != S1
+
+
+def test_lockstep_rate_budget_starts_again_from_the_joint_state_after_a_halt():
     s = stepper()
     s.add("cmd", 0, (5.0, 5.0))
     s.add("joints", 0, S0)
+    s.on_halt(True)
+    s.on_halt(False)
+    moved = (3.0, 3.0, 3.0, 3.0)
     s.add("cmd", MS, (5.0, 5.0))
-    (_, S), = s.add("joints", MS, S0)
-    off = CFG.needle.offset_ref
-    assert S == tuple(SegmentAllocator(CFG.allocator).solve(AllocationProblem((5.0 * off, 5.0 * off), S0, DT)).S)
+    (_, S), = s.add("joints", MS, moved)
+    assert _rate_ok(S, moved)
