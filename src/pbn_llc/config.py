@@ -21,8 +21,8 @@ class LLCConfig:
 
     mode: str = field(default="adaptive", metadata=spec(choices=("adaptive", "pd", "ideal"),
                       doc="ideal: v = v_ref exactly (bypasses LLC, allocator and EFM)"))
-    kp: float = field(default=40.0, metadata=spec(0.0, None, unit="1/s"))
-    kd: float = field(default=10.0, metadata=spec(0.0, None, unit="-"))
+    kp: float = field(default=40.0, metadata=spec(0.0, None, unit="1/s (rate), 1/s^2 (slotine_li)"))
+    kd: float = field(default=10.0, metadata=spec(0.0, None, unit="- (rate), 1/s (slotine_li)"))
     n_rbf: int = field(default=25, metadata=spec(1, 1000, doc="m, RBFs per channel"))
     rbf_min: float = field(default=-0.03, metadata=spec(-10.0, 10.0, unit="rad/s"))
     rbf_max: float = field(default=0.03, metadata=spec(-10.0, 10.0, unit="rad/s"))

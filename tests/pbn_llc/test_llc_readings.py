@@ -67,6 +67,48 @@ def test_bad_reading_values(bad):
     assert f"llc.{next(iter(bad))}" in str(exc.value)
 
 
+class _OriginalLLC:
+    """The LLC's step as it was before the readings (commit 7bac5b8, pbn_llc/llc.py), frozen here:
+    the defaults must reproduce it bit for bit."""
+
+    def __init__(self, c: LLCConfig):
+        self.c, self.mu = c, GaussianRBF(c.n_rbf, c.rbf_min, c.rbf_max, c.sigma).centres[None, :]
+        self.k, self.a, self.e_prev, self.ed = -0.5 / (c.sigma ** 2), np.zeros((2, c.n_rbf)), None, [0.0, 0.0]
+
+    def step(self, obs, dt):
+        c, ed = self.c, self.ed
+        ey, ez = obs.vy - obs.vy_ref, obs.vz - obs.vz_ref
+        if self.e_prev is not None and dt > 0:
+            alpha = dt / (c.deriv_tau + dt)
+            ed[0] += alpha * ((ey - self.e_prev[0]) / dt - ed[0])
+            ed[1] += alpha * ((ez - self.e_prev[1]) / dt - ed[1])
+        self.e_prev = [ey, ez]
+        sy, sz = ed[0] + c.lam * ey, ed[1] + c.lam * ez
+        uy, uz = -c.kp * ey - c.kd * ed[0], -c.kp * ez - c.kd * ed[1]
+        if c.mode == "adaptive":
+            d = np.array(((obs.vy,), (obs.vz,))) - self.mu
+            G = np.exp(self.k * d * d)
+            ya = (G * self.a).sum(axis=1)
+            uy += float(ya[0])
+            uz += float(ya[1])
+            if not (c.anti_windup and obs.limited):
+                self.a -= (dt / c.gamma) * np.array(((sy,), (sz,))) * G
+        scale = dt / (K_NOM * V1)
+        return obs.dy + uy * scale, obs.dz + uz * scale
+
+
+@pytest.mark.parametrize("cfg", [LLCConfig(), LLCConfig(mode="pd"), LLCConfig(anti_windup=False, gamma=0.7),
+                                 LLCConfig(adaptation_guard="freeze"), LLCConfig(n_rbf=7, sigma=0.02)])
+def test_the_defaults_are_the_original_llc_bit_for_bit(cfg):
+    rng = np.random.default_rng(7)
+    new, old = AdaptiveLLC(cfg, K_NOM, V1), _OriginalLLC(cfg)
+    for _ in range(3000):
+        obs = LLCObservation(*rng.uniform(-0.04, 0.04, 4), *rng.uniform(-1, 1, 2), bool(rng.random() < 0.5))
+        cmd = new.step(obs, DT)
+        assert (cmd.dy, cmd.dz) == old.step(obs, DT)
+    assert np.array_equal(new.weights, old.a)
+
+
 # --------------------------------------------------------------------------- form: slotine_li
 def _feed_back(llc: AdaptiveLLC, v_of_delta, v_ref=(0.01, -0.005), n=200, delta0=(0.1, -0.2)):
     """Closed loop on an ideal actuator (the realised offset is the command): returns the commands
@@ -243,13 +285,18 @@ def test_freeze_in_a_run_moves_only_on_unlimited_steps():
 
 
 # --------------------------------------------------------------------------- closed loop, Case 2
-# slotine_li with its own gains (kp = Kpd lam, kd = Kpd + lam; docs/derivation.md, "LLC")
-SLOTINE = {"form": "slotine_li", "kp": 8.0, "kd": 6.0, "lam": 2.0}
+# slotine_li with the paper's gains (what the search chose) and with the best matched ones
+# (kp = Kpd lam, kd = Kpd + lam; benchmarks/study_llc_readings.py --search, docs/derivation.md, "LLC")
+SLOTINE = {"form": "slotine_li"}
+MATCHED = {"form": "slotine_li", "kp": 320.0, "kd": 42.0, "lam": 10.0}
 READINGS = {
     "original": {},
     "gain": {"gamma_reading": "gain"},
     "slotine_li": SLOTINE,
     "slotine_li, gain": {**SLOTINE, "gamma_reading": "gain"},
+    "slotine_li matched, gain": {**MATCHED, "gamma_reading": "gain"},
+    "slotine_li, gain, grid, projection": {**SLOTINE, "gamma_reading": "gain", "rbf_layout": "grid",
+                                           "adaptation_guard": "projection"},
     "grid": {"rbf_layout": "grid"},
     "guard off": {"adaptation_guard": "off"},
     "projection": {"adaptation_guard": "projection"},
@@ -276,3 +323,16 @@ def test_each_reading_closes_the_loop_on_case2(case2_short, name):
     assert m["position_error_mm"]["max"] < 2.0, m["position_error_mm"]      # initial error 2.8 mm
     assert m["position_error_mm"]["final"] < 0.5, m["position_error_mm"]
     assert max(m["command_error"]["max_vy"], m["command_error"]["max_vz"]) < 0.02
+
+
+# --------------------------------------------------------------------------- discrete time at the tracker rate
+@pytest.mark.parametrize("form, stable", [("rate", False), ("slotine_li", True)])
+def test_paper_gains_at_100_hz_on_an_unlimited_channel(form, stable):
+    # v = K v1 delta exactly, nothing limits the command, 100 Hz (sim.tracker_rate of the configs).
+    # rate: the derivative term's per-step gain kd dt/(deriv_tau + dt) = 1.67 > 1 makes the
+    # discrete loop unstable (spectral radius 1.20), so in the runs only the segments' slew limit
+    # holds it; slotine_li with the same gains is stable (0.96). docs/derivation.md, "LLC".
+    llc = AdaptiveLLC(LLCConfig(mode="pd", form=form), K_NOM, V1)
+    cmds, _ = _feed_back(llc, lambda d: (K_NOM * V1 * d[0], K_NOM * V1 * d[1]), n=1000, delta0=(0.5, -0.5))
+    e = K_NOM * V1 * cmds[-1] - np.array([0.01, -0.005])
+    assert (np.abs(e).max() < 1e-6) == stable, e
