@@ -410,45 +410,48 @@ def estimator_update(est, R_prev, tau, t, R):
     return est[2], est[3]
 
 
+MAX_RBF = 128  # numpy sums at most this many terms in one block (beyond, it halves: not mirrored here)
+
+
 @njit(cache=True)
-def pairwise_sum(a):
-    """numpy's pairwise summation of a 1-D array of at most 128 values (np.add.reduce)."""
-    n = a.shape[0]
+def pairwise_dot(g, a, n):
+    """sum_j g[j] a[j] over j < n <= MAX_RBF, summed as numpy's pairwise summation sums the
+    products (np.add.reduce of G * a_hat in AdaptiveLLC: 8 partial sums per block of <= 128),
+    without storing them. (No recursion for longer rows: numba cannot cache recursive functions.)"""
     if n < 8:
         res = 0.0
         for i in range(n):
-            res += a[i]
+            res += g[i] * a[i]
         return res
-    r0, r1, r2, r3, r4, r5, r6, r7 = a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7]
+    r0, r1, r2, r3 = g[0] * a[0], g[1] * a[1], g[2] * a[2], g[3] * a[3]
+    r4, r5, r6, r7 = g[4] * a[4], g[5] * a[5], g[6] * a[6], g[7] * a[7]
     i = 8
     while i < n - (n % 8):
-        r0 += a[i]
-        r1 += a[i + 1]
-        r2 += a[i + 2]
-        r3 += a[i + 3]
-        r4 += a[i + 4]
-        r5 += a[i + 5]
-        r6 += a[i + 6]
-        r7 += a[i + 7]
+        r0 += g[i] * a[i]
+        r1 += g[i + 1] * a[i + 1]
+        r2 += g[i + 2] * a[i + 2]
+        r3 += g[i + 3] * a[i + 3]
+        r4 += g[i + 4] * a[i + 4]
+        r5 += g[i + 5] * a[i + 5]
+        r6 += g[i + 6] * a[i + 6]
+        r7 += g[i + 7] * a[i + 7]
         i += 8
     res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
     while i < n:
-        res += a[i]
+        res += g[i] * a[i]
         i += 1
     return res
 
 
 @njit(cache=True)
 def _rbf_sum(G, a, mu, k, v):
-    """Fills G with g(v) of eq. (11) (exp(k (v - mu)^2)) and returns Y a_hat for one channel, with
-    the products summed as numpy sums them (G holds g, a the channel's weights)."""
+    """Fills G with g(v) of eq. (11) (exp(k (v - mu)^2)) and returns Y a_hat for one channel,
+    the products summed as numpy sums them (G: the channel's row of g, a: its weights)."""
     m = mu.shape[0]
-    prod = np.empty(m)
     for j in range(m):
         d = v - mu[j]
         G[j] = math.exp(k * d * d)
-        prod[j] = G[j] * a[j]
-    return pairwise_sum(prod) if m <= 128 else prod.sum()
+    return pairwise_dot(G, a, m)
 
 
 @njit(cache=True)
@@ -494,27 +497,22 @@ def llc_step(lp, st, a, G, mu, vy_ref, vz_ref, vy, vz, dy, dz, limited, dt, v1):
 
 # ===================================================================== allocator: eqs. (8)-(9)
 @njit(cache=True)
-def alloc_box(ap, sp, dt):
-    """Per-segment bounds (lo, hi) in mm of offset and rate limits (SegmentAllocator.box)."""
-    r = ap[A_RATE] * dt
-    lo = np.empty(4)
-    hi = np.empty(4)
-    for i in range(4):
-        a, b = max(ap[A_BLO], sp[i] - r), min(ap[A_BUP], sp[i] + r)
-        if a > b:
-            a = b = sp[i] - r if sp[i] > ap[A_BUP] else sp[i] + r
-        lo[i], hi[i] = a, b
-    return lo, hi
+def _seg_box(ap, sp_i, r):
+    """One segment's bounds (lo, hi) in mm of the offset box and the rate budget r (SegmentAllocator.box)."""
+    a, b = max(ap[A_BLO], sp_i - r), min(ap[A_BUP], sp_i + r)
+    if a > b:  # beyond the bounds: move back at full rate
+        a = b = sp_i - r if sp_i > ap[A_BUP] else sp_i + r
+    return a, b
 
 
 @njit(cache=True)
-def _pair(lo, hi, w, n0, i, j, t, S):
-    """S_i - S_j = t clipped to the boxes, common mode at the weighted neutral; whether t was reached."""
-    tc = min(max(t, lo[i] - hi[j]), hi[i] - lo[j])
-    sj = n0 - w[i] * tc / (w[i] + w[j])
-    sj = min(max(sj, max(lo[j], lo[i] - tc)), min(hi[j], hi[i] - tc))
-    S[i], S[j] = sj + tc, sj
-    return not abs(tc - t) > 1e-12
+def _pair(loi, hii, loj, hij, wi, wj, n0, t):
+    """S_i - S_j = t clipped to the boxes, the common mode at the weighted neutral:
+    (S_i, S_j, whether t was reached)."""
+    tc = min(max(t, loi - hij), hii - loj)
+    sj = n0 - wi * tc / (wi + wj)
+    sj = min(max(sj, max(loj, loi - tc)), min(hij, hii - tc))
+    return sj + tc, sj, not abs(tc - t) > 1e-12
 
 
 @njit(cache=True)
@@ -522,20 +520,22 @@ def closed_form(ap, d0, d1, sp, dt):
     """The exact minimiser of eq. (8) s.t. B S = d (eq. 9) in the offset and rate box, or the
     closest feasible S (SegmentAllocator._closed_form + _finish). d (mm), sp: S_prev (mm).
     Returns (S as a 4-tuple, limited)."""
-    lo, hi = alloc_box(ap, sp, dt)
+    r = ap[A_RATE] * dt
+    lo0, hi0 = _seg_box(ap, sp[0], r)
+    lo1, hi1 = _seg_box(ap, sp[1], r)
+    lo2, hi2 = _seg_box(ap, sp[2], r)
+    lo3, hi3 = _seg_box(ap, sp[3], r)
     ta, tb = (d0 + d1) * _R2, (d1 - d0) * _R2
-    w = ap[A_W0:A_W0 + 4]
-    S = np.empty(4)
-    fa = _pair(lo, hi, w, ap[A_NEUTRAL], 0, 2, ta, S)
-    fb = _pair(lo, hi, w, ap[A_NEUTRAL], 1, 3, tb, S)
+    w0, w1, w2, w3, n0 = ap[A_W0], ap[A_W0 + 1], ap[A_W0 + 2], ap[A_W0 + 3], ap[A_NEUTRAL]
+    s0, s2, fa = _pair(lo0, hi0, lo2, hi2, w0, w2, n0, ta)
+    s1, s3, fb = _pair(lo1, hi1, lo3, hi3, w1, w3, n0, tb)
+    S = (min(max(s0, lo0), hi0), min(max(s1, lo1), hi1), min(max(s2, lo2), hi2), min(max(s3, lo3), hi3))
     feasible = fa and fb
-    for i in range(4):
-        S[i] = min(max(S[i], lo[i]), hi[i])
     da0 = _R2 * (S[0] - S[1] - S[2] + S[3])
     da1 = _R2 * (S[0] + S[1] - S[2] - S[3])
     if feasible and hypot(da0 - d0, da1 - d1) > 1e-9:
         feasible = False
-    return (S[0], S[1], S[2], S[3]), not feasible
+    return S, not feasible
 
 
 @njit(cache=True)
@@ -560,11 +560,11 @@ def last_line(ap, S_cmd, S_last, dt):
     if within_bounds(S_cmd, S_last, dt, ap[A_BLO], ap[A_BUP], ap[A_RATE]):
         return S_cmd
     step = ap[A_RATE] * max(dt, 0.0)
-    out = np.empty(4)
-    for i in range(4):
-        v = min(max(S_cmd[i], S_last[i] - step), S_last[i] + step)
-        out[i] = min(max(v, ap[A_BLO]), ap[A_BUP])
-    return (out[0], out[1], out[2], out[3])
+    lo, hi = ap[A_BLO], ap[A_BUP]
+    return (min(max(min(max(S_cmd[0], S_last[0] - step), S_last[0] + step), lo), hi),
+            min(max(min(max(S_cmd[1], S_last[1] - step), S_last[1] + step), lo), hi),
+            min(max(min(max(S_cmd[2], S_last[2] - step), S_last[2] + step), lo), hi),
+            min(max(min(max(S_cmd[3], S_last[3] - step), S_last[3] + step), lo), hi))
 
 
 # ===================================================================== tracker model, pose gate
@@ -703,9 +703,11 @@ def _plant_period(sp, terms, k, x, dy, dz, ideal, vy, vz, steps):
 
 @njit(cache=True)
 def _controllers(sp, lp, ap, mu, llc_st, est, R_prev, a, G, ctl, ns, Rm, vy_ref, vz_ref, S):
-    """One lockstep LLC + allocator step on this step's pose and joint states (LLCStepper.step,
-    AllocatorStepper.add, pbn.chain): returns (the target S, allocator limited, v used, status).
-    ctl: [has_request, request dy mm, request dz mm]."""
+    """One lockstep LLC + allocator step on this step's pose and joint states S (LLCStepper.step,
+    AllocatorStepper.add, pbn.chain; the joints travel in metres): returns (the target after the
+    last line, allocator limited, v used, status). ctl: [has_request, request dy, dz (mm),
+    has_rate_ref, rate_ref S1..S4 (mm)] in place: the LLC's last request, and the allocator's rate
+    reference, its own last target (the step's joint state before the first)."""
     off, dtc, v1 = sp[V_OFF], sp[S_DTC], sp[V_V1]
     B = sp[B0:B0 + 8]
     Sm = (through_metres(S[0]), through_metres(S[1]), through_metres(S[2]), through_metres(S[3]))
@@ -715,9 +717,11 @@ def _controllers(sp, lp, ap, mu, llc_st, est, R_prev, a, G, ctl, ns, Rm, vy_ref,
     cdy, cdz = llc_step(lp, llc_st, a, G, mu, vy_ref, vz_ref, vy, vz, d_real[0] / off, d_real[1] / off,
                         limited, dtc, v1)
     ctl[0], ctl[1], ctl[2] = 1.0, cdy * off, cdz * off
-    S_new, lim_now = closed_form(ap, cdy * off, cdz * off, Sm, dtc)
-    if not within_bounds(S_new, Sm, dtc, ap[A_BLO], ap[A_BUP], ap[A_RATE]):
+    prev = (ctl[4], ctl[5], ctl[6], ctl[7]) if ctl[3] != 0.0 else Sm
+    S_new, lim_now = closed_form(ap, cdy * off, cdz * off, prev, dtc)
+    if not within_bounds(S_new, prev, dtc, ap[A_BLO], ap[A_BUP], ap[A_RATE]):
         return S, lim_now, vy, vz, ST_BLOCKED
+    ctl[3], ctl[4], ctl[5], ctl[6], ctl[7] = 1.0, S_new[0], S_new[1], S_new[2], S_new[3]
     St = (through_metres(S_new[0]), through_metres(S_new[1]), through_metres(S_new[2]), through_metres(S_new[3]))
     return last_line(ap, St, S, dtc), lim_now, vy, vz, ST_OK
 
@@ -738,7 +742,7 @@ def run_one(sp, hp, lp, ap, gp, pp, P, R, K, terms, mu, z, log):
     S = (sp[S_S0], sp[S_S0 + 1], sp[S_S0 + 2], sp[S_S0 + 3])
     m = mu.shape[0]
     a, G = np.zeros((2, m)), np.zeros((2, m))
-    llc_st, est, R_prev, ctl = np.zeros(5), np.zeros(5), np.zeros(9), np.zeros(3)
+    llc_st, est, R_prev, ctl = np.zeros(5), np.zeros(5), np.zeros(9), np.zeros(8)
     ref, bias, state = np.zeros(8), np.zeros(6), np.zeros(1)
     hist = np.zeros((int(sp[N_DELAY]) + 1, 12))
     s, vy_est, vz_est, lim = 0.0, 0.0, 0.0, False

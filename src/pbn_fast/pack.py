@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import random
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,8 +43,18 @@ class Packed:
     n_ctrl: int
 
 
+_TABLES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # path -> its packed table
+
+
 def pack_path(path: ReferencePath) -> tuple[np.ndarray, ...]:
-    """(pp, P (n, 3), R (n, 9), K (n, 2)): the table ReferencePath.lookup reads."""
+    """(pp, P (n, 3), R (n, 9), K (n, 2)): the table ReferencePath.lookup reads (packed once per path)."""
+    got = _TABLES.get(path)
+    if got is None:
+        got = _TABLES[path] = _pack_path(path)
+    return got
+
+
+def _pack_path(path: ReferencePath) -> tuple[np.ndarray, ...]:
     pp = np.zeros(L.PP_LEN)
     pp[L.P_S0], pp[L.P_DS], pp[L.P_N] = path._s0, path._ds, path._n
     pp[L.P_SMIN], pp[L.P_SMAX] = path.s_min, path.s_max
@@ -75,12 +86,16 @@ def draws_per_step(cfg: RunConfig) -> int:
 
 def tracker_uniforms(cfg: RunConfig, n_ctrl: int) -> np.ndarray:
     """The uniforms random.Random(sim.seed) gives its gauss() for the whole run: two per pair of
-    draws (pbn_sim.tracker.TrackerModel draws only gauss() when there is no dropout)."""
+    draws (pbn_sim.tracker.TrackerModel draws only gauss() when there is no dropout). numpy's
+    MT19937 from the Python generator's state: the same stream (random() is genrand_res53 in
+    both), without a Python call per draw."""
     n = draws_per_step(cfg) * n_ctrl
     if n == 0:
         return np.zeros(0)
-    rnd = random.Random(cfg.sim.seed).random
-    return np.array([rnd() for _ in range(2 * ((n + 1) // 2))])
+    state = random.Random(cfg.sim.seed).getstate()[1]
+    mt = np.random.RandomState()
+    mt.set_state(("MT19937", np.array(state[:624], dtype=np.uint32), state[624]))
+    return mt.random_sample(2 * ((n + 1) // 2))
 
 
 def _sim(cfg: RunConfig, path: ReferencePath) -> np.ndarray:

@@ -12,11 +12,13 @@ are IGNORED as a whole.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 
 from pbn.config import RunConfig
 
 from . import layout as L
+from .kernels import MAX_RBF
 
 
 @dataclass(frozen=True)
@@ -27,6 +29,16 @@ class In:
 
     def reason(self, value) -> str | None:
         return None if value in self.values else f"= {value!r}: the kernel implements {', '.join(map(repr, self.values))}"
+
+
+@dataclass(frozen=True)
+class AtMost:
+    """The kernel implements values up to this one."""
+
+    limit: float
+
+    def reason(self, value) -> str | None:
+        return None if value <= self.limit else f"= {value!r}: the kernel implements up to {self.limit!r}"
 
 
 class _Any:
@@ -63,7 +75,9 @@ FIELDS: dict[str, dict[str, object]] = {
     "estimator": {"enabled": In((False,)), "sigma_p_mm": ANY, "sigma_theta_rad": ANY, "q_p": ANY, "q_theta": ANY,
                   "q_f": ANY, "p0_p_mm": ANY, "p0_theta_rad": ANY, "p0_roll_rad": ANY, "p0_f": ANY,
                   "five_dof": ANY, "latency": ANY, "gate_probability": ANY, "history": ANY, "nis_window": ANY},
-    "llc": {"mode": In(("adaptive", "pd", "ideal")), "kp": ANY, "kd": ANY, "n_rbf": ANY, "rbf_min": ANY,
+    "llc": {"mode": In(("adaptive", "pd", "ideal")), "kp": ANY, "kd": ANY,
+            "n_rbf": AtMost(MAX_RBF),  # numpy's sum of more is not mirrored (kernels.pairwise_dot)
+            "rbf_min": ANY,
             "rbf_max": ANY, "sigma": ANY, "gamma": ANY, "lam": ANY, "deriv_tau": ANY, "estimator_tau": ANY,
             "anti_windup": ANY, "form": In(("rate",)), "gamma_reading": In(("inverse", "gain")),
             "rbf_layout": In(("rows",)), "n_rbf_grid": ANY,  # (read by the grid layout only)
@@ -129,10 +143,23 @@ def _sections(cfg: RunConfig) -> str | None:
             continue
         if f.name not in FIELDS:
             return f"{f.name}: a config section pbn_fast does not know (add it to pbn_fast.support.FIELDS)"
-        why = _fields(value, f.name, FIELDS[f.name])
+        why = _section(f.name, value)
         if why is not None:
             return why
     return None
+
+
+def _section(name: str, value) -> str | None:
+    """_fields of one section, remembered by value (a study's runs share most sections)."""
+    try:
+        return _section_cached(name, value, id(FIELDS.get(name)))
+    except TypeError:  # an unhashable section
+        return _fields(value, name, FIELDS[name])
+
+
+@functools.lru_cache(maxsize=4096)
+def _section_cached(name: str, value, _table_id: int) -> str | None:
+    return _fields(value, name, FIELDS[name])
 
 
 def _consistency(cfg: RunConfig) -> str | None:
@@ -142,10 +169,9 @@ def _consistency(cfg: RunConfig) -> str | None:
 
     if tuple(KINDS) != L.KINDS:
         return f"pbn_sim.disturbance.KINDS is {KINDS}, the kernel's branches are {L.KINDS}"
-    for i, term in enumerate(cfg.disturbance.terms):
-        why = _fields(term, f"disturbance.terms[{i}]", TERM_FIELDS)
-        if why is not None:
-            return why
+    why = _terms(cfg.disturbance.terms)
+    if why is not None:
+        return why
     a, lim = cfg.allocator, cfg.limits
     if (lim.b_lower, lim.b_upper, lim.rate_max) != (a.b_lower, a.b_upper, a.rate_max):
         return "the sim's last-line limits differ from the allocator's bounds (the kernel uses the allocator's)"
@@ -153,6 +179,15 @@ def _consistency(cfg: RunConfig) -> str | None:
     if period_ns + 1 > round(cfg.safety.stamp_max_gap * NS):
         return (f"sim's control period {cfg.sim.control_period:g} s is not within safety.stamp_max_gap: the "
                 "stamp check would reject poses (not in the kernel)")
+    return None
+
+
+@functools.lru_cache(maxsize=1024)
+def _terms(terms: tuple) -> str | None:
+    for i, term in enumerate(terms):
+        why = _fields(term, f"disturbance.terms[{i}]", TERM_FIELDS)
+        if why is not None:
+            return why
     return None
 
 

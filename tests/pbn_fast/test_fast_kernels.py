@@ -176,7 +176,7 @@ def test_command_estimator_sequence(seed, tau):
 
 
 LLC_VARIANTS = [{}, {"mode": "pd"}, {"adaptation_guard": "off"}, {"adaptation_guard": "projection", "a_max": 1e-4},
-                {"gamma_reading": "gain", "gamma": 0.5}, {"n_rbf": 7, "sigma": 0.02}, {"n_rbf": 200}]
+                {"gamma_reading": "gain", "gamma": 0.5}, {"n_rbf": 7, "sigma": 0.02}, {"n_rbf": 128}]
 
 
 @pytest.mark.parametrize("variant", LLC_VARIANTS, ids=lambda v: ",".join(f"{k}={x}" for k, x in v.items()) or "default")

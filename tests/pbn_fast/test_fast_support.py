@@ -15,7 +15,7 @@ import pytest
 import pbn_fast
 from pbn.config import RunConfig, load_config
 from pbn_fast import support
-from pbn_fast.support import ANY, DEFAULT, FIELDS, IGNORED, In
+from pbn_fast.support import ANY, DEFAULT, FIELDS, IGNORED, AtMost, In
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 
@@ -52,6 +52,8 @@ def test_every_field_is_known():
 
 def _other(cls, f: dataclasses.Field, value, rule):
     """A value of field f the rule does not allow (None if every valid value is allowed)."""
+    if isinstance(rule, AtMost):
+        return type(value)(rule.limit + 1)
     choices = (f.metadata or {}).get("choices")
     allowed = rule.values if isinstance(rule, In) else (value,)
     if choices:
