@@ -252,6 +252,14 @@ def test_gauss_from_uniforms_is_random_gauss():
     assert close(z[:101], expect, 1e-15)
 
 
+@pytest.mark.parametrize("seed", [0, 1, 99991, 2**32 - 1])
+def test_tracker_uniforms_are_the_python_generators(seed):
+    cfg = replace(CFG, sim=replace(CFG.sim, tracker_noise_mm=0.01, seed=seed))
+    u = tracker_uniforms(cfg, 50)
+    r = random.Random(seed)
+    assert len(u) == 300 and list(u) == [r.random() for _ in range(300)]
+
+
 TRACKERS = [{"tracker_noise_mm": 0.02, "tracker_noise_rad": 0.001, "seed": 3},
             {"tracker_bias_walk_mm": 0.01, "tracker_bias_walk_rad": 0.001, "seed": 4},
             {"tracker_noise_mm": 0.02, "tracker_bias_walk_mm": 0.01, "tracker_latency": 0.03, "seed": 5},
