@@ -12,8 +12,7 @@ import pytest
 
 from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.schema import build, to_dict
-from pbn_llc import AdaptiveLLC, GaussianRBF, LLCConfig, LLCObservation
-from pbn_llc.rbf import GaussianRBFGrid
+from pbn_llc import AdaptiveLLC, GaussianRBF, GaussianRBFGrid, LLCConfig, LLCObservation
 from pbn_ros.ros_params import params_for
 
 from graph_helpers import ROOT
