@@ -243,8 +243,14 @@ def _rk4_sum(x, h, k1, k2, k3, k4):
 def plant_step(v1, kmin, kmax, terms, t, x, dy, dz, h):
     """One RK4 step of eqs. (1), (10), (16) from x at t, offsets (dy, dz) held, f at t, t+h/2, t+h
     (pbn_sim.plant.NeedlePlant.step; the caller checks the pitch limit)."""
-    K = gain_of_offset(kmin, kmax, dy, dz)
     fy, fz = disturbance(terms, t)
+    return plant_step_f0(v1, kmin, kmax, terms, t, x, dy, dz, h, fy, fz)
+
+
+@njit(cache=True)
+def plant_step_f0(v1, kmin, kmax, terms, t, x, dy, dz, h, fy, fz):
+    """plant_step with f(t) = (fy, fz) given (NeedlePlant.step's f0)."""
+    K = gain_of_offset(kmin, kmax, dy, dz)
     k1 = kinematics(x, v1, (K + fy) * dy * v1, (K + fz) * dz * v1)
     fy, fz = disturbance(terms, t + 0.5 * h)
     vy, vz = (K + fy) * dy * v1, (K + fz) * dz * v1
@@ -687,15 +693,19 @@ def _sample(tp, z, state, hist, bias, kc, x):
 
 
 @njit(cache=True)
-def _plant_period(sp, terms, k, x, dy, dz, ideal, vy, vz, steps):
+def _plant_period(sp, terms, k, x, dy, dz, ideal, vy, vz, steps, fy0, fz0):
     """`steps` plant steps of sim.dt from step k with the offsets (ideal: the commands) held
-    (pbn.loop._period); returns (x, pitch within the model's domain)."""
+    (pbn.loop._period); returns (x, pitch within the model's domain). (fy0, fz0): f at step k,
+    the same doubles the first step would compute again."""
     dt, v1 = sp[S_DT], sp[V_V1]
     for j in range(steps):
         if ideal:
             x = rk4_commands(x, v1, vy, vz, dt)
         else:
-            x = plant_step(v1, sp[V_KMIN], sp[V_KMAX], terms, (k + j) * dt, x, dy, dz, dt)
+            if j == 0:
+                x = plant_step_f0(v1, sp[V_KMIN], sp[V_KMAX], terms, k * dt, x, dy, dz, dt, fy0, fz0)
+            else:
+                x = plant_step(v1, sp[V_KMIN], sp[V_KMAX], terms, (k + j) * dt, x, dy, dz, dt)
             if not abs(x[4]) < PITCH_LIMIT:
                 return x, False
     return x, True
@@ -774,7 +784,7 @@ def run_one(sp, hp, lp, ap, gp, pp, P, R, K, terms, mu, z, log):
         row[0] = t
         for i in range(6):
             row[1 + i] = x[i]
-        x, ok = _plant_period(sp, terms, k, x, dy, dz, ideal, vy, vz, min(every, n_steps - k))
+        x, ok = _plant_period(sp, terms, k, x, dy, dz, ideal, vy, vz, min(every, n_steps - k), fy, fz)
         row[7], row[8], row[9], row[10], row[11] = s_before, vy_ref, vz_ref, vy, vz
         row[12], row[13], row[14], row[15], row[16], row[17] = vy_est, vz_est, fy, fz, dy, dz
         for i in range(4):

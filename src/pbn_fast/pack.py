@@ -76,9 +76,9 @@ def rbf_centres(cfg: RunConfig) -> np.ndarray:
     return np.ascontiguousarray(GaussianRBF(c.n_rbf, c.rbf_min, c.rbf_max, c.sigma).centres, dtype=float)
 
 
-def draws_per_step(cfg: RunConfig) -> int:
+def draws_per_step(cfg: RunConfig, tm: TrackerModel | None = None) -> int:
     """Gaussian draws of the tracker model per control step (pbn_sim.tracker: bias walk, then noise)."""
-    tm = TrackerModel(cfg.sim)
+    tm = tm or TrackerModel(cfg.sim)
     if tm.perfect:
         return 0
     return 6 * tm.drifts + 6 * tm.noisy
