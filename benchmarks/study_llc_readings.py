@@ -185,10 +185,11 @@ def search_table(rows: list[dict]) -> str:
 
 def choose(rows: list[dict], tol: float = 0.03) -> dict:
     """Among the search points without bound violations, the smallest kp within `tol` of the
-    best position RMS."""
-    ok = [r for r in rows if r["violations"] == 0 and np.isfinite(r["rms_mm"])]
-    top = min(r["rms_mm"] for r in ok)
-    return min((r for r in ok if r["rms_mm"] <= (1 + tol) * top), key=lambda r: (r["kp"], r["rms_mm"]))
+    best position RMS (the final error when the runs end before sim.metrics_after)."""
+    ok = [r for r in rows if r["violations"] == 0]
+    score = (lambda r: r["rms_mm"]) if all(np.isfinite(r["rms_mm"]) for r in ok) else (lambda r: r["final_mm"])
+    top = min(map(score, ok))
+    return min((r for r in ok if score(r) <= (1 + tol) * top), key=lambda r: (r["kp"], score(r)))
 
 
 def main() -> None:
