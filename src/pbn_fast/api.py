@@ -55,10 +55,9 @@ def run(cfg: RunConfig, *, path: ReferencePath | None = None, fallback: bool = F
         return loop.run(cfg, path=path)
     path = path or build_path(cfg)
     pk = pack(cfg, path)
-    z = K.gauss_from_uniforms(pk.u)
     arr = np.empty((pk.n_ctrl, L.N_COLUMNS))
     t0 = time.perf_counter()
-    status, kc = K.run_one(pk.sp, pk.hp, pk.lp, pk.ap, pk.gp, pk.pp, pk.P, pk.R, pk.K, pk.terms, pk.mu, z, arr)
+    status, kc = K.run_one(pk.sp, pk.hp, pk.lp, pk.ap, pk.gp, pk.pp, pk.P, pk.R, pk.K, pk.terms, pk.mu, pk.u, arr)
     wall = time.perf_counter() - t0
     if status != L.ST_OK:
         return _python_again(cfg, path, status, kc)
@@ -120,10 +119,10 @@ class _Chunk:
         tables, path_rng = _unique_tables(pks)
         terms, term_rng = _concat([pk.terms for pk in pks], (0, L.TERM_LEN))
         mu, mu_rng = _concat([pk.mu for pk in pks], (0,))
-        z, z_rng = _concat([K.gauss_from_uniforms(pk.u) for pk in pks], (0,))
+        u, u_rng = _concat([pk.u for pk in pks], (0,))
         _, log_rng = _concat([np.empty(pk.n_ctrl) for pk in pks], (0,))
         return (rows("sp"), rows("hp"), rows("lp"), rows("ap"), rows("gp"), rows("pp"), *tables, path_rng,
-                terms, term_rng, mu, mu_rng, z, z_rng), log_rng
+                terms, term_rng, mu, mu_rng, u, u_rng), log_rng
 
 
 def _concat(arrays: list[np.ndarray], empty_shape: tuple) -> tuple[np.ndarray, np.ndarray]:

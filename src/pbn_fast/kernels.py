@@ -589,27 +589,45 @@ def gauss_from_uniforms(u):
 
 
 @njit(cache=True)
-def tracker_perturb(tp, z, iz, bias, p, R):
+def gauss(u, state):
+    """The next standard normal draw random.Random.gauss makes of the uniforms u (as
+    gauss_from_uniforms, one at a time). state: [index of the next draw, the pair's second value]."""
+    i = int(state[0])
+    state[0] = i + 1
+    if i % 2:
+        return state[1]
+    x2pi = u[i] * _TWOPI
+    g2rad = math.sqrt(-2.0 * math.log(1.0 - u[i + 1]))
+    state[1] = math.sin(x2pi) * g2rad
+    return math.cos(x2pi) * g2rad
+
+
+@njit(cache=True)
+def tracker_perturb(tp, u, state, bias, p, R):
     """The tracker model's bias walk and white noise (pbn_sim.tracker.TrackerModel._walk_bias,
-    _perturb) on the delayed sample (p, R), drawing from z at iz; bias in place. Returns (p, R, iz)."""
+    _perturb) on the delayed sample (p, R), drawing in order from the uniforms u (state: see
+    `gauss`); bias in place. Returns (p, R)."""
     if tp[N_DRIFTS] != 0.0:
         sq = math.sqrt(tp[S_DTC])
         s_mm, s_rad = tp[T_WALK_MM] * sq, tp[T_WALK_RAD] * sq
         for i in range(6):
-            bias[i] = bias[i] + (0.0 + z[iz] * (s_mm if i < 3 else s_rad))
-            iz += 1
+            bias[i] = bias[i] + (0.0 + gauss(u, state) * (s_mm if i < 3 else s_rad))
     ang = euler_zyx(R)
     if tp[N_NOISY] != 0.0:
         s_mm, s_rad = tp[T_NOISE_MM], tp[T_NOISE_RAD]
-        p = (p[0] + bias[0] + (0.0 + z[iz] * s_mm), p[1] + bias[1] + (0.0 + z[iz + 1] * s_mm),
-             p[2] + bias[2] + (0.0 + z[iz + 2] * s_mm))
-        ang = (ang[0] + bias[3] + (0.0 + z[iz + 3] * s_rad), ang[1] + bias[4] + (0.0 + z[iz + 4] * s_rad),
-               ang[2] + bias[5] + (0.0 + z[iz + 5] * s_rad))
-        iz += 6
+        g0 = gauss(u, state)
+        g1 = gauss(u, state)
+        g2 = gauss(u, state)
+        p = (p[0] + bias[0] + (0.0 + g0 * s_mm), p[1] + bias[1] + (0.0 + g1 * s_mm), p[2] + bias[2] + (0.0 + g2 * s_mm))
+        g3 = gauss(u, state)
+        g4 = gauss(u, state)
+        g5 = gauss(u, state)
+        ang = (ang[0] + bias[3] + (0.0 + g3 * s_rad), ang[1] + bias[4] + (0.0 + g4 * s_rad),
+               ang[2] + bias[5] + (0.0 + g5 * s_rad))
     else:
         p = (p[0] + bias[0], p[1] + bias[1], p[2] + bias[2])
         ang = (ang[0] + bias[3], ang[1] + bias[4], ang[2] + bias[5])
-    return p, rotation(ang[0], ang[1], ang[2]), iz
+    return p, rotation(ang[0], ang[1], ang[2])
 
 
 @njit(cache=True)
@@ -669,10 +687,10 @@ def _gate_accept(ref, p, q, n):
 
 # ===================================================================== the whole run
 @njit(cache=True)
-def _sample(tp, z, state, hist, bias, kc, x):
+def _sample(tp, u, state, hist, bias, kc, x):
     """The pose (p mm, q) the chain gets at control step kc for the true state x (pbn.loop._tracker_sample
-    with pbn_sim.tracker.TrackerModel.measure: latency, bias walk, white noise). state[0]: the
-    index of the next draw in z."""
+    with pbn_sim.tracker.TrackerModel.measure: latency, bias walk, white noise). u: the tracker's
+    uniforms, state: where its draws are (`gauss`)."""
     q_true = rotation_to_quaternion(rotation(x[3], x[4], x[5]))
     p = (through_metres(x[0]), through_metres(x[1]), through_metres(x[2]))
     if tp[N_PERFECT] != 0.0:
@@ -687,8 +705,7 @@ def _sample(tp, z, state, hist, bias, kc, x):
     p = (d[0], d[1], d[2])
     R = (d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10], d[11])
     if tp[N_DRIFTS] != 0.0 or tp[N_NOISY] != 0.0:
-        p, R, iz = tracker_perturb(tp, z, int(state[0]), bias, p, R)
-        state[0] = iz
+        p, R = tracker_perturb(tp, u, state, bias, p, R)
     return (through_metres(p[0]), through_metres(p[1]), through_metres(p[2])), rotation_to_quaternion(R)
 
 
@@ -737,7 +754,7 @@ def _controllers(sp, lp, ap, mu, llc_st, est, R_prev, a, G, ctl, ns, Rm, vy_ref,
 
 
 @njit(cache=True)
-def run_one(sp, hp, lp, ap, gp, pp, P, R, K, terms, mu, z, log):
+def run_one(sp, hp, lp, ap, gp, pp, P, R, K, terms, mu, u, log):
     """The in-process closed loop (pbn.loop.run with pbn.chain.StepChain in lockstep, no
     estimator): per control step the tracker sample, the pose gate, the HLC (eqs. 3-5), the
     command estimator and LLC (eqs. 10-12), the closed-form allocator (eqs. 8-9) and the sim's
@@ -753,14 +770,14 @@ def run_one(sp, hp, lp, ap, gp, pp, P, R, K, terms, mu, z, log):
     m = mu.shape[0]
     a, G = np.zeros((2, m)), np.zeros((2, m))
     llc_st, est, R_prev, ctl = np.zeros(5), np.zeros(5), np.zeros(9), np.zeros(8)
-    ref, bias, state = np.zeros(8), np.zeros(6), np.zeros(1)
+    ref, bias, state = np.zeros(8), np.zeros(6), np.zeros(2)
     hist = np.zeros((int(sp[N_DELAY]) + 1, 12))
     s, vy_est, vz_est, lim = 0.0, 0.0, 0.0, False
     for kc in range(n_ctrl):
         k = kc * every
         t = k * dt
         ns = np.rint(t * 1e9)
-        p, q = _sample(sp, z, state, hist, bias, kc, x)
+        p, q = _sample(sp, u, state, hist, bias, kc, x)
         code, nq = gate_reason(gp, p, q, ref)
         if code != 0:
             return ST_GATE, kc
@@ -797,7 +814,7 @@ def run_one(sp, hp, lp, ap, gp, pp, P, R, K, terms, mu, z, log):
 
 
 @njit(cache=True, parallel=True)
-def run_many(sp, hp, lp, ap, gp, pp, P, R, K, path_rng, terms, term_rng, mu, mu_rng, z, z_rng, log, log_rng,
+def run_many(sp, hp, lp, ap, gp, pp, P, R, K, path_rng, terms, term_rng, mu, mu_rng, u, u_rng, log, log_rng,
              status):
     """`run_one` for N needles in a prange over needles: row i of sp, hp, lp, ap, gp, pp holds
     needle i's scalars; its tables are the rows *_rng[i] = (start, end) of the concatenated P, R, K
@@ -807,5 +824,5 @@ def run_many(sp, hp, lp, ap, gp, pp, P, R, K, path_rng, terms, term_rng, mu, mu_
         a0, a1 = path_rng[i, 0], path_rng[i, 1]
         st, kc = run_one(sp[i], hp[i], lp[i], ap[i], gp[i], pp[i], P[a0:a1], R[a0:a1], K[a0:a1],
                          terms[term_rng[i, 0]:term_rng[i, 1]], mu[mu_rng[i, 0]:mu_rng[i, 1]],
-                         z[z_rng[i, 0]:z_rng[i, 1]], log[log_rng[i, 0]:log_rng[i, 1]])
+                         u[u_rng[i, 0]:u_rng[i, 1]], log[log_rng[i, 0]:log_rng[i, 1]])
         status[i, 0], status[i, 1] = st, kc

@@ -84,6 +84,9 @@ def draws_per_step(cfg: RunConfig, tm: TrackerModel | None = None) -> int:
     return 6 * tm.drifts + 6 * tm.noisy
 
 
+_MT = np.random.RandomState(0)  # its state is set for each run (pack runs in one thread)
+
+
 def tracker_uniforms(cfg: RunConfig, n_ctrl: int) -> np.ndarray:
     """The uniforms random.Random(sim.seed) gives its gauss() for the whole run: two per pair of
     draws (pbn_sim.tracker.TrackerModel draws only gauss() when there is no dropout). numpy's
@@ -93,7 +96,7 @@ def tracker_uniforms(cfg: RunConfig, n_ctrl: int) -> np.ndarray:
     if n == 0:
         return np.zeros(0)
     state = random.Random(cfg.sim.seed).getstate()[1]
-    mt = np.random.RandomState()
+    mt = _MT
     mt.set_state(("MT19937", np.array(state[:624], dtype=np.uint32), state[624]))
     return mt.random_sample(2 * ((n + 1) // 2))
 

@@ -248,8 +248,10 @@ def test_gauss_from_uniforms_is_random_gauss():
     r = random.Random(7)
     expect = [r.gauss(0.0, 1.0) for _ in range(101)]
     r2 = random.Random(7)
-    z = K.gauss_from_uniforms(np.array([r2.random() for _ in range(102)]))
-    assert close(z[:101], expect, 1e-15)
+    u = np.array([r2.random() for _ in range(102)])
+    z = K.gauss_from_uniforms(u)
+    state = np.zeros(2)
+    assert close(z[:101], expect, 1e-15) and [K.gauss(u, state) for _ in range(101)] == list(z[:101])
 
 
 @pytest.mark.parametrize("seed", [0, 1, 99991, 2**32 - 1])
@@ -271,12 +273,12 @@ def test_tracker_sample_sequence(kw):
     """The samples of a run's first 60 control steps against pbn.loop._tracker_sample + TrackerModel."""
     cfg = replace(CFG, sim=replace(CFG.sim, **kw))
     tm, sp = TrackerModel(cfg.sim), _sim(cfg, PATH)
-    z = K.gauss_from_uniforms(tracker_uniforms(cfg, 60))
-    state, hist, bias = np.zeros(1), np.zeros((int(sp[L.N_DELAY]) + 1, 12)), np.zeros(6)
+    u = tracker_uniforms(cfg, 60)
+    state, hist, bias = np.zeros(2), np.zeros((int(sp[L.N_DELAY]) + 1, 12)), np.zeros(6)
     rng = random.Random(1)
     for kc in range(60):
         x = (kc * 0.01, rng.uniform(-1, 1), rng.uniform(-1, 1), *(rng.uniform(-0.2, 0.2) for _ in range(3)))
-        p, q = K._sample(sp, z, state, hist, bias, kc, x)
+        p, q = K._sample(sp, u, state, hist, bias, kc, x)
         ep, eq = _tracker_sample(tm, x)
         assert close(p, ep, 1e-12) and close(q, eq, 1e-12)
 
