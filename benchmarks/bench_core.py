@@ -24,6 +24,10 @@ repeats; the garbage collector is off inside the component timings, as in ``time
    speed-up of each measurement over its baseline counterpart. The target is <= 50 us per
    1 kHz control step including the QP (a plain numpy loop with qpsolvers takes ~170 us).
 
+The compiled path (pbn_fast, issue 15) is measured by benchmarks/bench_fast.py: a minimal numba
+loop of the same step (the floor) beside pbn.loop.run, pbn_fast.run and pbn_fast.run_batch, every
+figure a ratio to the floor measured in the same run.
+
 Run from the repository root:
 
     .venv/bin/python benchmarks/bench_core.py            # full, ~40 s
