@@ -12,6 +12,8 @@ component and over whole runs (tests/pbn_fast). A config the kernel does not cov
 
 Compilation is cached on disk (numba cache=True): next to the source in __pycache__ when that is
 writable, else in $XDG_CACHE_HOME/pbn/numba (~/.cache/pbn/numba); NUMBA_CACHE_DIR overrides both.
+The first call with an empty cache compiles for ~7-12 s (run) and ~2-3 s more (run_batch) on
+this 2-core machine; from the cache, ~0.2 s. `warm_up()` does it ahead (e.g. at install).
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ def _cache_dir() -> None:
 
 _cache_dir()
 
-from .api import Unsupported, iter_batch, run, run_batch  # noqa: E402
+from .api import Unsupported, iter_batch, run, run_batch, warm_up  # noqa: E402
 from .support import supports  # noqa: E402
 
-__all__ = ["Unsupported", "iter_batch", "run", "run_batch", "supports"]
+__all__ = ["Unsupported", "iter_batch", "run", "run_batch", "supports", "warm_up"]

@@ -194,3 +194,16 @@ def run_batch(cfgs: Iterable[RunConfig], *, threads: int | None = None, fallback
             raise res
         out[i] = res
     return out
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) both kernels on a 0.1 s run of the defaults; the
+    seconds it took. For an installer: the first `pbn simulate` then finds them cached."""
+    from dataclasses import replace
+
+    t0 = time.perf_counter()
+    cfg = RunConfig()
+    cfg = replace(cfg, allocator=replace(cfg.allocator, backend="closed_form"), sim=replace(cfg.sim, duration=0.1))
+    run(cfg)
+    run_batch([cfg])
+    return time.perf_counter() - t0
