@@ -26,12 +26,17 @@ def _add_simulate(sub) -> None:
     sp.add_argument("--out", help="output directory (default runs/<config>-<llc>)")
     sp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
+    sp.add_argument("--engine", choices=("auto", "fast", "python"), default="auto",
+                    help="auto (default): the compiled chain (pbn_fast) when it covers the config, else the "
+                    "Python loop; fast: the compiled chain or an error saying what it does not cover; python: "
+                    "always the Python loop (pbn.loop.run). Same results either way")
 
 
 def _simulate(args: argparse.Namespace) -> int:
     from pbn_hlc import check_stability
 
     from .config import load_config
+    from .engine import Redone, choose, describe
     from .loop import run
     from .metrics import compute_metrics
     from .outputs import check_dir, default_out, show, write_outputs
@@ -39,17 +44,25 @@ def _simulate(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config).with_overrides(llc_mode=args.llc, dt=args.dt)
     out = check_dir(Path(args.out) if args.out else default_out(cfg.name, "", cfg.llc.mode))
+    fast, why = choose(cfg, args.engine)
     h, e0 = cfg.hlc, cfg.sim.initial_error
     rep = check_stability(h.c1, h.c2, h.d1, h.d2, h.epsilon, e0[:3], (e0[4], e0[5]))
     print(f"[pbn] {cfg.name}: LLC {cfg.llc.mode}, dt = {cfg.sim.dt:g} s, {cfg.sim.duration:g} s of insertion")
     print(f"[pbn] {rep.text()}")
+    print(f"[pbn] {describe(why)}")
     bar = insertion_bar(round(cfg.sim.duration, 6), args.quiet)
 
     def progress(t: float, err: float) -> None:
         bar.set_postfix_str(f"|r| = {err:.3f} mm", refresh=False)
         bar.update(round(t, 3) - bar.n)
 
-    result = run(cfg, progress=progress)
+    if fast is None:
+        result = run(cfg, progress=progress)
+    else:  # the whole run in one call (no progress in between); a run the kernel leaves early is redone in the loop
+        with Redone() as redone:
+            result = fast.run(cfg)
+        for note in redone.notes:
+            print(f"[pbn] {note}")
     bar.n = bar.total
     bar.close()
     metrics = compute_metrics(result)
