@@ -57,7 +57,8 @@ def run(cfg: RunConfig, *, path: ReferencePath | None = None, fallback: bool = F
     pk = pack(cfg, path)
     arr = np.empty((pk.n_ctrl, L.N_COLUMNS))
     t0 = time.perf_counter()
-    status, kc = K.run_one(pk.sp, pk.hp, pk.lp, pk.ap, pk.gp, pk.pp, pk.P, pk.R, pk.K, pk.terms, pk.mu, pk.u, arr)
+    status, kc = K.run_one(pk.sp, pk.hp, pk.lp, pk.ap, pk.gp, pk.pp, pk.P, pk.R, pk.K, pk.terms, pk.lay, pk.mu,
+                              pk.u, arr)
     wall = time.perf_counter() - t0
     if status != L.ST_OK:
         return _python_again(cfg, path, status, kc)
@@ -118,11 +119,12 @@ class _Chunk:
         rows = lambda name: np.stack([getattr(pk, name) for pk in pks])  # noqa: E731
         tables, path_rng = _unique_tables(pks)
         terms, term_rng = _concat([pk.terms for pk in pks], (0, L.TERM_LEN))
+        lay, lay_rng = _concat([pk.lay for pk in pks], (0, L.LAY_LEN))
         mu, mu_rng = _concat([pk.mu for pk in pks], (0,))
         u, u_rng = _concat([pk.u for pk in pks], (0,))
         _, log_rng = _concat([np.empty(pk.n_ctrl) for pk in pks], (0,))
         return (rows("sp"), rows("hp"), rows("lp"), rows("ap"), rows("gp"), rows("pp"), *tables, path_rng,
-                terms, term_rng, mu, mu_rng, u, u_rng), log_rng
+                terms, term_rng, lay, lay_rng, mu, mu_rng, u, u_rng), log_rng
 
 
 def _concat(arrays: list[np.ndarray], empty_shape: tuple) -> tuple[np.ndarray, np.ndarray]:
@@ -164,10 +166,10 @@ def iter_batch(cfgs: Iterable[RunConfig], *, threads: int | None = None, fallbac
             continue
         try:
             path = paths.get(cfg)
+            pk = pack(cfg, path)  # (the true plant's ConfigError, as pbn.loop.run raises it)
         except Exception as exc:  # noqa: BLE001 - handed to the caller, as pbn sweep records it
             yield i, exc
             continue
-        pk = pack(cfg, path)
         if chunk.items and (chunk.rows + pk.n_ctrl) * L.N_COLUMNS * 8 > chunk_bytes:
             yield from chunk.run(threads)
             chunk = _Chunk()

@@ -7,7 +7,10 @@ tests/pbn_fast: the core is the source of truth, this is its fast copy.
     disturbance        pbn_sim.disturbance.Disturbance.__call__          f(t) of eq. (10)
     gain_of_offset     pbn_interfaces_py.efm (EFM)                        eq. (16)
     kinematics         pbn_sim.plant.kinematics                           eq. (1)
-    plant_step         pbn_sim.plant.NeedlePlant.step                     RK4 of eqs. (1), (10), (16)
+    plant_step(_k)     pbn_sim.plant.NeedlePlant.step                     RK4 of eqs. (1), (10), (16)
+    plant_gain         pbn_sim.plant.NeedlePlant.gain of PlantConfig.plant  the true K: scales, shape, layers
+    layer_scale        pbn_sim.plant_config.PlantConfig.curvature_scale   tissue layers by depth
+    actuator_step      pbn_sim.actuator.SegmentActuator.step              delay, lag, backlash
     rk4_commands       pbn_sim.plant.rk4_commands                         ideal inner loop
     path_lookup        pbn_hlc.path.ReferencePath.lookup                  the table of eq. (2)
     hlc_errors         pbn_hlc.hlc._errors                                {N} in {P}(s)
@@ -19,7 +22,7 @@ tests/pbn_fast: the core is the source of truth, this is its fast copy.
     last_line          pbn_drivers.limits.LastLineLimits.apply            the sim's last line
     gate_reason        pbn_safety.gate.PoseGate._reason                   the pose gate
     rotation, euler_zyx, rotation_to_quaternion, quaternion_to_rotation   pbn_interfaces_py.rotations
-    run_one            pbn.loop.run + pbn.chain.StepChain (lockstep, no estimator)
+    run_one            pbn.loop.run (_period, _integrate) + pbn.chain.StepChain (lockstep, no estimator)
 
 All kernels live in this one file on purpose: numba's on-disk cache checks only the file of the
 function it compiled, so a caller cached in one file would not see a change to a callee in
@@ -45,7 +48,8 @@ from .layout import (
     L_GAMMA, L_GUARD, L_K, L_KD, L_KNOM, L_KP, L_LAM, L_MODE, MODE_ADAPTIVE, MODE_IDEAL, N_DELAY, N_DRIFTS,
     N_EVERY, N_NOISY, N_PERFECT,
     N_STEPS, P_DS, P_N, P_S0, P_SMAX, P_SMIN, S_DT, S_DTC, S_NCTRL, S_S0, S_X0, T_NOISE_MM,
-    T_NOISE_RAD, T_WALK_MM, T_WALK_RAD, V_KMAX, V_KMIN, V_OFF, V_V1,
+    T_NOISE_RAD, T_WALK_MM, T_WALK_RAD, U_ALPHA, U_DELAY, U_HALF, U_IDEAL, V_KMAX, V_OFF, V_PISO, V_PKMAX,
+    V_PKMEAN, V_PKMIN, V_POFF, V_V1, Y_FROM, Y_SCALE,
     ST_BLOCKED, ST_GATE, ST_OK, ST_PITCH,
 )
 
@@ -242,15 +246,49 @@ def _rk4_sum(x, h, k1, k2, k3, k4):
 @njit(cache=True)
 def plant_step(v1, kmin, kmax, terms, t, x, dy, dz, h):
     """One RK4 step of eqs. (1), (10), (16) from x at t, offsets (dy, dz) held, f at t, t+h/2, t+h
-    (pbn_sim.plant.NeedlePlant.step; the caller checks the pitch limit)."""
+    (pbn_sim.plant.NeedlePlant.step of the model; the caller checks the pitch limit)."""
     fy, fz = disturbance(terms, t)
-    return plant_step_f0(v1, kmin, kmax, terms, t, x, dy, dz, h, fy, fz)
+    return plant_step_k(v1, gain_of_offset(kmin, kmax, dy, dz), terms, t, x, dy, dz, h, fy, fz)
 
 
 @njit(cache=True)
 def plant_step_f0(v1, kmin, kmax, terms, t, x, dy, dz, h, fy, fz):
     """plant_step with f(t) = (fy, fz) given (NeedlePlant.step's f0)."""
-    K = gain_of_offset(kmin, kmax, dy, dz)
+    return plant_step_k(v1, gain_of_offset(kmin, kmax, dy, dz), terms, t, x, dy, dz, h, fy, fz)
+
+
+@njit(cache=True)
+def layer_scale(lay, depth):
+    """The tissue layers' multiplier of K at insertion depth `depth` (mm), 1 before the first
+    (pbn_sim.plant_config.PlantConfig.curvature_scale: bisect_right on the depths). lay: (n, 2)
+    rows (from_mm, scale) by depth."""
+    lo, hi = 0, lay.shape[0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if depth < lay[mid, Y_FROM]:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lay[lo - 1, Y_SCALE] if lo else 1.0
+
+
+@njit(cache=True)
+def plant_gain(sp, lay, t, dy, dz):
+    """The true plant's K (1/mm) of eq. (10) for offsets (dy, dz) at t (pbn_sim.plant.NeedlePlant.gain
+    built by PlantConfig.plant): eq. (16) of the true Kmin, Kmax (efm_shape sin2) or their mean
+    (isotropic), times the layer's scale at depth v1 t."""
+    if sp[V_PISO] != 0.0:
+        K = sp[V_PKMEAN]
+    else:
+        K = gain_of_offset(sp[V_PKMIN], sp[V_PKMAX], dy, dz)
+    if lay.shape[0] == 0:
+        return K
+    return K * layer_scale(lay, sp[V_V1] * t)
+
+
+@njit(cache=True)
+def plant_step_k(v1, K, terms, t, x, dy, dz, h, fy, fz):
+    """One RK4 step of NeedlePlant.step with its gradient K (NeedlePlant.gain at t) and f(t) = (fy, fz)."""
     k1 = kinematics(x, v1, (K + fy) * dy * v1, (K + fz) * dz * v1)
     fy, fz = disturbance(terms, t + 0.5 * h)
     vy, vz = (K + fy) * dy * v1, (K + fz) * dz * v1
@@ -269,6 +307,47 @@ def rk4_commands(x, v1, vy, vz, h):
     k3 = kinematics(_axpy(x, 0.5 * h, k2), v1, vy, vz)
     k4 = kinematics(_axpy(x, h, k3), v1, vy, vz)
     return _rk4_sum(x, h, k1, k2, k3, k4)
+
+
+# ===================================================================== the segments' actuator
+@njit(cache=True)
+def actuator_step(sp, line, act, targets):
+    """The offsets (mm) the segments hold at the end of one plant step toward `targets`
+    (pbn_sim.actuator.SegmentActuator.step: delay, first-order lag, backlash). line: (n, 4) the
+    delay line (n = its steps, >= 1 row), act: [next row of the line, drive (4), offsets (4)],
+    both in place (actuator_reset)."""
+    if sp[U_IDEAL] != 0.0:
+        return targets
+    u = targets
+    if int(sp[U_DELAY]) > 0:  # _delayed: append the targets, pop the oldest
+        i = int(act[0])
+        row = line[i]
+        u = (row[0], row[1], row[2], row[3])
+        row[0], row[1], row[2], row[3] = targets
+        act[0] = (i + 1) % int(sp[U_DELAY])
+    a = sp[U_ALPHA]
+    if a < 1.0:
+        u = (act[1] + a * (u[0] - act[1]), act[2] + a * (u[1] - act[2]),
+             act[3] + a * (u[2] - act[3]), act[4] + a * (u[3] - act[4]))
+    act[1], act[2], act[3], act[4] = u
+    b = sp[U_HALF]
+    if b > 0.0:
+        u = (min(max(act[5], u[0] - b), u[0] + b), min(max(act[6], u[1] - b), u[1] + b),
+             min(max(act[7], u[2] - b), u[2] + b), min(max(act[8], u[3] - b), u[3] + b))
+    act[5], act[6], act[7], act[8] = u
+    return u
+
+
+@njit(cache=True)
+def actuator_reset(line, act, S):
+    """Every segment at rest at S (mm), the delay line full of it (SegmentActuator.reset)."""
+    for i in range(line.shape[0]):
+        for j in range(4):
+            line[i, j] = S[j]
+    act[0] = 0.0
+    for j in range(4):
+        act[1 + j] = S[j]
+        act[5 + j] = S[j]
 
 
 # ===================================================================== reference path: eq. (2)
@@ -710,31 +789,47 @@ def _sample(tp, u, state, hist, bias, kc, x):
 
 
 @njit(cache=True)
-def _plant_period(sp, terms, k, x, dy, dz, ideal, vy, vz, steps, fy0, fz0):
-    """`steps` plant steps of sim.dt from step k with the offsets (ideal: the commands) held
-    (pbn.loop._period); returns (x, pitch within the model's domain). (fy0, fz0): f at step k,
-    the same doubles the first step would compute again."""
+def _period(sp, terms, lay, line, act, k, x, S_target, ideal, vy, vz, steps, fy0, fz0):
+    """`steps` plant steps of sim.dt from step k toward the targets S_target (pbn.loop._period,
+    _integrate): each with the offsets the actuator holds over it; ideal: the commands (vy, vz)
+    held. Returns (the offsets at the end, x, the realised v of the first step, pitch within the
+    model's domain). (fy0, fz0): f at step k, the same doubles the first step would compute again."""
     dt, v1 = sp[S_DT], sp[V_V1]
-    for j in range(steps):
-        if ideal:
+    if ideal:
+        S = S_target
+        for _ in range(steps):
+            S = actuator_step(sp, line, act, S_target)
             x = rk4_commands(x, v1, vy, vz, dt)
-        else:
-            if j == 0:
-                x = plant_step_f0(v1, sp[V_KMIN], sp[V_KMAX], terms, k * dt, x, dy, dz, dt, fy0, fz0)
-            else:
-                x = plant_step(v1, sp[V_KMIN], sp[V_KMAX], terms, (k + j) * dt, x, dy, dz, dt)
-            if not abs(x[4]) < PITCH_LIMIT:
-                return x, False
-    return x, True
+        return S, x, vy, vz, True
+    off = sp[V_POFF]
+    B = sp[B0:B0 + 8]
+    S = actuator_step(sp, line, act, S_target)
+    dy, dz = project(S, B, off)
+    Kg = plant_gain(sp, lay, k * dt, dy, dz)
+    v_y, v_z = (Kg + fy0) * dy * v1, (Kg + fz0) * dz * v1
+    for j in range(steps):
+        t = (k + j) * dt
+        if j:
+            S_j = actuator_step(sp, line, act, S_target)
+            if S_j != S:
+                S = S_j
+                dy, dz = project(S, B, off)
+            fy0, fz0 = disturbance(terms, t)
+            Kg = plant_gain(sp, lay, t, dy, dz)
+        x = plant_step_k(v1, Kg, terms, t, x, dy, dz, dt, fy0, fz0)
+        if not abs(x[4]) < PITCH_LIMIT:
+            return S, x, v_y, v_z, False
+    return S, x, v_y, v_z, True
 
 
 @njit(cache=True)
-def _controllers(sp, lp, ap, mu, llc_st, est, R_prev, a, G, ctl, ns, Rm, vy_ref, vz_ref, S):
-    """One lockstep LLC + allocator step on this step's pose and joint states S (LLCStepper.step,
-    AllocatorStepper.add, pbn.chain; the joints travel in metres): returns (the target after the
-    last line, allocator limited, v used, status). ctl: [has_request, request dy, dz (mm),
-    has_rate_ref, rate_ref S1..S4 (mm)] in place: the LLC's last request, and the allocator's rate
-    reference, its own last target (the step's joint state before the first)."""
+def _controllers(sp, lp, ap, mu, llc_st, est, R_prev, a, G, ctl, ns, Rm, vy_ref, vz_ref, S, S_target):
+    """One lockstep LLC + allocator step on this step's pose and the joint states S the segments
+    hold (LLCStepper.step, AllocatorStepper.add, pbn.chain; the joints travel in metres): returns
+    (the targets after the sim's last line relative to the last accepted S_target, allocator
+    limited, v used, status). ctl: [has_request, request dy, dz (mm), has_rate_ref, rate_ref
+    S1..S4 (mm)] in place: the LLC's last request, and the allocator's rate reference, its own
+    last target (the step's joint state before the first)."""
     off, dtc, v1 = sp[V_OFF], sp[S_DTC], sp[V_V1]
     B = sp[B0:B0 + 8]
     Sm = (through_metres(S[0]), through_metres(S[1]), through_metres(S[2]), through_metres(S[3]))
@@ -747,26 +842,30 @@ def _controllers(sp, lp, ap, mu, llc_st, est, R_prev, a, G, ctl, ns, Rm, vy_ref,
     prev = (ctl[4], ctl[5], ctl[6], ctl[7]) if ctl[3] != 0.0 else Sm
     S_new, lim_now = closed_form(ap, cdy * off, cdz * off, prev, dtc)
     if not within_bounds(S_new, prev, dtc, ap[A_BLO], ap[A_BUP], ap[A_RATE]):
-        return S, lim_now, vy, vz, ST_BLOCKED
+        return S_target, lim_now, vy, vz, ST_BLOCKED
     ctl[3], ctl[4], ctl[5], ctl[6], ctl[7] = 1.0, S_new[0], S_new[1], S_new[2], S_new[3]
     St = (through_metres(S_new[0]), through_metres(S_new[1]), through_metres(S_new[2]), through_metres(S_new[3]))
-    return last_line(ap, St, S, dtc), lim_now, vy, vz, ST_OK
+    return last_line(ap, St, S_target, dtc), lim_now, vy, vz, ST_OK
 
 
 @njit(cache=True)
-def run_one(sp, hp, lp, ap, gp, pp, P, R, K, terms, mu, u, log):
+def run_one(sp, hp, lp, ap, gp, pp, P, R, K, terms, lay, mu, u, log):
     """The in-process closed loop (pbn.loop.run with pbn.chain.StepChain in lockstep, no
     estimator): per control step the tracker sample, the pose gate, the HLC (eqs. 3-5), the
     command estimator and LLC (eqs. 10-12), the closed-form allocator (eqs. 8-9) and the sim's
-    last-line limits, then sim.control_every RK4 plant steps (eqs. 1, 10, 16). Fills `log`
-    (one row per control step, the columns of pbn.loop.COLUMNS). Returns (status, control step):
-    ST_OK, or where and why the run left what this kernel mirrors (ST_PITCH: the pitch limit,
-    pbn_sim raises; ST_GATE: the pose gate rejected or nearly rejected a pose; ST_BLOCKED)."""
+    last-line limits, then sim.control_every RK4 steps of the true plant (eqs. 1, 10, 16; its
+    layers `lay`) with the offsets its actuator holds. Fills `log` (one row per control step, the
+    columns of pbn.loop.COLUMNS). Returns (status, control step): ST_OK, or where and why the run
+    left what this kernel mirrors (ST_PITCH: the pitch limit, pbn_sim raises; ST_GATE: the pose
+    gate rejected or nearly rejected a pose; ST_BLOCKED)."""
     dt, every, n_steps, n_ctrl = sp[S_DT], int(sp[N_EVERY]), int(sp[N_STEPS]), int(sp[S_NCTRL])
     v1, off, B = sp[V_V1], sp[V_OFF], sp[B0:B0 + 8]
     ideal = lp[L_MODE] == MODE_IDEAL
     x = (sp[S_X0], sp[S_X0 + 1], sp[S_X0 + 2], sp[S_X0 + 3], sp[S_X0 + 4], sp[S_X0 + 5])
     S = (sp[S_S0], sp[S_S0 + 1], sp[S_S0 + 2], sp[S_S0 + 3])
+    S_target = S
+    line, act = np.zeros((max(1, int(sp[U_DELAY])), 4)), np.zeros(9)
+    actuator_reset(line, act, S)
     m = mu.shape[0]
     a, G = np.zeros((2, m)), np.zeros((2, m))
     llc_st, est, R_prev, ctl = np.zeros(5), np.zeros(5), np.zeros(9), np.zeros(8)
@@ -786,22 +885,18 @@ def run_one(sp, hp, lp, ap, gp, pp, P, R, K, terms, mu, u, log):
         s_before = s
         vy_ref, vz_ref, sat, s, _ = hlc_step(hp, v1, sp[V_KMAX], pp, P, R, K, s, p, Rm, sp[S_DTC])
         if not ideal:
-            S, lim, vy_est, vz_est, status = _controllers(sp, lp, ap, mu, llc_st, est, R_prev, a, G, ctl,
-                                                          ns, Rm, vy_ref, vz_ref, S)
+            S_target, lim, vy_est, vz_est, status = _controllers(sp, lp, ap, mu, llc_st, est, R_prev, a, G, ctl,
+                                                                 ns, Rm, vy_ref, vz_ref, S, S_target)
             if status != ST_OK:
                 return status, kc
         fy, fz = disturbance(terms, t)
-        dy, dz = project(S, B, off)
-        if ideal:
-            vy, vz = vy_ref, vz_ref
-        else:
-            Kg = gain_of_offset(sp[V_KMIN], sp[V_KMAX], dy, dz)
-            vy, vz = (Kg + fy) * dy * v1, (Kg + fz) * dz * v1
         row = log[kc]
         row[0] = t
         for i in range(6):
             row[1 + i] = x[i]
-        x, ok = _plant_period(sp, terms, k, x, dy, dz, ideal, vy, vz, min(every, n_steps - k), fy, fz)
+        S, x, vy, vz, ok = _period(sp, terms, lay, line, act, k, x, S_target, ideal, vy_ref, vz_ref,
+                                   min(every, n_steps - k), fy, fz)
+        dy, dz = project(S, B, off)
         row[7], row[8], row[9], row[10], row[11] = s_before, vy_ref, vz_ref, vy, vz
         row[12], row[13], row[14], row[15], row[16], row[17] = vy_est, vz_est, fy, fz, dy, dz
         for i in range(4):
@@ -814,15 +909,15 @@ def run_one(sp, hp, lp, ap, gp, pp, P, R, K, terms, mu, u, log):
 
 
 @njit(cache=True, parallel=True)
-def run_many(sp, hp, lp, ap, gp, pp, P, R, K, path_rng, terms, term_rng, mu, mu_rng, u, u_rng, log, log_rng,
-             status):
+def run_many(sp, hp, lp, ap, gp, pp, P, R, K, path_rng, terms, term_rng, lay, lay_rng, mu, mu_rng, u, u_rng,
+             log, log_rng, status):
     """`run_one` for N needles in a prange over needles: row i of sp, hp, lp, ap, gp, pp holds
     needle i's scalars; its tables are the rows *_rng[i] = (start, end) of the concatenated P, R, K
-    (shared by needles on the same path), terms, mu, z, and its log the rows log_rng[i].
+    (shared by needles on the same path), terms, lay, mu, u, and its log the rows log_rng[i].
     status (N, 2): run_one's (status, control step) per needle."""
     for i in prange(sp.shape[0]):
         a0, a1 = path_rng[i, 0], path_rng[i, 1]
         st, kc = run_one(sp[i], hp[i], lp[i], ap[i], gp[i], pp[i], P[a0:a1], R[a0:a1], K[a0:a1],
-                         terms[term_rng[i, 0]:term_rng[i, 1]], mu[mu_rng[i, 0]:mu_rng[i, 1]],
-                         u[u_rng[i, 0]:u_rng[i, 1]], log[log_rng[i, 0]:log_rng[i, 1]])
+                         terms[term_rng[i, 0]:term_rng[i, 1]], lay[lay_rng[i, 0]:lay_rng[i, 1]],
+                         mu[mu_rng[i, 0]:mu_rng[i, 1]], u[u_rng[i, 0]:u_rng[i, 1]], log[log_rng[i, 0]:log_rng[i, 1]])
         status[i, 0], status[i, 1] = st, kc

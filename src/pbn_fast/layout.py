@@ -1,8 +1,9 @@
 """Where each scalar sits in the parameter vectors the kernels take (pbn_fast.pack fills them).
 
 One float64 vector per concern, so that a batch is a 2-D array of them (one row per needle):
-sp (needle, sim, tracker model), hp (HLC), lp (LLC), ap (allocator and the sim's last line),
-gp (pose gate), pp (reference path table); `terms` has one row per disturbance term.
+sp (needle, sim, tracker model, true plant and actuator), hp (HLC), lp (LLC), ap (allocator and the sim's last line),
+gp (pose gate), pp (reference path table); `terms` has one row per disturbance term, `lay`
+one per tissue layer.
 """
 
 from __future__ import annotations
@@ -15,7 +16,10 @@ S_S0 = 15                                         # 4: initial offsets (mm)
 B0 = 19                                           # 8: the 2x4 matrix B of eq. (9), row-major
 N_DELAY, N_DRIFTS, N_NOISY, N_PERFECT = 27, 28, 29, 30
 T_NOISE_MM, T_NOISE_RAD, T_WALK_MM, T_WALK_RAD = 31, 32, 33, 34
-SP_LEN = 35
+# the true plant (pbn_sim.plant_config.PlantConfig): its needle, gradient model and actuator
+V_PKMIN, V_PKMAX, V_POFF, V_PISO, V_PKMEAN = 35, 36, 37, 38, 39   # 1/mm, 1/mm, mm, flag, 1/mm
+U_IDEAL, U_ALPHA, U_HALF, U_DELAY = 40, 41, 42, 43   # SegmentActuator: ideal, alpha, half play (mm), delay steps
+SP_LEN = 44
 
 # ---- hp: HLC, eqs. (3)-(5)
 H_KA, H_KB, H_KC, H_D1, H_D2, H_G, H_SY, H_PRINTED, H_SATURATE = range(9)
@@ -41,6 +45,10 @@ GP_LEN = 9
 # ---- pp: path table scalars
 P_S0, P_DS, P_N, P_SMIN, P_SMAX = range(5)
 PP_LEN = 5
+
+# ---- lay: one row per tissue layer (PlantConfig.layers)
+Y_FROM, Y_SCALE = 0, 1
+LAY_LEN = 2
 
 # ---- terms: one row per disturbance term
 D_ISY, D_KIND, D_AMP, D_OMEGA, D_PHASE, D_TSTART = range(6)

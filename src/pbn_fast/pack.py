@@ -38,6 +38,7 @@ class Packed:
     R: np.ndarray
     K: np.ndarray
     terms: np.ndarray
+    lay: np.ndarray  # the true plant's tissue layers (from_mm, scale), by depth
     mu: np.ndarray
     u: np.ndarray  # the tracker model's uniforms (random.Random(sim.seed).random(), in order)
     n_ctrl: int
@@ -68,6 +69,12 @@ def pack_terms(cfg: RunConfig) -> np.ndarray:
     """The disturbance's terms as Disturbance.__call__ reads them: (is_y, kind, amp * scale, omega, phase, t_start)."""
     fast = cfg.disturbance._fast  # the precompiled tuples of the Python hot loop itself
     return np.array(fast, dtype=float).reshape(len(fast), L.TERM_LEN)
+
+
+def pack_layers(cfg: RunConfig) -> np.ndarray:
+    """The true plant's layers as PlantConfig.curvature_scale reads them: (from_mm, scale) rows."""
+    pc = cfg.plant
+    return np.array([(d, sc) for d, sc in zip(pc._depths, pc._scales)], dtype=float).reshape(-1, L.LAY_LEN)
 
 
 def rbf_centres(cfg: RunConfig) -> np.ndarray:
@@ -115,6 +122,12 @@ def _sim(cfg: RunConfig, path: ReferencePath) -> np.ndarray:
         sc.tracker_delay_steps, tm.drifts, tm.noisy, tm.perfect)
     sp[L.T_NOISE_MM], sp[L.T_NOISE_RAD] = sc.tracker_noise_mm, sc.tracker_noise_rad
     sp[L.T_WALK_MM], sp[L.T_WALK_RAD] = sc.tracker_bias_walk_mm, sc.tracker_bias_walk_rad
+    pc = cfg.plant
+    true = pc.true_needle(nd)  # (raises ConfigError as pbn.loop.run does)
+    sp[L.V_PKMIN], sp[L.V_PKMAX], sp[L.V_POFF] = true.kmin, true.kmax, true.offset_ref
+    sp[L.V_PISO], sp[L.V_PKMEAN] = pc.efm_shape == "isotropic", true.efm.mean
+    act = pc.actuator(sc.dt, sc.initial_offsets)
+    sp[L.U_IDEAL], sp[L.U_ALPHA], sp[L.U_HALF], sp[L.U_DELAY] = act.ideal, act.alpha, act.half_play, act.delay_steps
     return sp
 
 
@@ -171,4 +184,4 @@ def pack(cfg: RunConfig, path: ReferencePath) -> Packed:
     n_ctrl = int(sp[L.S_NCTRL])
     pp, P, R, K = pack_path(path)
     return Packed(sp, _hlc(cfg), _llc(cfg), _alloc(cfg), _gate(cfg), pp, P, R, K, pack_terms(cfg),
-                  rbf_centres(cfg), tracker_uniforms(cfg, n_ctrl), n_ctrl)
+                  pack_layers(cfg), rbf_centres(cfg), tracker_uniforms(cfg, n_ctrl), n_ctrl)

@@ -64,9 +64,9 @@ FIELDS: dict[str, dict[str, object]] = {
     # the table of eq. (2), whatever builds it (kernels.path_lookup reads the table)
     "path": {"kind": ANY, "length": ANY, "curvature": ANY, "torsion": ANY, "file": ANY, "smoothing": ANY, "ds": ANY},
     "needle": {"v1": ANY, "kmin": ANY, "kmax": ANY, "offset_ref": ANY},
-    # the true needle apart from the model: not in the kernel yet (the plant is the model)
-    "plant": {"kmin_scale": DEFAULT, "kmax_scale": DEFAULT, "offset_ref_scale": DEFAULT, "efm_shape": DEFAULT,
-              "layers": DEFAULT, "actuator_tau": DEFAULT, "actuator_backlash": DEFAULT, "actuator_delay": DEFAULT},
+    # the true needle apart from the model (kernels.plant_gain, actuator_step, layer_scale)
+    "plant": {"kmin_scale": ANY, "kmax_scale": ANY, "offset_ref_scale": ANY, "efm_shape": In(("sin2", "isotropic")),
+              "layers": ANY, "actuator_tau": ANY, "actuator_backlash": ANY, "actuator_delay": ANY},
     "disturbance": {"terms": ANY, "scale": ANY},  # each term: TERM_FIELDS
     "hlc": {"c1": ANY, "c2": ANY, "ka": ANY, "kb": ANY, "kc": ANY, "d1": ANY, "d2": ANY,
             "epsilon": ANY,  # eq. (6)'s margin: checked at load, not used by a step
