@@ -47,6 +47,8 @@ sim:
   dt: 0.001              # [s] (ODE4 fixed step; the paper does not give it)
   duration: 120.0        # [s] = 120 mm at 1 mm/s
   tracker_rate: 100.0    # [Hz] EM tracker; the controllers run once per sample (plant at 1/dt)
+                         # TUNED (paper configs: 0, the controllers at every plant step, 1 kHz): a real EM
+                         # tracker's rate; at 250-1000 Hz the errors change little (docs/tuning.md §3, tuning.rate)
   initial_error: [-2.2, 1.1, 1.3, 0.02, 0.01, -0.03]   # [x_e, y_e, z_e (mm), phi_e, theta_e, psi_e (rad)]
   initial_offsets: [17.5, 17.5, 17.5, 17.5]            # [mm] "initial relative offset zero": all
                                                        # segments level (B S = 0), at the neutral
