@@ -2,14 +2,13 @@
 
 Fast lane: the markers are well formed, every block has a registered generator and every
 generator a block, and --check names the table, the row and the column of a difference.
-Slow lane: `--check --ci` recomputes the CI subset (the tables registered ci=True) and fails
+Slow lane: `--check --ci` (in this process) recomputes the CI subset (the tables registered ci=True) and fails
 when the docs are not what the code gives.
 """
 
 from __future__ import annotations
 
 import importlib.util
-import subprocess
 import sys
 from pathlib import Path
 
@@ -91,7 +90,9 @@ def test_a_run_is_built_from_the_shipped_config_with_nested_overrides():
 
 
 @pytest.mark.slow
-def test_the_ci_subset_of_the_docs_is_what_the_code_gives():
-    p = subprocess.run([sys.executable, str(ROOT / "tools" / "gen_tuning_docs.py"), "--check", "--ci", "--jobs", "2"],
-                       cwd=ROOT, capture_output=True, text=True, timeout=600)
-    assert p.returncode == 0, p.stdout + p.stderr
+def test_the_ci_subset_of_the_docs_is_what_the_code_gives(capsys):
+    # in this process (the unit lanes start no Python process): the runs one after another, about
+    # a minute; `tools/gen_tuning_docs.py --check --ci` runs the same on all cores
+    rc = gen.main(["--check", "--ci", "--jobs", "1", "--quiet"])
+    out = capsys.readouterr()
+    assert rc == 0, out.out + out.err
