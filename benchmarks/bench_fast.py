@@ -67,7 +67,7 @@ def floor_one(sp, hp, lp, ap, pp, P, R, Kt, terms, mu, n_steps):
     x = (sp[L.S_X0], sp[L.S_X0 + 1], sp[L.S_X0 + 2], sp[L.S_X0 + 3], sp[L.S_X0 + 4], sp[L.S_X0 + 5])
     S = (sp[L.S_S0], sp[L.S_S0 + 1], sp[L.S_S0 + 2], sp[L.S_S0 + 3])
     m = mu.shape[0]
-    a, G, st = np.zeros((2, m)), np.zeros((2, m)), np.zeros(5)
+    a, G, st = np.zeros((2, m)), np.zeros((2, m)), np.zeros(L.LLC_ST_LEN)
     s, lim = 0.0, False
     for k in range(n_steps):
         t = k * dt

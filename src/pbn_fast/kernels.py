@@ -16,7 +16,7 @@ tests/pbn_fast: the core is the source of truth, this is its fast copy.
     hlc_errors         pbn_hlc.hlc._errors                                {N} in {P}(s)
     hlc_step           pbn_hlc.hlc.PathFollowingHLC.step                  eqs. (3)-(5)
     body_rates         pbn_llc.estimator.body_rates                       realised v from poses
-    llc_step           pbn_llc.llc.AdaptiveLLC.step                       eqs. (10)-(12)
+    llc_step           pbn_llc.llc.AdaptiveLLC.step                       eqs. (10)-(12), form, rbf_layout
     closed_form        pbn_allocator.allocator.SegmentAllocator._closed_form   eqs. (8)-(9)
     within_bounds      pbn_interfaces_py.bounds.within_bounds
     last_line          pbn_drivers.limits.LastLineLimits.apply            the sim's last line
@@ -45,11 +45,10 @@ from .layout import (
     A_BLO, A_BUP, A_NEUTRAL, A_RATE, A_W0, B0, D_KIND, D_OMEGA, D_PHASE, D_TSTART, D_AMP, D_ISY,
     G_JUMP_MM, G_JUMP_RAD, G_QTOL, G_WS_MAX, G_WS_MIN, H_D1, H_D2, H_G, H_KA, H_KB, H_KC, H_PRINTED,
     H_SATURATE, H_SY, GUARD_FREEZE, GUARD_PROJECTION, L_AMAX, L_DERIV_TAU, L_EST_TAU, L_GAIN_READING,
-    L_GAMMA, L_GUARD, L_K, L_KD, L_KNOM, L_KP, L_LAM, L_MODE, MODE_ADAPTIVE, MODE_IDEAL, N_DELAY, N_DRIFTS,
-    N_EVERY, N_NOISY, N_PERFECT,
-    N_STEPS, P_DS, P_N, P_S0, P_SMAX, P_SMIN, S_DT, S_DTC, S_NCTRL, S_S0, S_X0, T_NOISE_MM,
-    T_NOISE_RAD, T_WALK_MM, T_WALK_RAD, U_ALPHA, U_DELAY, U_HALF, U_IDEAL, V_KMAX, V_OFF, V_PISO, V_PKMAX,
-    V_PKMEAN, V_PKMIN, V_POFF, V_V1, Y_FROM, Y_SCALE,
+    L_FORM, L_GAMMA, L_GRID, L_GUARD, L_K, L_KD, L_KNOM, L_KP, L_LAM, LLC_ST_LEN, L_MODE, MODE_ADAPTIVE,
+    MODE_IDEAL, N_DELAY, N_DRIFTS, N_EVERY, N_NOISY, N_PERFECT, N_STEPS, P_DS, P_N, P_S0, P_SMAX, P_SMIN,
+    S_DT, S_DTC, S_NCTRL, S_S0, S_X0, T_NOISE_MM, T_NOISE_RAD, T_WALK_MM, T_WALK_RAD, U_ALPHA, U_DELAY,
+    U_HALF, U_IDEAL, V_KMAX, V_OFF, V_PISO, V_PKMAX, V_PKMEAN, V_PKMIN, V_POFF, V_V1, Y_FROM, Y_SCALE,
     ST_BLOCKED, ST_GATE, ST_OK, ST_PITCH,
 )
 
@@ -540,6 +539,26 @@ def _rbf_sum(G, a, mu, k, v):
 
 
 @njit(cache=True)
+def _grid_sum(G, a, mu, k, vy, vz):
+    """rbf_layout grid: fills both rows of G with the one g(v) over v = (v_y, v_z) (exp(k |v - mu|^2),
+    AdaptiveLLC.regressor) and returns Y a_hat (the products summed as numpy sums them). mu: the
+    n^2 centres' mu_y, then their mu_z."""
+    m = G.shape[1]
+    for j in range(m):
+        d0, d1 = vy - mu[j], vz - mu[m + j]
+        g = math.exp(k * (d0 * d0 + d1 * d1))
+        G[0, j] = g
+        G[1, j] = g
+    return pairwise_dot(G[0], a[0], m), pairwise_dot(G[1], a[1], m)
+
+
+@njit(cache=True)
+def n_weights(lp, mu):
+    """Weights per channel (the columns of a_hat and G): n_rbf (rows) or n_rbf_grid^2 (grid)."""
+    return mu.shape[0] // 2 if lp[L_GRID] != 0.0 else mu.shape[0]
+
+
+@njit(cache=True)
 def _adapt(lp, a, G, sy, sz, dt):
     """Eq. (12), an Euler step: a_hat -= rate g s with rate dt / gamma (gamma_reading inverse) or
     dt gamma (gain); the projection guard then clips each weight to [-a_max, a_max] (AdaptiveLLC._adapt)."""
@@ -556,11 +575,13 @@ def _adapt(lp, a, G, sy, sz, dt):
 
 @njit(cache=True)
 def llc_step(lp, st, a, G, mu, vy_ref, vz_ref, vy, vz, dy, dz, limited, dt, v1):
-    """One LLC period, form rate, rbf_layout rows (pbn_llc.llc.AdaptiveLLC.step): PD on
-    e = v - v_ref with the low-passed e', the RBF term Y a_hat of eq. (11), the update of eq. (12)
-    (frozen while `limited` under the freeze guard), and delta_cmd = delta_realised + u dt / (K v1)
-    (eq. 7 inverted). lp: the LLC's scalars (L_*); st: [has_e_prev, ey_prev, ez_prev, edot_y,
-    edot_z] in place; a, G: (2, m) weights and regressor, in place. Returns the command (dy, dz)."""
+    """One LLC period (pbn_llc.llc.AdaptiveLLC.step): PD on e = v - v_ref with the low-passed e',
+    the RBF term Y a_hat of eq. (11) (rbf_layout rows or grid), the update of eq. (12) (frozen
+    while `limited` under the freeze guard), and the command (AdaptiveLLC._command): form rate,
+    delta_cmd = delta_realised + u dt / (K v1) (eq. 7 inverted); slotine_li, the command-rate state
+    r += u dt / (K v1) (back-calculated from the realised rate while limited) and
+    delta_cmd = delta_realised + r dt. lp: the LLC's scalars (L_*); st: LLC_ST_LEN floats in place;
+    a, G: (2, n_weights) weights and regressor, in place. Returns the command (dy, dz)."""
     ey, ez = vy - vy_ref, vz - vz_ref
     if st[0] != 0.0 and dt > 0:
         alpha = dt / (lp[L_DERIV_TAU] + dt)
@@ -572,12 +593,24 @@ def llc_step(lp, st, a, G, mu, vy_ref, vz_ref, vy, vz, dy, dz, limited, dt, v1):
     uy = -lp[L_KP] * ey - lp[L_KD] * st[3]
     uz = -lp[L_KP] * ez - lp[L_KD] * st[4]
     if lp[L_MODE] == MODE_ADAPTIVE:
-        uy += _rbf_sum(G[0], a[0], mu, lp[L_K], vy)
-        uz += _rbf_sum(G[1], a[1], mu, lp[L_K], vz)
+        if lp[L_GRID] != 0.0:
+            ya, za = _grid_sum(G, a, mu, lp[L_K], vy, vz)
+            uy += ya
+            uz += za
+        else:
+            uy += _rbf_sum(G[0], a[0], mu, lp[L_K], vy)
+            uz += _rbf_sum(G[1], a[1], mu, lp[L_K], vz)
         if not (lp[L_GUARD] == GUARD_FREEZE and limited):
             _adapt(lp, a, G, sy, sz, dt)
     scale = dt / (lp[L_KNOM] * v1)
-    return dy + uy * scale, dz + uz * scale
+    if lp[L_FORM] == 0.0:
+        return dy + uy * scale, dz + uz * scale
+    ry, rz = st[5], st[6]
+    if limited and st[7] != 0.0 and dt > 0:  # back-calculation: the realised rate
+        ry, rz = (dy - st[8]) / dt, (dz - st[9]) / dt
+    st[5], st[6] = ry + uy * scale, rz + uz * scale
+    st[7], st[8], st[9] = 1.0, dy, dz
+    return dy + st[5] * dt, dz + st[6] * dt
 
 
 # ===================================================================== allocator: eqs. (8)-(9)
@@ -866,9 +899,9 @@ def run_one(sp, hp, lp, ap, gp, pp, P, R, K, terms, lay, mu, u, log):
     S_target = S
     line, act = np.zeros((max(1, int(sp[U_DELAY])), 4)), np.zeros(9)
     actuator_reset(line, act, S)
-    m = mu.shape[0]
+    m = n_weights(lp, mu)
     a, G = np.zeros((2, m)), np.zeros((2, m))
-    llc_st, est, R_prev, ctl = np.zeros(5), np.zeros(5), np.zeros(9), np.zeros(8)
+    llc_st, est, R_prev, ctl = np.zeros(LLC_ST_LEN), np.zeros(5), np.zeros(9), np.zeros(8)
     ref, bias, state = np.zeros(8), np.zeros(6), np.zeros(2)
     hist = np.zeros((int(sp[N_DELAY]) + 1, 12))
     s, vy_est, vz_est, lim = 0.0, 0.0, 0.0, False

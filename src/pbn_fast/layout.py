@@ -26,8 +26,13 @@ H_KA, H_KB, H_KC, H_D1, H_D2, H_G, H_SY, H_PRINTED, H_SATURATE = range(9)
 HP_LEN = 9
 
 # ---- lp: LLC, eqs. (10)-(12)
-L_MODE, L_KP, L_KD, L_K, L_GAMMA, L_LAM, L_DERIV_TAU, L_EST_TAU, L_GUARD, L_KNOM, L_AMAX, L_GAIN_READING = range(12)
-LP_LEN = 12
+(L_MODE, L_KP, L_KD, L_K, L_GAMMA, L_LAM, L_DERIV_TAU, L_EST_TAU, L_GUARD, L_KNOM, L_AMAX, L_GAIN_READING,
+ L_FORM, L_GRID) = range(14)
+LP_LEN = 14
+FORMS = {"rate": 0.0, "slotine_li": 1.0}  # what u drives: the offset command's rate, or its acceleration
+LAYOUTS = {"rows": 0.0, "grid": 1.0}      # grid: mu holds the n^2 centres' mu_y, then their mu_z
+# the LLC's state (kernels.llc_step): has_e_prev, e_prev (2), e' (2), slotine_li's r (2), has_d_prev, d_prev (2)
+LLC_ST_LEN = 10
 MODE_ADAPTIVE, MODE_PD, MODE_IDEAL = 0.0, 1.0, 2.0
 MODES = {"adaptive": MODE_ADAPTIVE, "pd": MODE_PD, "ideal": MODE_IDEAL}
 GUARD_FREEZE, GUARD_OFF, GUARD_PROJECTION = 0.0, 1.0, 2.0

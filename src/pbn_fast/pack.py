@@ -18,7 +18,7 @@ from pbn.config import RunConfig
 from pbn.loop import initial_state
 from pbn_hlc import ReferencePath
 from pbn_interfaces_py.needle import B as B_MATRIX
-from pbn_llc.rbf import GaussianRBF
+from pbn_llc.rbf import GaussianRBF, GaussianRBFGrid
 from pbn_sim.tracker import TrackerModel
 
 from . import layout as L
@@ -78,8 +78,12 @@ def pack_layers(cfg: RunConfig) -> np.ndarray:
 
 
 def rbf_centres(cfg: RunConfig) -> np.ndarray:
-    """The LLC's RBF centres (rows layout), as AdaptiveLLC builds them."""
+    """The LLC's RBF centres as AdaptiveLLC builds them: rows, the n_rbf centres; grid, the
+    n_rbf_grid^2 centres' mu_y, then their mu_z."""
     c = cfg.llc
+    if c.rbf_layout == "grid":
+        mu = GaussianRBFGrid(c.n_rbf_grid, c.rbf_min, c.rbf_max, c.sigma).centres
+        return np.ascontiguousarray(np.concatenate([mu[:, 0], mu[:, 1]]), dtype=float)
     return np.ascontiguousarray(GaussianRBF(c.n_rbf, c.rbf_min, c.rbf_max, c.sigma).centres, dtype=float)
 
 
@@ -152,6 +156,7 @@ def _llc(cfg: RunConfig) -> np.ndarray:
     lp[L.L_AMAX] = getattr(c, "a_max", math.inf)
     lp[L.L_GAIN_READING] = L.GAMMA_READINGS[getattr(c, "gamma_reading", "inverse")]
     lp[L.L_KNOM] = cfg.needle.efm.mean
+    lp[L.L_FORM], lp[L.L_GRID] = L.FORMS[c.form], L.LAYOUTS[c.rbf_layout]
     return lp
 
 

@@ -76,11 +76,11 @@ FIELDS: dict[str, dict[str, object]] = {
                   "q_f": ANY, "p0_p_mm": ANY, "p0_theta_rad": ANY, "p0_roll_rad": ANY, "p0_f": ANY,
                   "five_dof": ANY, "latency": ANY, "gate_probability": ANY, "history": ANY, "nis_window": ANY},
     "llc": {"mode": In(("adaptive", "pd", "ideal")), "kp": ANY, "kd": ANY,
-            "n_rbf": AtMost(MAX_RBF),  # numpy's sum of more is not mirrored (kernels.pairwise_dot)
+            "n_rbf": ANY,  # (rows: n_rbf <= MAX_RBF, _consistency)
             "rbf_min": ANY,
             "rbf_max": ANY, "sigma": ANY, "gamma": ANY, "lam": ANY, "deriv_tau": ANY, "estimator_tau": ANY,
-            "anti_windup": ANY, "form": In(("rate",)), "gamma_reading": In(("inverse", "gain")),
-            "rbf_layout": In(("rows",)), "n_rbf_grid": ANY,  # (read by the grid layout only)
+            "anti_windup": ANY, "form": In(("rate", "slotine_li")), "gamma_reading": In(("inverse", "gain")),
+            "rbf_layout": In(("rows", "grid")), "n_rbf_grid": ANY,  # (grid: n_rbf_grid^2 <= MAX_RBF, _consistency)
             "adaptation_guard": In(("", "freeze", "off", "projection")), "a_max": ANY},
     "allocator": {"b_lower": ANY, "b_upper": ANY, "rate_max": ANY, "weights": ANY, "neutral": ANY,
                   "backend": In(("closed_form",)),
@@ -172,6 +172,13 @@ def _consistency(cfg: RunConfig) -> str | None:
     why = _terms(cfg.disturbance.terms)
     if why is not None:
         return why
+    c = cfg.llc
+    if c.rbf_layout == "rows" and c.n_rbf > MAX_RBF:
+        return (f"llc.n_rbf = {c.n_rbf!r}: the kernel implements up to {MAX_RBF} with rbf_layout rows "
+                "(numpy's sum of more is not mirrored, kernels.pairwise_dot)")
+    if c.rbf_layout == "grid" and c.n_rbf_grid ** 2 > MAX_RBF:
+        return (f"llc.n_rbf_grid = {c.n_rbf_grid!r}: the kernel implements n_rbf_grid^2 up to {MAX_RBF} "
+                "(numpy's sum of more is not mirrored, kernels.pairwise_dot)")
     a, lim = cfg.allocator, cfg.limits
     if (lim.b_lower, lim.b_upper, lim.rate_max) != (a.b_lower, a.b_upper, a.rate_max):
         return "the sim's last-line limits differ from the allocator's bounds (the kernel uses the allocator's)"

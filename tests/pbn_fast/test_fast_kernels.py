@@ -176,7 +176,11 @@ def test_command_estimator_sequence(seed, tau):
 
 
 LLC_VARIANTS = [{}, {"mode": "pd"}, {"adaptation_guard": "off"}, {"adaptation_guard": "projection", "a_max": 1e-4},
-                {"gamma_reading": "gain", "gamma": 0.5}, {"n_rbf": 7, "sigma": 0.02}, {"n_rbf": 128}]
+                {"gamma_reading": "gain", "gamma": 0.5}, {"n_rbf": 7, "sigma": 0.02}, {"n_rbf": 128},
+                {"form": "slotine_li"}, {"form": "slotine_li", "mode": "pd", "kp": 320.0, "kd": 42.0},
+                {"rbf_layout": "grid"}, {"rbf_layout": "grid", "n_rbf_grid": 2, "adaptation_guard": "off"},
+                {"rbf_layout": "grid", "n_rbf_grid": 11, "gamma_reading": "gain", "gamma": 0.5},
+                {"rbf_layout": "grid", "form": "slotine_li", "adaptation_guard": "projection", "a_max": 1e-4}]
 
 
 @pytest.mark.parametrize("variant", LLC_VARIANTS, ids=lambda v: ",".join(f"{k}={x}" for k, x in v.items()) or "default")
@@ -188,7 +192,8 @@ def test_llc_sequence(variant, seed):
     cfg = replace(CFG, llc=c)
     core = AdaptiveLLC(c, CFG.needle.efm.mean, CFG.needle.v1)
     lp, mu = _llc(cfg), rbf_centres(cfg)
-    st_, a, G = np.zeros(5), np.zeros((2, len(mu))), np.zeros((2, len(mu)))
+    m = K.n_weights(lp, mu)
+    st_, a, G = np.zeros(L.LLC_ST_LEN), np.zeros((2, m)), np.zeros((2, m))
     rng = random.Random(seed)
     for _ in range(40):
         o = LLCObservation(*(rng.uniform(-0.03, 0.03) for _ in range(4)), rng.uniform(-1, 1), rng.uniform(-1, 1),

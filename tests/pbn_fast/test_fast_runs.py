@@ -13,9 +13,12 @@ import numpy as np
 import pytest
 
 import pbn_fast
-from pbn.config import load_config
+from pbn.config import build_path, load_config
 from pbn.loop import COLUMNS, run as loop_run
 from pbn.metrics import compute_metrics
+from pbn_fast import kernels as K
+from pbn_fast import layout as L
+from pbn_fast.pack import pack
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 TOL = 1e-9
@@ -27,9 +30,22 @@ def case(name: str, duration: float | None = 20.0, **sim) -> object:
     return replace(cfg, estimator=replace(cfg.estimator, enabled=False), sim=sc)
 
 
-def assert_same_run(cfg, tol: float = TOL) -> None:
+def kernel_status(cfg) -> tuple[int, int]:
+    """run_one's (status, control step) for cfg: ST_OK when the kernel ran the whole run itself."""
+    path = build_path(cfg)
+    pk = pack(cfg, path)
+    arr = np.empty((pk.n_ctrl, L.N_COLUMNS))
+    return K.run_one(pk.sp, pk.hp, pk.lp, pk.ap, pk.gp, pk.pp, pk.P, pk.R, pk.K, pk.terms, pk.lay, pk.mu, pk.u, arr)
+
+
+def assert_same_run(cfg, tol: float = TOL, kernel: bool = True) -> None:
+    """pbn_fast.run(cfg) equals pbn.loop.run(cfg); kernel: the kernel ran it to the end itself
+    (not handed back to the loop)."""
     ok, why = pbn_fast.supports(cfg)
     assert ok, why
+    if kernel:
+        status = kernel_status(cfg)
+        assert status[0] == L.ST_OK, f"the kernel left the run: {L.STATUS[status[0]]} at control step {status[1]}"
     fast, ref = pbn_fast.run(cfg), loop_run(cfg)
     assert fast.steps == ref.steps and set(fast.log) == set(COLUMNS)
     for c in COLUMNS:
@@ -51,12 +67,29 @@ def test_case_20s(name):
     assert_same_run(case(name))
 
 
+SLOTINE = {"form": "slotine_li", "kp": 320.0, "kd": 42.0, "lam": 10.0}  # study_llc_readings' matched gains
+
+
 @pytest.mark.parametrize("llc", [{"mode": "pd"}, {"mode": "ideal"}, {"adaptation_guard": "projection"},
-                                 {"gamma_reading": "gain", "gamma": 0.2}, {"estimator_tau": 0.02}],
+                                 {"gamma_reading": "gain", "gamma": 0.2}, {"estimator_tau": 0.02},
+                                 {"form": "slotine_li"}, SLOTINE, {**SLOTINE, "gamma_reading": "gain"},
+                                 {"rbf_layout": "grid"}, {"rbf_layout": "grid", "n_rbf_grid": 11, "sigma": 0.006},
+                                 {**SLOTINE, "rbf_layout": "grid", "gamma_reading": "gain",
+                                  "adaptation_guard": "projection"}],
                          ids=lambda d: ",".join(f"{k}={v}" for k, v in d.items()))
 def test_llc_readings(llc):
     cfg = case("case1", 10.0)
     assert_same_run(replace(cfg, llc=replace(cfg.llc, **llc)))
+
+
+@pytest.mark.parametrize("llc", [SLOTINE, {"rbf_layout": "grid"}], ids=["slotine_li", "grid"])
+def test_llc_readings_case2_mismatch(llc):
+    """The readings on the mismatched plant (the allocator limits: slotine_li's back-calculation).
+    (The grid's exponentials: numpy's SIMD exp differs from libm's in the last bit for ~5 % of
+    arguments on AVX-512 machines, and a 2-D distance meets more of them: 1e-19 here, not 0.)"""
+    cfg = load_config(CONFIG / "case2_mismatch.yaml")
+    cfg = replace(cfg, estimator=replace(cfg.estimator, enabled=False), sim=replace(cfg.sim, duration=40.0))
+    assert_same_run(replace(cfg, llc=replace(cfg.llc, **llc)), tol=0.0 if llc.get("rbf_layout") != "grid" else TOL)
 
 
 @pytest.mark.parametrize("sim", [
@@ -83,6 +116,7 @@ def test_a_gate_rejection_runs_in_the_loop():
     """A pose the gate rejects is not the kernel's: the run is the loop's, held commands and all."""
     cfg = case("case1", 5.0, tracker_noise_mm=0.5, seed=2)
     cfg = replace(cfg, safety=replace(cfg.safety, max_jump_mm=0.6))
+    assert kernel_status(cfg)[0] == L.ST_GATE
     ref = loop_run(cfg)
     fast = pbn_fast.run(cfg)
     for c in COLUMNS[:24]:

@@ -126,3 +126,14 @@ def test_a_control_period_beyond_the_stamp_gap_is_refused():
 def test_rules_are_what_they_say():
     assert repr(ANY) == "ANY" and repr(DEFAULT) == "DEFAULT"
     assert support.In(("a",)).reason("a") is None and "implements 'a'" in support.In(("a",)).reason("b")
+
+
+@pytest.mark.parametrize("llc,why", [({"n_rbf": 129}, "llc.n_rbf = 129"),
+                                     ({"rbf_layout": "grid", "n_rbf_grid": 12}, "llc.n_rbf_grid = 12"),
+                                     ({"rbf_layout": "grid", "n_rbf_grid": 11, "n_rbf": 500}, None),
+                                     ({"n_rbf": 128}, None)])
+def test_rbf_counts(llc, why):
+    """numpy's pairwise sum of up to 128 products is mirrored: n_rbf (rows) or n_rbf_grid^2 (grid)."""
+    cfg = base()
+    ok, got = pbn_fast.supports(replace(cfg, llc=replace(cfg.llc, **llc)))
+    assert (ok, got.startswith(why or "")) == (why is None, True), got
