@@ -250,13 +250,21 @@ def _add_sweep(sub) -> None:
     swp.add_argument("--retry-failed", action="store_true", help="rerun runs recorded as failed")
     swp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     swp.add_argument("--quiet", action="store_true", help="no progress bar")
+    swp.add_argument("--engine", choices=("auto", "fast", "python"), default="auto",
+                     help="auto (default): batches of runs, each task a batch, the runs the compiled chain "
+                     "(pbn_fast) covers stepped together, the others in the Python loop; fast: the same, but every "
+                     "run must be covered (else an error saying why); python: the per-run path (pbn.loop.run, one "
+                     "task per run). Same rows either way")
+    swp.add_argument("--batch", type=int, metavar="N", help="runs per batch (default: about 8 batches per worker, "
+                     "at most 128)")
 
 
 def _sweep(args: argparse.Namespace) -> int:
     from .sweep import result_lines, sweep
 
     r = sweep(args.config, args.spec, Path(args.out), workers=args.workers, scheduler=args.scheduler,
-              limit=args.limit, retry_failed=args.retry_failed, figures=not args.no_figures, quiet=args.quiet)
+              limit=args.limit, retry_failed=args.retry_failed, figures=not args.no_figures, quiet=args.quiet,
+              engine=args.engine, batch=args.batch)
     print("\n".join(result_lines(r)))
     return 0
 

@@ -1,42 +1,207 @@
-"""Running a sweep's planned runs: one run (`run_one`, in a worker: pbn.loop.run ->
-compute_metrics, a failed run is a row with its error) and the backends that run many:
-"serial" (in-process), "local" (an embedded dask.distributed.LocalCluster of `workers`
-processes, one thread each) and "dask" (an existing scheduler). Rows reach `record` as runs
-finish, in any order."""
+"""Running a sweep's planned runs, one run or a batch of runs per task, and the backends that
+run many: "serial" (in-process), "local" (an embedded dask.distributed.LocalCluster of `workers`
+processes, one thread each) and "dask" (an existing scheduler). Rows reach `record` as runs (or
+batches) finish, in any order.
+
+Engines (`pbn.engine`): "auto" (the default) groups the runs in batches; in a batch the runs
+`pbn_fast.supports()` accepts are stepped together by the compiled chain (`pbn_fast.iter_batch`,
+numba threads over the needles) and the others run one by one in `run_one` (pbn.loop.run); on
+the local and dask executors each task is a batch. "python" is the per-run path: `run_one` for
+every run, one task per run. Both give the same rows (the compiled chain is bit-identical to the
+loop on what it supports; tested on runs.csv). "fast" is "auto" once every run is checked to be
+covered (`check_fast`).
+
+A row of a batch carries `_engine` ("fast"; "redone": the kernel left the run early, e.g. a pose
+gate rejection, and pbn.loop.run ran it again; "python") and `_why` (the reason for "python" and
+"redone"); `execute` counts them (Engines) and drops them before the row is recorded.
+"""
 
 from __future__ import annotations
 
 import copy
+import math
 import os
 import sys
 import time
-from collections.abc import Callable
+from collections import Counter
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 
 from .plan import PlannedRun
 
 EXECUTORS = ("serial", "local", "dask")
+BATCH_MAX = 128      # runs per batch at most: a batch's rows arrive together (progress), its configs travel together
+BATCHES_PER_SLOT = 8  # aim for this many batches per worker slot (smooth progress, the last batches balanced)
+
+
+def _count(run_id: str) -> None:
+    hook = os.environ.get("PBN_SWEEP_COUNTER")  # test instrumentation: one line per executed run
+    if hook:
+        with open(hook, "a") as f:
+            f.write(run_id + "\n")
+
+
+def _config(config: dict):
+    from ..config import parse_config
+
+    return parse_config(copy.deepcopy(config), name=config.get("name", "run"), base_dir=config.get("base_dir", "."))
 
 
 def run_one(run_id: str, params: dict, config: dict) -> dict:
     """Execute one run (in a worker): a row with status ok/failed and the flattened metrics."""
-    from ..config import parse_config
     from ..loop import run
     from ..metrics import compute_metrics, flatten
 
     t0 = time.perf_counter()
     row: dict = {"run_id": run_id, **params}
     try:
-        hook = os.environ.get("PBN_SWEEP_COUNTER")  # test instrumentation: one line per executed run
-        if hook:
-            with open(hook, "a") as f:
-                f.write(run_id + "\n")
-        cfg = parse_config(copy.deepcopy(config), name=config.get("name", "run"), base_dir=config.get("base_dir", "."))
+        _count(run_id)
+        cfg = _config(config)
         row.update(flatten(compute_metrics(run(cfg))))
         row.update(status="ok", error="")
     except Exception as exc:  # noqa: BLE001 - a failed run is a result
         row.update(status="failed", error=f"{type(exc).__name__}: {exc}")
     row["wall_s"] = time.perf_counter() - t0
     return row
+
+
+# ------------------------------------------------------------------ batches
+Job = tuple  # (run_id, params, config): run_one's arguments
+
+
+def iter_rows(jobs: list[Job], *, threads: int | None = None, engine: str = "auto") -> Iterator[dict]:
+    """The rows of a batch of runs, as they finish: the runs pbn_fast covers stepped together on
+    `threads` numba threads (default: numba's, all cores), the others in run_one. Rows as
+    run_one's (same metrics, same error text), plus `_engine` and `_why`."""
+    from ..engine import Redone, fast_module
+
+    fast, why_not = (None, "--engine python") if engine == "python" else fast_module()
+    if fast is None:
+        for j in jobs:
+            yield {**run_one(*j), "_engine": "python", "_why": why_not}
+        return
+    covered: list[tuple[Job, object, float]] = []
+    python: list[tuple[Job, str]] = []
+    for j in jobs:
+        t0 = time.perf_counter()
+        try:
+            cfg = _config(j[2])
+        except Exception:  # noqa: BLE001 - run_one records it as run_one does
+            python.append((j, "the config does not build"))
+            continue
+        ok, why = fast.supports(cfg)
+        if ok:
+            covered.append((j, cfg, time.perf_counter() - t0))
+        else:
+            python.append((j, why))
+    yield from _fast_rows(fast, covered, threads, Redone)
+    for j, why in python:
+        yield {**run_one(*j), "_engine": "python", "_why": why}
+
+
+def _fast_rows(fast, covered: list, threads: int | None, redone_cls) -> Iterator[dict]:
+    from ..metrics import compute_metrics, flatten
+
+    if not covered:
+        return
+    if threads is not None:
+        import numba
+
+        threads = max(1, min(threads, numba.config.NUMBA_NUM_THREADS))
+    done: set[int] = set()
+    it = fast.iter_batch([cfg for _, cfg, _ in covered], threads=threads)
+    try:
+        while True:
+            with redone_cls() as redone:
+                try:
+                    i, res = next(it)
+                except StopIteration:
+                    break
+            (run_id, params, _), _, t_parse = covered[i]
+            done.add(i)
+            _count(run_id)
+            t0 = time.perf_counter()
+            row: dict = {"run_id": run_id, **params}
+            if isinstance(res, Exception):
+                row.update(status="failed", error=f"{type(res).__name__}: {res}")
+                wall = 0.0
+            else:
+                row.update(flatten(compute_metrics(res)))
+                row.update(status="ok", error="")
+                wall = res.wall_time_s
+            # the run's share: its config, its kernel time (the chunk's, per needle a thread ran), its metrics
+            row["wall_s"] = t_parse + wall + time.perf_counter() - t0
+            row["_engine"], row["_why"] = ("redone", "; ".join(redone.notes)) if redone.notes else ("fast", "")
+            yield row
+    except Exception as exc:  # noqa: BLE001 - a fault of the compiled path: the per-run path is the reference
+        why = f"pbn_fast failed ({type(exc).__name__}: {exc})"
+        for i, (j, _, _) in enumerate(covered):
+            if i not in done:
+                yield {**run_one(*j), "_engine": "python", "_why": why}
+
+
+def run_rows(jobs: list[Job], threads: int | None = 1, engine: str = "auto") -> list[dict]:
+    """One task of the local and dask executors: the rows of a batch (iter_rows)."""
+    return list(iter_rows(jobs, threads=threads, engine=engine))
+
+
+def batch_size(n_runs: int, slots: int, limit: int | None = None) -> int:
+    """Runs per batch: about BATCHES_PER_SLOT batches per worker slot, at most BATCH_MAX (or `limit`)."""
+    size = math.ceil(n_runs / max(1, BATCHES_PER_SLOT * slots))
+    return max(1, min(limit or BATCH_MAX, size))
+
+
+def batches(todo: list[PlannedRun], size: int) -> list[list[Job]]:
+    jobs = [(pr.run_id, pr.params, pr.config) for pr in todo]
+    return [jobs[i:i + size] for i in range(0, len(jobs), size)]
+
+
+@dataclass
+class Engines:
+    """Which path the executed runs took: counts by engine, and the reasons of the Python runs."""
+
+    counts: Counter = field(default_factory=Counter)
+    reasons: Counter = field(default_factory=Counter)
+
+    def add(self, engine: str, why: str) -> None:
+        self.counts[engine] += 1
+        if engine == "python" and why:
+            self.reasons[why] += 1
+
+    def line(self) -> str:
+        """E.g. "40 runs on the compiled chain, 2 in the Python loop (estimator.enabled = True (...): 2)"."""
+        from ..engine import reason_text
+
+        c = self.counts
+        text = ""
+        if c["fast"] + c["redone"]:
+            text = f"{c['fast'] + c['redone']} runs on the compiled chain"
+            if c["redone"]:
+                text += f" ({c['redone']} of them left early by the kernel and redone in the Python loop)"
+            text += ", "
+        text += f"{c['python']} in the Python loop"
+        if self.reasons:
+            text += " (" + ", ".join(f"{reason_text(w)}: {n}" for w, n in self.reasons.most_common(3)) + ")"
+        return text
+
+
+def check_fast(todo: list[PlannedRun]) -> None:
+    """For engine "fast": ConfigError naming the first run pbn_fast does not cover (before any runs)."""
+    from pbn_interfaces_py.errors import ConfigError
+
+    from ..engine import fast_module, reason_text
+
+    fast, why = fast_module()
+    for pr in todo:
+        if fast is not None:
+            try:
+                ok, why = fast.supports(_config(pr.config))
+            except Exception:  # noqa: BLE001 - a run that fails to build is a failed row, whichever path
+                continue
+            if ok:
+                continue
+        raise ConfigError("--engine", "fast", f"runs the compiled chain covers; run {pr.run_id} ({pr.params}) is not "
+                          f"covered: {reason_text(why)}; --engine auto runs such runs in the Python loop")
 
 
 def probe_columns(runs: list[PlannedRun]) -> list[str]:
@@ -68,7 +233,14 @@ def _serial(todo: list[PlannedRun], record: Callable[[dict], None]) -> None:
         record(run_one(pr.run_id, pr.params, pr.config))
 
 
-def _client(executor: str, workers: int | None, scheduler: str | None, n_runs: int, log: Callable[[str], None]):
+def _serial_batches(todo: list[PlannedRun], record: Callable[[dict], None], size: int, engine: str) -> None:
+    for jobs in batches(todo, size):
+        for row in iter_rows(jobs, threads=None, engine=engine):  # in-process: numba's threads, all cores
+            record(row)
+
+
+def _client(executor: str, workers: int | None, scheduler: str | None, n_runs: int, log: Callable[[str], None],
+            what: str = ""):
     """(dask client, the cluster it started or None)."""
     import logging
 
@@ -78,12 +250,18 @@ def _client(executor: str, workers: int | None, scheduler: str | None, n_runs: i
         n = workers or os.cpu_count() or 1
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
                                silence_logs=logging.WARNING)
-        log(f"[pbn] sweep: local cluster of {n} worker processes, {n_runs} runs")
+        log(f"[pbn] sweep: local cluster of {n} worker processes, {n_runs} runs{what}")
         return Client(cluster), cluster
     client = Client(scheduler, timeout=30)
     log(f"[pbn] sweep: scheduler {scheduler} ({len(client.scheduler_info().get('workers', {}))} workers), "
-        f"{n_runs} runs")
+        f"{n_runs} runs{what}")
     return client, None
+
+
+def _failed_row(pr_or_job, exc: BaseException) -> dict:
+    run_id, params = (pr_or_job.run_id, pr_or_job.params) if isinstance(pr_or_job, PlannedRun) else pr_or_job[:2]
+    return {"run_id": run_id, **params, "status": "failed", "error": f"{type(exc).__name__}: {exc}",
+            "wall_s": float("nan")}
 
 
 def _on_cluster(todo: list[PlannedRun], record: Callable[[dict], None], client) -> None:
@@ -98,21 +276,55 @@ def _on_cluster(todo: list[PlannedRun], record: Callable[[dict], None], client) 
         try:
             row = fut.result()
         except Exception as exc:  # noqa: BLE001 - e.g. a worker died
-            row = {"run_id": pr.run_id, **pr.params, "status": "failed",
-                   "error": f"{type(exc).__name__}: {exc}", "wall_s": float("nan")}
+            row = _failed_row(pr, exc)
         fut.release()
         record(row)
 
 
+def _batches_on_cluster(todo: list[PlannedRun], record: Callable[[dict], None], client, size: int, threads: int,
+                        engine: str) -> None:
+    """Each task a batch (run_rows); its rows recorded when it returns."""
+    from dask.distributed import as_completed
+
+    jobs_of = {}
+    for jobs in batches(todo, size):
+        f = client.submit(run_rows, jobs, threads, engine, key=f"pbn-batch-{jobs[0][0]}-{len(jobs)}", pure=False)
+        jobs_of[f.key] = (jobs, f)
+    for fut in as_completed([f for _, f in jobs_of.values()]):
+        jobs = jobs_of[fut.key][0]
+        try:
+            rows = fut.result()
+        except Exception as exc:  # noqa: BLE001 - e.g. a worker died: the batch's runs are failed rows
+            rows = [{**_failed_row(j, exc), "_engine": "python", "_why": "the batch's worker failed"} for j in jobs]
+        fut.release()
+        for row in rows:
+            record(row)
+
+
+def _slots(executor: str, workers: int | None, client=None) -> int:
+    if executor == "serial":
+        return 1
+    if executor == "local":
+        return workers or os.cpu_count() or 1
+    info = client.scheduler_info().get("workers", {}) if client is not None else {}
+    return max(1, sum(int(w.get("nthreads", 1)) for w in info.values()))
+
+
 def execute(todo: list[PlannedRun], on_row: Callable[[dict], None], *, executor: str, workers: int | None,
-            scheduler: str | None, quiet: bool, log: Callable[[str], None]) -> None:
-    """Run `todo` on `executor`, passing each finished row to `on_row` (with a progress bar)."""
+            scheduler: str | None, quiet: bool, log: Callable[[str], None], engine: str = "auto",
+            batch: int | None = None) -> Engines:
+    """Run `todo` on `executor`, passing each finished row to `on_row` (with a progress bar per
+    run). engine "python": one run per task (run_one); "auto"/"fast": batches of `batch` runs
+    (default: batch_size()). Returns which path the runs took."""
+    engines = Engines()
     if not todo:
-        return
+        return engines
     bar = _bar(len(todo), quiet)
     done = {"runs": 0, "failed": 0}
+    per_run = engine == "python"
 
     def record(row: dict) -> None:
+        engines.add(row.pop("_engine", "python"), row.pop("_why", "--engine python" if per_run else ""))
         on_row(row)
         done["runs"] += 1
         done["failed"] += row["status"] != "ok"
@@ -121,14 +333,34 @@ def execute(todo: list[PlannedRun], on_row: Callable[[dict], None], *, executor:
 
     try:
         if executor == "serial":
-            _serial(todo, record)
-            return
-        client, cluster = _client(executor, workers, scheduler, len(todo), log)
+            if per_run:
+                _serial(todo, record)
+            else:
+                size = batch or batch_size(len(todo), 1)
+                log(f"[pbn] sweep: in-process, {len(todo)} runs in batches of {size} (the compiled chain on all "
+                    "cores where it covers a run, else the Python loop)")
+                _serial_batches(todo, record, size, engine)
+            return engines
+        if per_run:
+            client, cluster = _client(executor, workers, scheduler, len(todo), log, ", one run per task (--engine python)")
+        else:
+            client, cluster = _client(executor, workers, scheduler, len(todo), log)
         try:
-            _on_cluster(todo, record, client)
+            if per_run:
+                _on_cluster(todo, record, client)
+            else:
+                slots = _slots(executor, workers, client)
+                size = batch or batch_size(len(todo), slots)
+                # a local worker's share of the cores as numba threads (one each when workers >= cores);
+                # on a cluster, one per dask thread
+                threads = max(1, (os.cpu_count() or 1) // slots) if executor == "local" else 1
+                log(f"[pbn] sweep: each task a batch of up to {size} run{'s' * (size > 1)} (the compiled chain where it covers a run, "
+                    f"{threads} numba thread{'s' * (threads > 1)} per task; else the Python loop)")
+                _batches_on_cluster(todo, record, client, size, threads, engine)
         finally:
             client.close()
             if cluster is not None:
                 cluster.close()
     finally:
         bar.close()
+    return engines

@@ -15,7 +15,7 @@ from pbn_interfaces_py.errors import ConfigError
 
 from .._optional import require
 from ..outputs import write_text
-from .execute import EXECUTORS, execute, probe_columns
+from .execute import EXECUTORS, Engines, check_fast, execute, probe_columns
 from .figures import write_figures
 from .plan import PlannedRun, iter_plan, plan_size
 from .spec import SweepSpec, load_spec, parse_spec
@@ -36,6 +36,7 @@ class SweepResult:
     failed: int
     summary: dict
     figures: list[Path]
+    engines: Engines | None = None  # which path the executed runs took (compiled chain / Python loop)
 
 
 def _executor(executor: str | None, workers: int | None, scheduler: str | None) -> str:
@@ -123,15 +124,25 @@ def _walk(runs: Iterator, sink: RunsCsv, retry_failed: bool, limit: int | None) 
 def sweep(config: str | Path | Any, spec: str | Path | SweepSpec | dict, out: str | Path, *,
           workers: int | None = None, scheduler: str | None = None, executor: str | None = None,
           limit: int | None = None, retry_failed: bool = False, figures: bool = True,
-          quiet: bool = False, log: Callable[[str], None] | None = None) -> SweepResult:
+          quiet: bool = False, log: Callable[[str], None] | None = None, engine: str = "auto",
+          batch: int | None = None) -> SweepResult:
     """Run (or resume) a sweep into `out`. `config`: a YAML path or a RunConfig; `spec`: a YAML
     path, a dict or a SweepSpec. executor: serial | local | dask (default: dask if scheduler,
     serial if workers == 0, else local). `limit`: run at most this many new runs (then stop);
     the plan is streamed, so only the runs up to the limit are built and validated (an invalid
     run later in the plan is found by a later call). Without a limit, a plan of more than
-    MAX_RUNS runs is refused before anything is built."""
-    from ..config import RunConfig, load_config
+    MAX_RUNS runs is refused before anything is built.
 
+    engine: auto (default: batches of `batch` runs, default execute.batch_size(); in each the
+    runs pbn_fast covers stepped together by the compiled chain, the others in pbn.loop.run; each
+    task of the local and dask executors a batch), python (the per-run path: pbn.loop.run, one
+    task per run) or fast (auto, once every run to do is checked to be covered). Same rows."""
+    from ..config import RunConfig, load_config
+    from ..engine import check_engine
+
+    check_engine(engine)
+    if batch is not None and batch < 1:
+        raise ConfigError("--batch", batch, "an integer >= 1 (runs per batch)")
     log = log or (lambda s: print(s, file=sys.stderr))
     base = config if isinstance(config, RunConfig) else load_config(config)
     sp = _spec(spec)
@@ -162,11 +173,18 @@ def sweep(config: str | Path | Any, spec: str | Path | SweepSpec | dict, out: st
         executed.append(row["run_id"])
 
     try:
-        execute(todo, on_row, executor=executor, workers=workers, scheduler=scheduler, quiet=quiet, log=log)
+        if engine == "fast":
+            check_fast(todo)
+        engines = execute(todo, on_row, executor=executor, workers=workers, scheduler=scheduler, quiet=quiet,
+                          log=log, engine=engine, batch=batch)
     finally:
         sink.close()
-    return _finish(outp, sp, set(found.ids), len(found.ids) if found.complete else size, sink.rows, skipped,
-                   executed, figures)
+    if todo:
+        log(f"[pbn] sweep: {engines.line()}")
+    res = _finish(outp, sp, set(found.ids), len(found.ids) if found.complete else size, sink.rows, skipped,
+                  executed, figures)
+    res.engines = engines
+    return res
 
 
 def _finish(out: Path, sp: SweepSpec, planned_ids: set[str], planned: int, all_rows: list[dict], skipped: int,
