@@ -13,6 +13,8 @@ import numpy as np
 
 from pbn_hlc import ReferencePath
 
+from .feasibility import feasibility
+
 TOL = 1e-9
 
 
@@ -92,6 +94,7 @@ def compute_metrics(result) -> dict:
         "hlc_saturated_fraction": float(np.mean(log["hlc_sat"])),
         "allocator_limited_fraction": float(np.mean(log["alloc_limited"])),
         "final_arc_length_mm": float(log["s"][-1]),
+        "feasibility": feasibility(cfg, result.path),
         "steps": int(result.steps),
         "sim_time_s": float(result.steps * dt),
         "insertion_wall_time_s": float(result.wall_time_s),
