@@ -23,11 +23,21 @@ def mode_column(sp: SweepSpec) -> str | None:
     return next((p.column for p in sp.params if p.key == "llc.mode"), None)
 
 
+FEASIBLE = "feasibility.feasible"  # metrics.json: can the true needle follow the path (pbn.feasibility)
+
+
+def infeasible(r: dict) -> bool:
+    """A run whose true needle cannot bend as much as the path asks: no controller failure."""
+    return str(r.get(FEASIBLE, "")).strip().lower() in ("false", "0", "0.0")
+
+
 def _stats(rs: list[dict], sp: SweepSpec) -> dict:
     ok = [r for r in rs if r["status"] == "ok"]
     vals = sorted(number(r.get(sp.metric)) for r in ok)
     succ = sum(sp.succeeded(v) for v in vals)
     fin = [v for v in vals if math.isfinite(v)]
+    feas = [r for r in ok if not infeasible(r)]
+    succ_feas = sum(sp.succeeded(number(r.get(sp.metric))) for r in feas)
 
     def q(p: float):
         return fin[min(len(fin) - 1, int(round(p * (len(fin) - 1))))] if fin else None
@@ -36,6 +46,8 @@ def _stats(rs: list[dict], sp: SweepSpec) -> dict:
             "invalid": sum(r["status"] == "invalid" for r in rs), "success": succ,
             "success_rate": succ / len(rs) if rs else None,
             "success_rate_of_ok": succ / len(ok) if ok else None,
+            "infeasible": len(ok) - len(feas), "success_of_feasible": succ_feas,
+            "success_rate_of_feasible": succ_feas / len(feas) if feas else None,
             f"{sp.metric}": {"median": q(0.5), "p90": q(0.9), "max": fin[-1] if fin else None}}
 
 
@@ -64,6 +76,7 @@ def summarize(rows: list[dict], sp: SweepSpec, planned: int | None = None) -> di
             "runs_ok": s["ok"], "runs_failed": s["failed"] + s["invalid"], "runs_invalid": s["invalid"],
             "success": {"metric": sp.metric, "below": sp.below, "above": sp.above},
             "success_rate": s["success_rate"], "success_rate_of_ok": s["success_rate_of_ok"],
+            "runs_infeasible": s["infeasible"], "success_rate_of_feasible": s["success_rate_of_feasible"],
             "failures_by_error": _errors(rows),
             "by_llc_mode": {m: _stats(rs, sp) for m, rs in sorted(_by_mode(rows, sp).items())}}
 
@@ -78,6 +91,7 @@ def result_lines(r) -> list[str]:
              f"{_fmt(s['success_rate'])} overall"]
     for mode, m in s["by_llc_mode"].items():
         lines.append(f"[pbn]   llc {mode}: {m['success']}/{m['runs']} successful ({_fmt(m['success_rate'])}), "
-                     f"{m['failed'] + m['invalid']} failed")
+                     f"{m['failed'] + m['invalid']} failed; {m['infeasible']} infeasible (the true needle cannot "
+                     f"bend as the path asks), {_fmt(m['success_rate_of_feasible'])} of the feasible successful")
     lines.append(f"[pbn] wrote {r.out / 'runs.csv'}, {r.out / 'summary.json'} and {len(r.figures)} figures")
     return lines
