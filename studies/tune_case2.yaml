@@ -13,6 +13,9 @@ gains:                      # log-uniform: a gain's scale matters, not its offse
   llc.kp: {low: 10.0, high: 160.0, log: true}   # 40 (paper)
   llc.kd: {low: 2.5, high: 40.0, log: true}     # 10 (paper)
   llc.lam: {low: 0.5, high: 15.0, log: true}    # 3.5 (paper) [1/s]
+  llc.deriv_tau: {low: 0.005, high: 0.5, log: true}  # 0.05 s (not in the paper): with kd = 10 at 100 Hz the
+                                                # derivative's per-step gain kd dt/(tau + dt) = 1.67 makes the
+                                                # rate form unstable unless the slew limit holds it (docs/derivation.md, LLC)
 fixed:
   sim.dt: 0.01              # dt = 0.01 s agrees with 0.001 s to 1e-3 mm (docs/tuning.md); 10x faster
 scenarios:
@@ -26,6 +29,7 @@ scenarios:
     # Kmax below 0.951 x 0.015 1/mm cannot plan the paper path: a failed run.)
     plant.kmin_scale: {dist: uniform, low: 0.95, high: 1.05}
     plant.kmax_scale: {dist: uniform, low: 0.95, high: 1.05}
+    plant.actuator_tau: {dist: uniform, low: 0.0, high: 0.05}                  # [s] segment drive lag, 0-50 ms
     sim.tracker_noise_mm: {dist: uniform, low: 0.0, high: 0.02}               # 0-20 um, 1 sigma
     sim.seed: {dist: randint, low: 0, high: 999999}                            # the noise stream
 objective:

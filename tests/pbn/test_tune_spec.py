@@ -58,7 +58,7 @@ def test_shipped_specs_parse():
     for case in ("1", "2"):
         sp = load_spec(REPO / "studies" / f"tune_case{case}.yaml")
         assert {g.key for g in sp.gains} == {"hlc.c2", "hlc.kb", "hlc.kc", "hlc.d1", "hlc.d2", "llc.kp", "llc.kd",
-                                             "llc.lam"}
+                                             "llc.lam", "llc.deriv_tau"}
         assert sp.n == 16 and sp.fixed["sim.dt"] == 0.01 and sp.sampler == "tpe"
         base = load_config(REPO / "config" / f"case{case}.yaml")
         scen = draw(base, sp)
