@@ -328,6 +328,20 @@ def test_missing_first_poses_and_errors(aurora_run):
     assert E.eskf_on_joints(ep, s, hist, nisr, wk, 0, (17.5,) * 4)[0] == -1 and s[E.ST_ERR] == E.ERR_ORDER
 
 
+def test_full_history_is_an_error(aurora_run):
+    """A ring too short for the latency says so (ERR_FULL, -1) instead of dropping records;
+    history_capacity's never fills (the sequence tests)."""
+    cfg = replace(AURORA.estimator, latency=0.1, history=0.1)
+    ep, s, _, nisr, wk = E.eskf_pack(cfg, AURORA.needle, AURORA.sim.control_period)
+    hist = np.zeros((3, E.REC_LEN))
+    codes = []
+    for ns, pose, S, _ in aurora_run[0][:10]:
+        p, q = pose if pose is not None else ((0.0,) * 3, (0.0,) * 4)
+        E.eskf_on_pose(s, ns, E.POSE_OK if pose is not None else E.POSE_MISSING, p, q)
+        codes.append(E.eskf_on_joints(ep, s, hist, nisr, wk, ns, S)[0])
+    assert -1 in codes and s[E.ST_ERR] == E.ERR_FULL
+
+
 def test_timing(aurora_run, capsys):
     """Not a gate: the per-step cost of the kernels and of EstimatorStepper, printed."""
     import time
