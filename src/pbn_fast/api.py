@@ -35,8 +35,18 @@ class Unsupported(ValueError):
     """The config has a field the kernel does not implement (the message says which)."""
 
 
-def _result(cfg: RunConfig, path: ReferencePath, arr: np.ndarray, wall: float) -> RunResult:
-    return RunResult(cfg, path, {c: arr[:, i] for i, c in enumerate(COLUMNS)}, wall, cfg.sim.steps, None)
+def _result(cfg: RunConfig, path: ReferencePath, arr: np.ndarray, wall: float, est_st: np.ndarray) -> RunResult:
+    return RunResult(cfg, path, {c: arr[:, i] for i, c in enumerate(COLUMNS)}, wall, cfg.sim.steps,
+                     _estimator_summary(cfg, est_st))
+
+
+def _estimator_summary(cfg: RunConfig, est_st: np.ndarray) -> dict | None:
+    """pbn.loop.estimator_summary from the kernel's estimator counters (None without it, or before
+    its first accepted pose)."""
+    if not cfg.estimator.enabled:
+        return None
+    init, *values = K.eskf_summary(est_st)
+    return dict(zip(loop.ESTIMATOR_KEYS, values)) if init else None
 
 
 def _check(cfg: RunConfig, fallback: bool) -> bool:
@@ -58,11 +68,11 @@ def run(cfg: RunConfig, *, path: ReferencePath | None = None, fallback: bool = F
     arr = np.empty((pk.n_ctrl, L.N_COLUMNS))
     t0 = time.perf_counter()
     status, kc = K.run_one(pk.sp, pk.hp, pk.lp, pk.ap, pk.gp, pk.pp, pk.P, pk.R, pk.K, pk.terms, pk.lay, pk.mu,
-                              pk.u, arr)
+                           pk.u, pk.ep, pk.est_st, pk.est_hist, pk.nisr, arr)
     wall = time.perf_counter() - t0
     if status != L.ST_OK:
         return _python_again(cfg, path, status, kc)
-    return _result(cfg, path, arr, wall)
+    return _result(cfg, path, arr, wall, pk.est_st)
 
 
 def _python_again(cfg: RunConfig, path: ReferencePath, status: int, kc: int) -> RunResult:
@@ -104,6 +114,7 @@ class _Chunk:
         status = np.zeros((len(self.items), 2), dtype=np.int64)
         numba.set_num_threads(threads)
         t0 = time.perf_counter()
+        est_st = args[-5]
         K.run_many(*args, log, log_rng, status)
         # per needle: the chunk's wall time shared by the needles each thread ran
         wall = (time.perf_counter() - t0) * min(threads, len(self.items)) / len(self.items)
@@ -111,7 +122,7 @@ class _Chunk:
             if status[j, 0] != L.ST_OK:
                 yield i, _guarded(lambda: _python_again(cfg, path, int(status[j, 0]), int(status[j, 1])))
             else:
-                yield i, _result(cfg, path, log[log_rng[j, 0]:log_rng[j, 1]], wall)
+                yield i, _result(cfg, path, log[log_rng[j, 0]:log_rng[j, 1]], wall, est_st[j])
 
     def _arrays(self):
         """run_many's inputs but the log, and each needle's rows of the log."""
@@ -122,16 +133,19 @@ class _Chunk:
         lay, lay_rng = _concat([pk.lay for pk in pks], (0, L.LAY_LEN))
         mu, mu_rng = _concat([pk.mu for pk in pks], (0,))
         u, u_rng = _concat([pk.u for pk in pks], (0,))
+        est_hist, hist_rng = _concat([pk.est_hist for pk in pks], (0, L.REC_LEN))
+        nisr, nisr_rng = _concat([pk.nisr for pk in pks], (0,), dtype=np.uint8)
         _, log_rng = _concat([np.empty(pk.n_ctrl) for pk in pks], (0,))
         return (rows("sp"), rows("hp"), rows("lp"), rows("ap"), rows("gp"), rows("pp"), *tables, path_rng,
-                terms, term_rng, lay, lay_rng, mu, mu_rng, u, u_rng), log_rng
+                terms, term_rng, lay, lay_rng, mu, mu_rng, u, u_rng, rows("ep"), rows("est_st"),
+                est_hist, hist_rng, nisr, nisr_rng), log_rng
 
 
-def _concat(arrays: list[np.ndarray], empty_shape: tuple) -> tuple[np.ndarray, np.ndarray]:
+def _concat(arrays: list[np.ndarray], empty_shape: tuple, dtype=float) -> tuple[np.ndarray, np.ndarray]:
     """The arrays one after the other, and each one's (start, end) row."""
     ends = np.cumsum([0] + [len(a) for a in arrays])
     data = np.concatenate(arrays) if ends[-1] else np.zeros(empty_shape)
-    return np.ascontiguousarray(data, dtype=float), np.stack([ends[:-1], ends[1:]], axis=1).astype(np.int64)
+    return np.ascontiguousarray(data, dtype=dtype), np.stack([ends[:-1], ends[1:]], axis=1).astype(np.int64)
 
 
 def _unique_tables(pks: list[Packed]):

@@ -37,6 +37,8 @@ import numpy as np
 from numba import njit, prange
 
 from pbn_allocator.allocator import LIMIT_TOL_MM
+from pbn_estimator.history import EPS_T
+from pbn_estimator.so3 import SMALL
 from pbn_interfaces_py.bounds import OFFSET_SLACK_MM, RATE_SLACK
 from pbn_interfaces_py.units import MM_PER_M
 from pbn_sim.plant import PITCH_LIMIT
@@ -49,7 +51,17 @@ from .layout import (
     MODE_IDEAL, N_DELAY, N_DRIFTS, N_EVERY, N_NOISY, N_PERFECT, N_STEPS, P_DS, P_N, P_S0, P_SMAX, P_SMIN,
     S_DT, S_DTC, S_NCTRL, S_S0, S_X0, T_NOISE_MM, T_NOISE_RAD, T_WALK_MM, T_WALK_RAD, U_ALPHA, U_DELAY,
     U_HALF, U_IDEAL, V_KMAX, V_OFF, V_PISO, V_PKMAX, V_PKMEAN, V_PKMIN, V_POFF, V_V1, Y_FROM, Y_SCALE,
-    ST_BLOCKED, ST_GATE, ST_OK, ST_PITCH,
+    ST_BLOCKED, ST_ESTIMATOR, ST_GATE, ST_OK, ST_PITCH, RNG_LEN, S_EST, T_DROPOUT,
+)
+
+from .layout import (  # the tip-state estimator
+    E_DOF, E_RP, E_RT, E_GATE, E_LAT, E_SPAN, E_Q, E_P0, E_KMIN, E_KMAX, E_V1, E_OFF, E_B, E_BAND_LO,
+    E_BAND_HI, ST_INIT, ST_HEAD, ST_N, ST_U, ST_ACC, ST_NIS, ST_UPDATES, ST_REJ_GATE, ST_REJ_STALE,
+    ST_PREDICTS, ST_PRED_ONLY, ST_STEPS, ST_REJ_POSES, ST_NIS_NEXT, ST_NIS_LEN, ST_NIS_IN, ST_PEND,
+    ST_PEND_NS, ST_PEND_P, ST_PEND_Q, ST_LAST_NS, ST_ERR, ST_OUT_P, ST_OUT_PM, ST_OUT_Q, ST_OUT_V,
+    ST_OUT_SD, R_T, R_P, R_R, R_F, R_C, R_U, R_M, R_ZP, R_ZR, W_X, W_Y, W_M, W_NU, W_W,
+    W_S, W_SI, W_IKH, W_T, W_DX, WK_LEN, POSE_OK, POSE_MISSING, POSE_REJECTED, NO_POSE, ERR_FULL, ERR_MEAS,
+    ERR_ORDER,
 )
 
 _R2 = 1.0 / math.sqrt(2.0)
@@ -163,6 +175,41 @@ def hypot(a, b):
     scale = math.ldexp(1.0, -e)
     csum, frac1, frac2 = 1.0, 0.0, 0.0
     for x in (a * scale, b * scale):
+        ph, pl = _dl_mul(x, x)
+        csum, sl = _dl_sum(csum, ph)
+        frac1 += pl
+        frac2 += sl
+    h = math.sqrt(csum - 1.0 + (frac1 + frac2))
+    ph, pl = _dl_mul(-h, h)
+    csum, sl = _dl_sum(csum, ph)
+    frac1 += pl
+    frac2 += sl
+    x = csum - 1.0 + (frac1 + frac2)
+    h += x / (2.0 * h)
+    return h / scale
+
+
+@njit(cache=True)
+def dist3(p, q):
+    """CPython 3.11's math.dist of two 3-vectors, bit for bit (Modules/mathmodule.c: vector_norm
+    of |p - q|, as `hypot`)."""
+    a, b, c = abs(p[0] - q[0]), abs(p[1] - q[1]), abs(p[2] - q[2])
+    mx = 0.0
+    for x in (a, b, c):
+        if x > mx:
+            mx = x
+    if math.isinf(mx):
+        return mx
+    if math.isnan(a) or math.isnan(b) or math.isnan(c):
+        return math.nan
+    if mx == 0.0:
+        return mx
+    e = math.frexp(mx)[1]
+    if e < -1021:
+        return math.sqrt(a * a + b * b + c * c)  # (subnormal scale: never met by the cores' arguments)
+    scale = math.ldexp(1.0, -e)
+    csum, frac1, frac2 = 1.0, 0.0, 0.0
+    for x in (a * scale, b * scale, c * scale):
         ph, pl = _dl_mul(x, x)
         csum, sl = _dl_sum(csum, ph)
         frac1 += pl
@@ -701,16 +748,27 @@ def gauss_from_uniforms(u):
 
 
 @njit(cache=True)
-def gauss(u, state):
-    """The next standard normal draw random.Random.gauss makes of the uniforms u (as
-    gauss_from_uniforms, one at a time). state: [index of the next draw, the pair's second value]."""
+def uniform(u, state):
+    """The next random.Random.random() of the uniforms u (the tracker's dropout draw; it leaves
+    gauss's cached value alone, as random.Random does). state: RNG_LEN floats (`gauss`)."""
     i = int(state[0])
     state[0] = i + 1
-    if i % 2:
-        return state[1]
+    return u[i]
+
+
+@njit(cache=True)
+def gauss(u, state):
+    """The next standard normal draw random.Random.gauss makes of the uniforms u (as
+    gauss_from_uniforms, one pair of uniforms per two draws, the second cached). state:
+    [index of the next uniform, the second draw cached (0/1), its value], in place."""
+    if state[1] != 0.0:
+        state[1] = 0.0
+        return state[2]
+    i = int(state[0])
+    state[0] = i + 2
     x2pi = u[i] * _TWOPI
     g2rad = math.sqrt(-2.0 * math.log(1.0 - u[i + 1]))
-    state[1] = math.sin(x2pi) * g2rad
+    state[1], state[2] = 1.0, math.sin(x2pi) * g2rad
     return math.cos(x2pi) * g2rad
 
 
@@ -797,16 +855,634 @@ def _gate_accept(ref, p, q, n):
         ref[4 + i] = q[i] / n
 
 
+# ===================================================================== tip-state estimator: SO(3) (so3.py)
+@njit(cache=True)
+def coefficients(a2):
+    """(sin a / a, (1 - cos a)/a^2, (a - sin a)/a^3) of Exp and J_l for a^2 = |phi|^2, Taylor
+    below SMALL (so3.coefficients)."""
+    if a2 < SMALL * SMALL:
+        return (1.0 - a2 / 6.0 * (1.0 - a2 / 20.0), 0.5 - a2 / 24.0 * (1.0 - a2 / 30.0),
+                1.0 / 6.0 - a2 / 120.0 * (1.0 - a2 / 42.0))
+    a = math.sqrt(a2)
+    s, c = math.sin(a), math.cos(a)
+    return s / a, (1.0 - c) / a2, (a - s) / (a2 * a)
+
+
+@njit(cache=True)
+def coefficient_rates(a2):
+    """(B'(a)/a, C'(a)/a) of the coefficients (so3.coefficient_rates)."""
+    if a2 < SMALL * SMALL:
+        return -1.0 / 12.0 + a2 / 180.0, -1.0 / 60.0 + a2 / 1260.0
+    a = math.sqrt(a2)
+    s, c = math.sin(a), math.cos(a)
+    return (a * s - 2.0 * (1.0 - c)) / (a2 * a2), ((1.0 - c) * a - 3.0 * (a - s)) / (a2 * a2 * a)
+
+
+@njit(cache=True)
+def so3_exp(x, y, z):
+    """Exp(phi) row-major: I + A [phi]x + B (phi phi^T - |phi|^2 I) (so3.exp)."""
+    a2 = x * x + y * y + z * z
+    A, B, _ = coefficients(a2)
+    c = 1.0 - B * a2
+    return (c + B * x * x, B * x * y - A * z, B * x * z + A * y,
+            B * x * y + A * z, c + B * y * y, B * y * z - A * x,
+            B * x * z - A * y, B * y * z + A * x, c + B * z * z)
+
+
+@njit(cache=True)
+def so3_log(R):
+    """Log(R) of a row-major rotation, angle in [0, pi] (so3.log; near pi the axis from the
+    symmetric part)."""
+    wx, wy, wz = 0.5 * (R[7] - R[5]), 0.5 * (R[2] - R[6]), 0.5 * (R[3] - R[1])
+    s = math.sqrt(wx * wx + wy * wy + wz * wz)
+    c = 0.5 * (R[0] + R[4] + R[8] - 1.0)
+    angle = math.atan2(s, c)
+    if c > -0.99:
+        k = angle / s if s > 1e-12 else 1.0
+        return wx * k, wy * k, wz * k
+    i = 0
+    for j in (1, 2):  # np.argmax of diag(M): the first maximum
+        if 0.5 * (R[4 * j] + R[4 * j]) - c > 0.5 * (R[4 * i] + R[4 * i]) - c:
+            i = j
+    m = (0.5 * (R[3 * i] + R[i]), 0.5 * (R[3 * i + 1] + R[3 + i]), 0.5 * (R[3 * i + 2] + R[6 + i]))
+    m0 = m[0] - c if i == 0 else m[0]
+    m1 = m[1] - c if i == 1 else m[1]
+    m2 = m[2] - c if i == 2 else m[2]
+    nn = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+    n0, n1, n2 = m0 / nn, m1 / nn, m2 / nn
+    if n0 * wx + n1 * wy + n2 * wz < 0:
+        n0, n1, n2 = -n0, -n1, -n2
+    return n0 * angle, n1 * angle, n2 * angle
+
+
+# ===================================================================== process model (model.py)
+@njit(cache=True)
+def commands(v1, dy, dz, fy, fz, K):
+    """(v_y, v_z) rad/s of eq. (10) for the input (v1, delta) and the state's f (model.commands)."""
+    return (K + fy) * dy * v1, (K + fz) * dz * v1
+
+
+@njit(cache=True)
+def _x_rows(wk, a, b, v1, dy, dz, dt):
+    """The 3x14 array X of model.step at phi = (0, a, b) (row-major in wk[W_X:]):
+    -[chord]x | v1 dt G B dt | Exp(phi) | chord | Exp(phi)^T | J_r B dt (derivation, "Process model")."""
+    c2, ab, aa, bb = a * a + b * b, a * b, a * a, b * b
+    A, B, C = coefficients(c2)
+    dB, dC = coefficient_rates(c2)
+    h = v1 * dt
+    g0, g1, g2 = h * (1.0 - C * c2), h * B * b, -h * B * a
+    by, bz = dy * v1 * dt, dz * v1 * dt
+    e = h * (2.0 * C + dC * c2)
+    E0 = (1.0 - B * c2, -A * b, A * a)
+    E1 = (A * b, 1.0 - B * bb, B * ab)
+    E2 = (-A * a, B * ab, 1.0 - B * aa)
+    X = wk[W_X:W_X + 42]
+    r0 = (0.0, g2, -g1, -e * b * by, -e * a * bz, E0[0], E0[1], E0[2], g0, E0[0], E1[0], E2[0],
+          -B * a * by, B * b * bz)
+    r1 = (-g2, 0.0, g0, h * (B + dB * bb) * by, h * dB * ab * bz, E1[0], E1[1], E1[2], g1, E0[1], E1[1], E2[1],
+          C * ab * by, (1.0 - C * bb) * bz)
+    r2 = (g1, -g0, 0.0, -h * dB * ab * by, -h * (B + dB * aa) * bz, E2[0], E2[1], E2[2], g2, E0[2], E1[2],
+          E2[2], (1.0 - C * aa) * by, C * ab * bz)
+    for j in range(14):
+        X[j], X[14 + j], X[28 + j] = r0[j], r1[j], r2[j]
+
+
+@njit(cache=True)
+def model_step(src, dst, omega_y, omega_z, v1, dy, dz, dt, wk):
+    """One exact step of dt at body rate (0, omega_y, omega_z) (model.step): p+, R+ into the
+    record dst, Y = R X[:, 0:9] into wk[W_Y:] (F[0:3, 3:8] = Y[:, 0:5]; F[3:6, 3:8] = X[:, 9:14]).
+    R+ = R Exp(phi), p+ = p + v1 dt R J_l(phi) e1, phi = omega dt."""
+    _x_rows(wk, omega_y * dt, omega_z * dt, v1, dy, dz, dt)
+    X, Y = wk[W_X:W_X + 42], wk[W_Y:W_Y + 27]
+    for i in range(3):
+        r0, r1, r2 = src[R_R + 3 * i], src[R_R + 3 * i + 1], src[R_R + 3 * i + 2]
+        for j in range(9):
+            Y[9 * i + j] = r0 * X[j] + r1 * X[14 + j] + r2 * X[28 + j]
+        dst[R_P + i] = src[R_P + i] + Y[9 * i + 8]
+        for j in range(3):
+            dst[R_R + 3 * i + j] = Y[9 * i + 5 + j]
+
+
+@njit(cache=True)
+def _f(wk, i, k):
+    """F[i, k] of the error-state transition (model.step): I8 but for rows 0:6, columns 3:8."""
+    if k >= 3 and i < 6:
+        return wk[W_Y + 9 * i + k - 3] if i < 3 else wk[W_X + 14 * (i - 3) + 6 + k]
+    return 1.0 if i == k else 0.0
+
+
+@njit(cache=True)
+def propagate(src, dst, q, dt, wk):
+    """P+ = F P F^T + Q dt into dst (TipStateEstimator._advance; derivation: "P+ = F P F^T + Q",
+    Q = diag(q_p I3, q_theta I3, q_f I2) dt). F's zeros skipped: the natural-order sums."""
+    P, M = src[R_C:R_C + 64], wk[W_M:W_M + 64]
+    for i in range(8):
+        for c in range(8):
+            acc = P[8 * i + c] if i < 3 or i >= 6 else 0.0
+            if i < 6:
+                for k in range(3, 8):
+                    acc += _f(wk, i, k) * P[8 * k + c]
+            M[8 * i + c] = acc
+    D = dst[R_C:R_C + 64]
+    for r in range(8):
+        for c in range(8):
+            acc = M[8 * r + c] if c < 3 or c >= 6 else 0.0
+            if c < 6:
+                for k in range(3, 8):
+                    acc += M[8 * r + k] * _f(wk, c, k)
+            D[8 * r + c] = acc
+    for i in range(8):
+        D[9 * i] += q[i] * dt
+
+
+@njit(cache=True)
+def advance(ep, src, dst, t, v1, dy, dz, wk):
+    """The record src propagated to time t with the input (v1, dy, dz) held, into dst
+    (TipStateEstimator._advance: eqs. 1, 10, 16; omega = (0, v_z, v_y))."""
+    dt = t - src[R_T]
+    K = gain_of_offset(ep[E_KMIN], ep[E_KMAX], dy, dz)
+    vy, vz = commands(v1, dy, dz, src[R_F], src[R_F + 1], K)
+    model_step(src, dst, vz, vy, v1, dy, dz, dt, wk)
+    propagate(src, dst, ep[E_Q:E_Q + 8], dt, wk)
+    dst[R_T] = t
+    dst[R_F], dst[R_F + 1] = src[R_F], src[R_F + 1]
+    dst[R_U], dst[R_U + 1], dst[R_U + 2] = v1, dy, dz
+
+
+# ===================================================================== measurement (measurement.py)
+@njit(cache=True)
+def _idx(dof, k):
+    """INDEX[dof][k]: the state component of residual component k (H's rows of I8)."""
+    return k if dof == 6 or k < 3 else k + 1
+
+
+@njit(cache=True)
+def direction_residual(Rh, d0, d1, d2):
+    """(w_y, w_z) rad: the rotation vector taking e1 to u = R_hat^T d_m (measurement.direction_residual)."""
+    u0 = Rh[0] * d0 + Rh[3] * d1 + Rh[6] * d2
+    u1 = Rh[1] * d0 + Rh[4] * d1 + Rh[7] * d2
+    u2 = Rh[2] * d0 + Rh[5] * d1 + Rh[8] * d2
+    wy, wz = -u2, u1
+    s = hypot(wy, wz)
+    scale = math.atan2(s, u0) / s if s > 1e-12 else 1.0
+    return wy * scale, wz * scale
+
+
+@njit(cache=True)
+def residual(dof, rec, z, nu):
+    """nu (dof,) = (p_m - p_hat, Log(R_hat^T R_m)) (6-DOF) or (p_m - p_hat, w_y, w_z) (5-DOF)
+    of the sample z (p 3, R 9) at the record rec (measurement.residual)."""
+    for i in range(3):
+        nu[i] = z[i] - rec[R_P + i]
+    Rh = rec[R_R:R_R + 9]
+    if dof == 5:
+        nu[3], nu[4] = direction_residual(Rh, z[3], z[6], z[9])  # d_m = R_m e1
+        return
+    m = (Rh[0] * z[3] + Rh[3] * z[6] + Rh[6] * z[9], Rh[0] * z[4] + Rh[3] * z[7] + Rh[6] * z[10],
+         Rh[0] * z[5] + Rh[3] * z[8] + Rh[6] * z[11],
+         Rh[1] * z[3] + Rh[4] * z[6] + Rh[7] * z[9], Rh[1] * z[4] + Rh[4] * z[7] + Rh[7] * z[10],
+         Rh[1] * z[5] + Rh[4] * z[8] + Rh[7] * z[11],
+         Rh[2] * z[3] + Rh[5] * z[6] + Rh[8] * z[9], Rh[2] * z[4] + Rh[5] * z[7] + Rh[8] * z[10],
+         Rh[2] * z[5] + Rh[5] * z[8] + Rh[8] * z[11])
+    nu[3], nu[4], nu[5] = so3_log(m)
+
+
+# ===================================================================== update (eskf.py)
+@njit(cache=True)
+def invert(S, SI, n, L):
+    """SI = S^-1 of the symmetric positive definite S (n x n, row-major): Cholesky S = C C^T, C^-1
+    into L, S^-1 = C^-T C^-1, exactly symmetric. (np.linalg.inv's LAPACK LU sums in an order that
+    cannot be repeated here; both are backward stable, so they agree to round-off.) S is
+    overwritten by C."""
+    for j in range(n):
+        d = S[n * j + j]
+        for k in range(j):
+            d -= S[n * j + k] * S[n * j + k]
+        d = math.sqrt(d)
+        S[n * j + j] = d
+        for i in range(j + 1, n):
+            a = S[n * i + j]
+            for k in range(j):
+                a -= S[n * i + k] * S[n * j + k]
+            S[n * i + j] = a / d
+    for c in range(n):  # C^-1, lower triangular: C X = I column by column
+        for i in range(c, n):
+            a = 1.0 if i == c else 0.0
+            for k in range(c, i):
+                a -= S[n * i + k] * L[n * k + c]
+            L[n * i + c] = a / S[n * i + i]
+    for i in range(n):
+        for j in range(i, n):
+            a = 0.0
+            for k in range(j, n):
+                a += L[n * k + i] * L[n * k + j]
+            SI[n * i + j] = SI[n * j + i] = a
+
+
+@njit(cache=True)
+def kalman(ep, rec, z, wk):
+    """The NIS of sample z at rec; the residual nu into wk[W_NU:], the gain W = P H^T S^-1
+    (8 x dof) into wk[W_W:] (TipStateEstimator._kalman; derivation, "Update":
+    S = H P H^T + diag(sigma^2), NIS = nu^T S^-1 nu)."""
+    dof = int(ep[E_DOF])
+    nu, W = wk[W_NU:W_NU + dof], wk[W_W:W_W + 8 * dof]
+    S, SI = wk[W_S:W_S + dof * dof], wk[W_SI:W_SI + dof * dof]
+    residual(dof, rec, z, nu)
+    P = rec[R_C:R_C + 64]
+    for a in range(dof):
+        for b in range(dof):
+            S[dof * a + b] = P[8 * _idx(dof, a) + _idx(dof, b)]
+        S[dof * a + a] += ep[E_RP] if a < 3 else ep[E_RT]
+    invert(S, SI, dof, wk[W_T:W_T + dof * dof])
+    for i in range(8):
+        for b in range(dof):
+            acc = 0.0
+            for a in range(dof):
+                acc += P[8 * i + _idx(dof, a)] * SI[dof * a + b]
+            W[dof * i + b] = acc
+    nis = 0.0
+    for b in range(dof):
+        acc = 0.0
+        for a in range(dof):
+            acc += nu[a] * SI[dof * a + b]
+        nis += acc * nu[b]
+    return nis
+
+
+@njit(cache=True)
+def _joseph(ep, P, wk):
+    """(I - W H) P (I - W H)^T + W diag(sigma^2) W^T into wk[W_M:] (the Joseph form)."""
+    dof = int(ep[E_DOF])
+    W, IKH, T, M = wk[W_W:W_W + 8 * dof], wk[W_IKH:W_IKH + 64], wk[W_T:W_T + 64], wk[W_M:W_M + 64]
+    for i in range(64):
+        IKH[i] = 1.0 if i % 9 == 0 else 0.0
+    for i in range(8):
+        for k in range(dof):
+            IKH[8 * i + _idx(dof, k)] -= W[dof * i + k]
+    for i in range(8):
+        for c in range(8):
+            acc = 0.0
+            for m in range(8):
+                acc += IKH[8 * i + m] * P[8 * m + c]
+            T[8 * i + c] = acc
+    for i in range(8):
+        for j in range(8):
+            acc = 0.0
+            for m in range(8):
+                acc += T[8 * i + m] * IKH[8 * j + m]
+            wr = 0.0
+            for k in range(dof):
+                wr += W[dof * i + k] * (ep[E_RP] if k < 3 else ep[E_RT]) * W[dof * j + k]
+            M[8 * i + j] = acc + wr
+
+
+@njit(cache=True)
+def _reset_jacobian(P, dtx, dty, dtz, out):
+    """G P G^T, G = I8 but G[3:6, 3:6] = I - [dtheta/2]x (the reset of the injected error), then
+    symmetrised, 0.5 (P + P^T), into out."""
+    g = (1.0, -(0.5 * -dtz), -(0.5 * dty), -(0.5 * dtz), 1.0, -(0.5 * -dtx), -(0.5 * -dty), -(0.5 * dtx), 1.0)
+    T = out  # (out holds G P until the second product)
+    for i in range(8):
+        for c in range(8):
+            if 3 <= i < 6:
+                r = i - 3
+                T[8 * i + c] = g[3 * r] * P[24 + c] + g[3 * r + 1] * P[32 + c] + g[3 * r + 2] * P[40 + c]
+            else:
+                T[8 * i + c] = P[8 * i + c]
+    for i in range(8):  # P <- (G P) G^T, in place in P
+        for c in range(3, 6):
+            r = c - 3
+            P[8 * i + c] = T[8 * i + 3] * g[3 * r] + T[8 * i + 4] * g[3 * r + 1] + T[8 * i + 5] * g[3 * r + 2]
+        for c in range(8):
+            if not 3 <= c < 6:
+                P[8 * i + c] = T[8 * i + c]
+    for i in range(8):
+        for c in range(8):
+            out[8 * i + c] = 0.5 * (P[8 * i + c] + P[8 * c + i])
+
+
+@njit(cache=True)
+def inject(ep, rec, wk):
+    """Correct rec by dx = W nu (Joseph form), inject p += dp, R = R Exp(dtheta), f += df and
+    reset the error with G (TipStateEstimator._inject; derivation, "Update")."""
+    dof = int(ep[E_DOF])
+    W, nu, dx = wk[W_W:W_W + 8 * dof], wk[W_NU:W_NU + dof], wk[W_DX:W_DX + 8]
+    for i in range(8):
+        acc = 0.0
+        for k in range(dof):
+            acc += W[dof * i + k] * nu[k]
+        dx[i] = acc
+    _joseph(ep, rec[R_C:R_C + 64], wk)
+    _reset_jacobian(wk[W_M:W_M + 64], dx[3], dx[4], dx[5], rec[R_C:R_C + 64])
+    for i in range(3):
+        rec[R_P + i] = rec[R_P + i] + dx[i]
+    E = so3_exp(dx[3], dx[4], dx[5])
+    R = rec[R_R:R_R + 9]
+    r = (R[0], R[1], R[2], R[3], R[4], R[5], R[6], R[7], R[8])
+    for i in range(3):
+        for j in range(3):
+            R[3 * i + j] = r[3 * i] * E[j] + r[3 * i + 1] * E[3 + j] + r[3 * i + 2] * E[6 + j]
+    rec[R_F], rec[R_F + 1] = rec[R_F] + dx[6], rec[R_F + 1] + dx[7]
+
+
+# ===================================================================== history (history.py)
+@njit(cache=True)
+def _row(st, hist, i):
+    """The row of record i (0: the oldest kept, st[ST_N] - 1: the newest)."""
+    return (int(st[ST_HEAD]) + i) % hist.shape[0]
+
+
+@njit(cache=True)
+def _slot(st, hist, i):
+    """Room for a new record at index i, the later ones shifted up (History.insert/append);
+    its row (no sample yet), or -1 when the ring is full (st[ST_ERR] = ERR_FULL)."""
+    n = int(st[ST_N])
+    if n >= hist.shape[0]:
+        st[ST_ERR] = ERR_FULL
+        return -1
+    for k in range(n - 1, i - 1, -1):
+        hist[_row(st, hist, k + 1), :] = hist[_row(st, hist, k), :]
+    st[ST_N] = n + 1
+    row = _row(st, hist, i)
+    hist[row, R_M] = 0.0
+    return row
+
+
+@njit(cache=True)
+def _drop(st, hist, k):
+    """Forget the k oldest records."""
+    st[ST_HEAD] = (int(st[ST_HEAD]) + k) % hist.shape[0]
+    st[ST_N] -= k
+
+
+@njit(cache=True)
+def _prune_span(ep, st, hist):
+    """History.append's rule: keep the newest `history` seconds and the last record at or before them."""
+    horizon = hist[_row(st, hist, int(st[ST_N]) - 1), R_T] - ep[E_SPAN]
+    while st[ST_N] >= 2 and hist[_row(st, hist, 1), R_T] <= horizon:
+        _drop(st, hist, 1)
+
+
+@njit(cache=True)
+def locate(st, hist, ts):
+    """Index of the last record at or before ts (within EPS_T), -1 if ts precedes them all (History.locate)."""
+    j = int(st[ST_N]) - 1
+    while j >= 0 and hist[_row(st, hist, j), R_T] > ts + EPS_T:
+        j -= 1
+    return j
+
+
+# ===================================================================== the filter (eskf.py)
+@njit(cache=True)
+def eskf_clear(st):
+    """The state of a stepper whose filter has no pose yet (EstimatorStepper.__init__)."""
+    st[:] = 0.0
+    st[ST_ACC], st[ST_NIS], st[ST_PEND], st[ST_LAST_NS] = -1.0, math.nan, NO_POSE, -1.0
+
+
+@njit(cache=True)
+def reset(ep, st, hist, t0, p, R):
+    """Start at t0 from the pose (p mm, R row-major), f = 0, P0 = diag(ep[E_P0:]) (TipStateEstimator.reset);
+    the filter's counters and NIS window cleared, the stepper's kept."""
+    st[ST_HEAD], st[ST_N] = 0.0, 1.0
+    rec = hist[0]
+    rec[:] = 0.0
+    rec[R_T] = t0
+    for i in range(3):
+        rec[R_P + i] = p[i]
+    for i in range(9):
+        rec[R_R + i] = R[i]
+    for i in range(8):
+        rec[R_C + 9 * i] = ep[E_P0 + i]
+    for i in (ST_U, ST_U + 1, ST_U + 2, ST_UPDATES, ST_REJ_GATE, ST_REJ_STALE, ST_PREDICTS,
+              ST_NIS_NEXT, ST_NIS_LEN, ST_NIS_IN):
+        st[i] = 0.0
+    st[ST_NIS], st[ST_ACC], st[ST_INIT] = math.nan, -1.0, 1.0
+
+
+@njit(cache=True)
+def predict(ep, st, hist, wk, t, v1, dy, dz):
+    """Advance to t with the input (v1, delta) held since the last call; a t not after the
+    filter's time only sets the input (TipStateEstimator.predict)."""
+    st[ST_U], st[ST_U + 1], st[ST_U + 2] = v1, dy, dz
+    st[ST_ACC] = -1.0
+    n = int(st[ST_N])
+    last = _row(st, hist, n - 1)
+    if t > hist[last, R_T] + EPS_T:
+        row = _slot(st, hist, n)
+        if row < 0:
+            return
+        advance(ep, hist[last], hist[row], t, v1, dy, dz, wk)
+        _prune_span(ep, st, hist)
+        st[ST_PREDICTS] += 1
+
+
+@njit(cache=True)
+def place(ep, st, hist, wk, ts):
+    """Index of the record at sample time ts, a step split at ts if it falls between two; -1 if
+    older than the history, -2 on a full ring. A ts after the filter's time advances it with
+    the input held (TipStateEstimator._place)."""
+    n = int(st[ST_N])
+    last = _row(st, hist, n - 1)
+    if ts > hist[last, R_T] + EPS_T:
+        row = _slot(st, hist, n)
+        if row < 0:
+            return -2
+        advance(ep, hist[last], hist[row], ts, st[ST_U], st[ST_U + 1], st[ST_U + 2], wk)
+        _prune_span(ep, st, hist)
+        return int(st[ST_N]) - 1
+    j = locate(st, hist, ts)
+    if j < 0:
+        return -1
+    if ts > hist[_row(st, hist, j), R_T] + EPS_T:  # between records j and j+1: split step j+1 at ts
+        u = hist[_row(st, hist, j + 1), R_U:R_U + 3]
+        v1, dy, dz = u[0], u[1], u[2]
+        row = _slot(st, hist, j + 1)
+        if row < 0:
+            return -2
+        advance(ep, hist[_row(st, hist, j)], hist[row], ts, v1, dy, dz, wk)
+        j += 1
+    return j
+
+
+@njit(cache=True)
+def _push_nis(ep, st, nisr, nis):
+    """The NIS into log()'s window of the last nisr.shape[0] values, as its flag inside the
+    95 % band [E_BAND_LO, E_BAND_HI] (gate.fraction_in_band)."""
+    flag = 1 if ep[E_BAND_LO] <= nis <= ep[E_BAND_HI] else 0
+    n, nxt = int(st[ST_NIS_LEN]), int(st[ST_NIS_NEXT])
+    if n == nisr.shape[0]:
+        st[ST_NIS_IN] -= nisr[nxt]
+    else:
+        st[ST_NIS_LEN] = n + 1
+    nisr[nxt] = flag
+    st[ST_NIS_IN] += flag
+    st[ST_NIS_NEXT] = (nxt + 1) % nisr.shape[0]
+
+
+@njit(cache=True)
+def gated_update(ep, st, hist, nisr, wk, row, p, R):
+    """Apply the sample (p, R) at the record in `row` unless its NIS exceeds the gate
+    (TipStateEstimator._gated_update; derivation, "Outliers and consistency"). Returns accepted."""
+    rec = hist[row]
+    if rec[R_M] != 0.0:  # (a second sample on one record: never in lockstep)
+        st[ST_ERR] = ERR_MEAS
+        return False
+    for i in range(3):
+        rec[R_ZP + i] = p[i]
+    for i in range(9):
+        rec[R_ZR + i] = R[i]
+    nis = kalman(ep, rec, rec[R_ZP:R_ZP + 12], wk)
+    _push_nis(ep, st, nisr, nis)
+    st[ST_NIS] = nis
+    if nis > ep[E_GATE]:
+        st[ST_REJ_GATE] += 1
+        return False
+    inject(ep, rec, wk)
+    rec[R_M] = 1.0
+    st[ST_UPDATES] += 1
+    return True
+
+
+@njit(cache=True)
+def replay(ep, st, hist, wk, start):
+    """Recompute records start.. from their predecessors, inputs and samples (no gate)
+    (TipStateEstimator._replay; derivation, "Latency, late and uneven samples")."""
+    for k in range(start, int(st[ST_N])):
+        src, dst = hist[_row(st, hist, k - 1)], hist[_row(st, hist, k)]
+        advance(ep, src, dst, dst[R_T], dst[R_U], dst[R_U + 1], dst[R_U + 2], wk)
+        if dst[R_M] != 0.0:
+            kalman(ep, dst, dst[R_ZP:R_ZP + 12], wk)
+            inject(ep, dst, wk)
+
+
+@njit(cache=True)
+def update(ep, st, hist, nisr, wk, t_meas, p, R):
+    """Apply the pose (p, R) sampled at t_meas - latency (TipStateEstimator.update); returns
+    accepted. The records before the one it lands on are dropped: a later lockstep sample
+    (later ts) never reaches them, so the history stays latency / period + O(1) records."""
+    j = place(ep, st, hist, wk, t_meas - ep[E_LAT])
+    if j == -2:
+        return False
+    if j < 0:
+        st[ST_REJ_STALE] += 1
+        accepted = False
+    else:
+        _drop(st, hist, j)
+        accepted = gated_update(ep, st, hist, nisr, wk, _row(st, hist, 0), p, R)
+        if accepted:
+            replay(ep, st, hist, wk, 1)
+    if st[ST_ACC] < 0.0:
+        st[ST_ACC] = 1.0 if accepted else 0.0
+    elif not accepted:
+        st[ST_ACC] = 0.0
+    return accepted
+
+
+# ===================================================================== the stepper (stepper.py)
+@njit(cache=True)
+def _output(ep, st, hist):
+    """The estimate of TipStateEstimator.state() the chain passes on: p (raw and through
+    metres), q, v of eq. (10) for the current input, and sqrt(trace P_pp) (pbn.loop's est_sd)."""
+    rec = hist[_row(st, hist, int(st[ST_N]) - 1)]
+    v1, dy, dz = st[ST_U], st[ST_U + 1], st[ST_U + 2]
+    K = gain_of_offset(ep[E_KMIN], ep[E_KMAX], dy, dz)
+    vy, vz = commands(v1, dy, dz, rec[R_F], rec[R_F + 1], K)
+    R = rec[R_R:R_R + 9]
+    q = rotation_to_quaternion((R[0], R[1], R[2], R[3], R[4], R[5], R[6], R[7], R[8]))
+    for i in range(3):
+        st[ST_OUT_P + i] = rec[R_P + i]
+        st[ST_OUT_PM + i] = through_metres(rec[R_P + i])
+    for i in range(4):
+        st[ST_OUT_Q + i] = q[i]
+    st[ST_OUT_V], st[ST_OUT_V + 1] = vy, vz
+    st[ST_OUT_SD] = math.sqrt(rec[R_C] + rec[R_C + 9] + rec[R_C + 18])
+
+
+@njit(cache=True)
+def eskf_step(ep, st, hist, nisr, wk, ns, code, p, q, S):
+    """One complete lockstep step of stamp ns (EstimatorStepper.step): the pose (p mm, q x, y, z, w)
+    with its POSE_* code, the joint states S (mm) held over the period that ends at ns.
+    Initialises on the first accepted pose; predict(t, v1, delta(S)), then update unless the pose
+    is missing or rejected (a prediction-only step, counted). Returns whether an estimate was made
+    (then in st[ST_OUT_*])."""
+    t = ns * 1e-9
+    if code == POSE_REJECTED:
+        st[ST_REJ_POSES] += 1
+    valid = code == POSE_OK
+    R = quaternion_to_rotation(q) if valid else (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    if st[ST_INIT] == 0.0:
+        if not valid:
+            return False
+        reset(ep, st, hist, t, p, R)
+    dy, dz = project(S, ep[E_B:E_B + 8], ep[E_OFF])
+    predict(ep, st, hist, wk, t, ep[E_V1], dy, dz)
+    if not valid or not update(ep, st, hist, nisr, wk, t, p, R):
+        st[ST_PRED_ONLY] += 1
+    st[ST_STEPS] += 1
+    _output(ep, st, hist)
+    return True
+
+
+@njit(cache=True)
+def eskf_on_pose(st, ns, code, p, q):
+    """The tracker pose of stamp ns (EstimatorStepper.add("pose", ...)): code POSE_OK (p mm,
+    q x, y, z, w passed the pose gate), POSE_MISSING (the tracker sent none; p, q unused) or
+    POSE_REJECTED (the pose gate refused it: counted). It waits for the joints of its stamp; in
+    lockstep a pose alone gives no estimate. A stamp not after the last step's, or a pose already
+    waiting, sets st[ST_ERR] = ERR_ORDER (not lockstep: left to the Python path)."""
+    if ns <= st[ST_LAST_NS] or st[ST_PEND] != NO_POSE:
+        st[ST_ERR] = ERR_ORDER
+        return
+    st[ST_PEND], st[ST_PEND_NS] = code, ns
+    for i in range(3):
+        st[ST_PEND_P + i] = p[i]
+    for i in range(4):
+        st[ST_PEND_Q + i] = q[i]
+
+
+@njit(cache=True)
+def eskf_on_joints(ep, st, hist, nisr, wk, ns, S):
+    """The joint states S (mm) of stamp ns (EstimatorStepper.add("joints", ...)): the step with the
+    waiting pose. Returns (1, p through metres, q, v) when it gives an estimate, (0, ...) before
+    the first accepted pose, (-1, ...) when st[ST_ERR] is set (hand the run to the Python path)."""
+    p = (st[ST_PEND_P], st[ST_PEND_P + 1], st[ST_PEND_P + 2])
+    q = (st[ST_PEND_Q], st[ST_PEND_Q + 1], st[ST_PEND_Q + 2], st[ST_PEND_Q + 3])
+    code, made = int(st[ST_PEND]), False
+    if code == NO_POSE or st[ST_PEND_NS] != ns:
+        st[ST_ERR] = ERR_ORDER
+    else:
+        st[ST_PEND] = NO_POSE
+        st[ST_LAST_NS] = ns
+        made = eskf_step(ep, st, hist, nisr, wk, ns, code, p, q, S)
+    pm = (st[ST_OUT_PM], st[ST_OUT_PM + 1], st[ST_OUT_PM + 2])
+    qo = (st[ST_OUT_Q], st[ST_OUT_Q + 1], st[ST_OUT_Q + 2], st[ST_OUT_Q + 3])
+    v = (st[ST_OUT_V], st[ST_OUT_V + 1])
+    if st[ST_ERR] != 0.0:
+        return -1, pm, qo, v
+    return (1 if made else 0), pm, qo, v
+
+
+@njit(cache=True)
+def eskf_summary(st):
+    """(initialised, updates, rejected_gate, rejected_stale, predicted_only, rejected_poses,
+    nis_in_95) of pbn.loop.estimator_summary (ESTIMATOR_KEYS; None there when not initialised)."""
+    n = st[ST_NIS_LEN]
+    frac = st[ST_NIS_IN] / n if n > 0 else math.nan
+    return (st[ST_INIT] != 0.0, int(st[ST_UPDATES]), int(st[ST_REJ_GATE]), int(st[ST_REJ_STALE]),
+            int(st[ST_PRED_ONLY]), int(st[ST_REJ_POSES]), frac)
+
+
 # ===================================================================== the whole run
 @njit(cache=True)
 def _sample(tp, u, state, hist, bias, kc, x):
-    """The pose (p mm, q) the chain gets at control step kc for the true state x (pbn.loop._tracker_sample
-    with pbn_sim.tracker.TrackerModel.measure: latency, bias walk, white noise). u: the tracker's
-    uniforms, state: where its draws are (`gauss`)."""
+    """The pose (p mm, q) the chain gets at control step kc for the true state x, and whether
+    there is one (pbn.loop._tracker_sample with pbn_sim.tracker.TrackerModel.measure: latency,
+    dropout, bias walk, white noise). u: the tracker's uniforms, state: where its draws are (`gauss`)."""
     q_true = rotation_to_quaternion(rotation(x[3], x[4], x[5]))
     p = (through_metres(x[0]), through_metres(x[1]), through_metres(x[2]))
     if tp[N_PERFECT] != 0.0:
-        return p, q_true
+        return p, q_true, True
     R = quaternion_to_rotation(q_true)
     nh = hist.shape[0]
     row = hist[kc % nh]
@@ -816,9 +1492,11 @@ def _sample(tp, u, state, hist, bias, kc, x):
     d = hist[max(0, kc - int(tp[N_DELAY])) % nh]
     p = (d[0], d[1], d[2])
     R = (d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10], d[11])
+    if tp[T_DROPOUT] > 0.0 and uniform(u, state) < tp[T_DROPOUT]:
+        return p, q_true, False
     if tp[N_DRIFTS] != 0.0 or tp[N_NOISY] != 0.0:
         p, R = tracker_perturb(tp, u, state, bias, p, R)
-    return (through_metres(p[0]), through_metres(p[1]), through_metres(p[2])), rotation_to_quaternion(R)
+    return (through_metres(p[0]), through_metres(p[1]), through_metres(p[2])), rotation_to_quaternion(R), True
 
 
 @njit(cache=True)
@@ -856,17 +1534,21 @@ def _period(sp, terms, lay, line, act, k, x, S_target, ideal, vy, vz, steps, fy0
 
 
 @njit(cache=True)
-def _controllers(sp, lp, ap, mu, llc_st, est, R_prev, a, G, ctl, ns, Rm, vy_ref, vz_ref, S, S_target):
+def _controllers(sp, lp, ap, mu, llc_st, est, R_prev, a, G, ctl, ns, Rm, vy_ref, vz_ref, S, S_target, v_est):
     """One lockstep LLC + allocator step on this step's pose and the joint states S the segments
     hold (LLCStepper.step, AllocatorStepper.add, pbn.chain; the joints travel in metres): returns
     (the targets after the sim's last line relative to the last accepted S_target, allocator
     limited, v used, status). ctl: [has_request, request dy, dz (mm), has_rate_ref, rate_ref
     S1..S4 (mm)] in place: the LLC's last request, and the allocator's rate reference, its own
-    last target (the step's joint state before the first)."""
+    last target (the step's joint state before the first). v_est: (has, v_y, v_z), the tip-state
+    estimate's realised commands, which replace the LLC's own estimate from the orientations."""
     off, dtc, v1 = sp[V_OFF], sp[S_DTC], sp[V_V1]
     B = sp[B0:B0 + 8]
     Sm = (through_metres(S[0]), through_metres(S[1]), through_metres(S[2]), through_metres(S[3]))
-    vy, vz = estimator_update(est, R_prev, lp[L_EST_TAU], ns * 1e-9, Rm)
+    if v_est[0]:
+        vy, vz = v_est[1], v_est[2]
+    else:
+        vy, vz = estimator_update(est, R_prev, lp[L_EST_TAU], ns * 1e-9, Rm)
     d_real = project(Sm, B, 1.0)
     limited = ctl[0] != 0.0 and hypot(d_real[0] - ctl[1], d_real[1] - ctl[2]) > LIMIT_TOL_MM
     cdy, cdz = llc_step(lp, llc_st, a, G, mu, vy_ref, vz_ref, vy, vz, d_real[0] / off, d_real[1] / off,
@@ -882,18 +1564,22 @@ def _controllers(sp, lp, ap, mu, llc_st, est, R_prev, a, G, ctl, ns, Rm, vy_ref,
 
 
 @njit(cache=True)
-def run_one(sp, hp, lp, ap, gp, pp, P, R, K, terms, lay, mu, u, log):
-    """The in-process closed loop (pbn.loop.run with pbn.chain.StepChain in lockstep, no
-    estimator): per control step the tracker sample, the pose gate, the HLC (eqs. 3-5), the
-    command estimator and LLC (eqs. 10-12), the closed-form allocator (eqs. 8-9) and the sim's
-    last-line limits, then sim.control_every RK4 steps of the true plant (eqs. 1, 10, 16; its
-    layers `lay`) with the offsets its actuator holds. Fills `log` (one row per control step, the
-    columns of pbn.loop.COLUMNS). Returns (status, control step): ST_OK, or where and why the run
-    left what this kernel mirrors (ST_PITCH: the pitch limit, pbn_sim raises; ST_GATE: the pose
-    gate rejected or nearly rejected a pose; ST_BLOCKED)."""
+def run_one(sp, hp, lp, ap, gp, pp, P, R, K, terms, lay, mu, u, ep, est_st, est_hist, nisr, log):
+    """The in-process closed loop (pbn.loop.run with pbn.chain.StepChain in lockstep): per control
+    step the tracker sample, [the tip-state estimator on it and the joint states (its pose gate
+    on the sample; eqs. 1, 10, 16 predicted, the pose applied), whose estimate goes on,] the pose
+    gate, the HLC (eqs. 3-5), the LLC (eqs. 10-12) on the command estimator's or the estimate's
+    realised commands, the closed-form allocator (eqs. 8-9) and the sim's last-line limits, then
+    sim.control_every RK4 steps of the true plant (eqs. 1, 10, 16; its layers `lay`) with the
+    offsets its actuator holds. Fills `log` (one row per control step, the columns of
+    pbn.loop.COLUMNS). ep, est_st, est_hist, nisr: the estimator's arrays (pack.eskf_pack; est_st
+    holds its counters at the end) when sp[S_EST]. Returns (status, control step): ST_OK, or where
+    and why the run left what this kernel mirrors (ST_PITCH: the pitch limit, pbn_sim raises;
+    ST_GATE: a pose gate rejected or nearly rejected a pose; ST_BLOCKED; ST_ESTIMATOR)."""
     dt, every, n_steps, n_ctrl = sp[S_DT], int(sp[N_EVERY]), int(sp[N_STEPS]), int(sp[S_NCTRL])
     v1, off, B = sp[V_V1], sp[V_OFF], sp[B0:B0 + 8]
     ideal = lp[L_MODE] == MODE_IDEAL
+    with_est = sp[S_EST] != 0.0
     x = (sp[S_X0], sp[S_X0 + 1], sp[S_X0 + 2], sp[S_X0 + 3], sp[S_X0 + 4], sp[S_X0 + 5])
     S = (sp[S_S0], sp[S_S0 + 1], sp[S_S0 + 2], sp[S_S0 + 3])
     S_target = S
@@ -902,26 +1588,54 @@ def run_one(sp, hp, lp, ap, gp, pp, P, R, K, terms, lay, mu, u, log):
     m = n_weights(lp, mu)
     a, G = np.zeros((2, m)), np.zeros((2, m))
     llc_st, est, R_prev, ctl = np.zeros(LLC_ST_LEN), np.zeros(5), np.zeros(9), np.zeros(8)
-    ref, bias, state = np.zeros(8), np.zeros(6), np.zeros(2)
+    ref, bias, state = np.zeros(8), np.zeros(6), np.zeros(RNG_LEN)
+    ref_e, wk = np.zeros(8), np.zeros(WK_LEN if with_est else 1)
     hist = np.zeros((int(sp[N_DELAY]) + 1, 12))
     s, vy_est, vz_est, lim = 0.0, 0.0, 0.0, False
+    v_est = (False, 0.0, 0.0)
     for kc in range(n_ctrl):
         k = kc * every
         t = k * dt
         ns = np.rint(t * 1e9)
-        p, q = _sample(sp, u, state, hist, bias, kc, x)
-        code, nq = gate_reason(gp, p, q, ref)
-        if code != 0:
-            return ST_GATE, kc
-        _gate_accept(ref, p, q, nq)
-        Rm = quaternion_to_rotation(q)
+        p, q, present = _sample(sp, u, state, hist, bias, kc, x)
+        err, sd, made = math.nan, math.nan, True
+        if with_est:  # StepChain.on_pose, on_joints: the estimator first, its estimate to the controllers
+            code = POSE_MISSING
+            if present:  # EstimatorStepper's own pose gate on the sample
+                g, nq = gate_reason(gp, p, q, ref_e)
+                if g == 2:
+                    return ST_GATE, kc
+                if g == 0:
+                    _gate_accept(ref_e, p, q, nq)
+                    code = POSE_OK
+                else:
+                    code = POSE_REJECTED
+            eskf_on_pose(est_st, ns, code, p, q)
+            Sm = (through_metres(S[0]), through_metres(S[1]), through_metres(S[2]), through_metres(S[3]))
+            res, p, q, v = eskf_on_joints(ep, est_st, est_hist, nisr, wk, ns, Sm)
+            if res < 0:
+                return ST_ESTIMATOR, kc
+            made = res == 1  # (none before the first accepted pose: nothing reaches the controllers)
+            if made:
+                v_est = (True, v[0], v[1])
+                err = dist3((est_st[ST_OUT_P], est_st[ST_OUT_P + 1], est_st[ST_OUT_P + 2]), x)
+                sd = est_st[ST_OUT_SD]
+        elif not present:
+            return ST_GATE, kc  # (a missing sample without the estimator: supports() refuses it)
         s_before = s
-        vy_ref, vz_ref, sat, s, _ = hlc_step(hp, v1, sp[V_KMAX], pp, P, R, K, s, p, Rm, sp[S_DTC])
-        if not ideal:
-            S_target, lim, vy_est, vz_est, status = _controllers(sp, lp, ap, mu, llc_st, est, R_prev, a, G, ctl,
-                                                                 ns, Rm, vy_ref, vz_ref, S, S_target)
-            if status != ST_OK:
-                return status, kc
+        vy_ref, vz_ref, sat = 0.0, 0.0, False
+        if made:
+            code, nq = gate_reason(gp, p, q, ref)
+            if code != 0:
+                return ST_GATE, kc
+            _gate_accept(ref, p, q, nq)
+            Rm = quaternion_to_rotation(q)
+            vy_ref, vz_ref, sat, s, _ = hlc_step(hp, v1, sp[V_KMAX], pp, P, R, K, s, p, Rm, sp[S_DTC])
+            if not ideal:
+                S_target, lim, vy_est, vz_est, status = _controllers(
+                    sp, lp, ap, mu, llc_st, est, R_prev, a, G, ctl, ns, Rm, vy_ref, vz_ref, S, S_target, v_est)
+                if status != ST_OK:
+                    return status, kc
         fy, fz = disturbance(terms, t)
         row = log[kc]
         row[0] = t
@@ -935,7 +1649,7 @@ def run_one(sp, hp, lp, ap, gp, pp, P, R, K, terms, lay, mu, u, log):
         for i in range(4):
             row[18 + i] = S[i]
         row[22], row[23] = 1.0 if sat else 0.0, 1.0 if (lim and not ideal) else 0.0
-        row[24], row[25] = math.nan, math.nan
+        row[24], row[25] = err, sd
         if not ok:
             return ST_PITCH, kc
     return ST_OK, n_ctrl
@@ -943,14 +1657,17 @@ def run_one(sp, hp, lp, ap, gp, pp, P, R, K, terms, lay, mu, u, log):
 
 @njit(cache=True, parallel=True)
 def run_many(sp, hp, lp, ap, gp, pp, P, R, K, path_rng, terms, term_rng, lay, lay_rng, mu, mu_rng, u, u_rng,
-             log, log_rng, status):
-    """`run_one` for N needles in a prange over needles: row i of sp, hp, lp, ap, gp, pp holds
-    needle i's scalars; its tables are the rows *_rng[i] = (start, end) of the concatenated P, R, K
-    (shared by needles on the same path), terms, lay, mu, u, and its log the rows log_rng[i].
-    status (N, 2): run_one's (status, control step) per needle."""
+             ep, est_st, est_hist, hist_rng, nisr, nisr_rng, log, log_rng, status):
+    """`run_one` for N needles in a prange over needles: row i of sp, hp, lp, ap, gp, pp, ep, est_st
+    holds needle i's scalars (est_st: its estimator's counters at the end); its tables are the rows
+    *_rng[i] = (start, end) of the concatenated P, R, K (shared by needles on the same path), terms,
+    lay, mu, u, est_hist, nisr, and its log the rows log_rng[i]. status (N, 2): run_one's
+    (status, control step) per needle."""
     for i in prange(sp.shape[0]):
         a0, a1 = path_rng[i, 0], path_rng[i, 1]
         st, kc = run_one(sp[i], hp[i], lp[i], ap[i], gp[i], pp[i], P[a0:a1], R[a0:a1], K[a0:a1],
                          terms[term_rng[i, 0]:term_rng[i, 1]], lay[lay_rng[i, 0]:lay_rng[i, 1]],
-                         mu[mu_rng[i, 0]:mu_rng[i, 1]], u[u_rng[i, 0]:u_rng[i, 1]], log[log_rng[i, 0]:log_rng[i, 1]])
+                         mu[mu_rng[i, 0]:mu_rng[i, 1]], u[u_rng[i, 0]:u_rng[i, 1]], ep[i], est_st[i],
+                         est_hist[hist_rng[i, 0]:hist_rng[i, 1]], nisr[nisr_rng[i, 0]:nisr_rng[i, 1]],
+                         log[log_rng[i, 0]:log_rng[i, 1]])
         status[i, 0], status[i, 1] = st, kc

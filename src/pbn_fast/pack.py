@@ -22,6 +22,7 @@ from pbn_llc.rbf import GaussianRBF, GaussianRBFGrid
 from pbn_sim.tracker import TrackerModel
 
 from . import layout as L
+from .kernels import eskf_clear
 
 
 @dataclass
@@ -41,6 +42,10 @@ class Packed:
     lay: np.ndarray  # the true plant's tissue layers (from_mm, scale), by depth
     mu: np.ndarray
     u: np.ndarray  # the tracker model's uniforms (random.Random(sim.seed).random(), in order)
+    ep: np.ndarray        # the tip-state estimator (eskf_pack; zeros and empty when not enabled):
+    est_st: np.ndarray    #   parameters, scalars (its counters at the end of the run),
+    est_hist: np.ndarray  #   history ring,
+    nisr: np.ndarray      #   NIS window
     n_ctrl: int
 
 
@@ -102,8 +107,9 @@ def tracker_uniforms(cfg: RunConfig, n_ctrl: int) -> np.ndarray:
     """The uniforms random.Random(sim.seed) gives its gauss() for the whole run: two per pair of
     draws (pbn_sim.tracker.TrackerModel draws only gauss() when there is no dropout). numpy's
     MT19937 from the Python generator's state: the same stream (random() is genrand_res53 in
-    both), without a Python call per draw."""
-    n = draws_per_step(cfg) * n_ctrl
+    both), without a Python call per draw. With dropout, random() once per step first (the
+    kernel reads them in the generator's order: kernels.uniform, gauss)."""
+    n = (draws_per_step(cfg) + (cfg.sim.tracker_dropout > 0)) * n_ctrl  # (a dropout draws one, then none)
     if n == 0:
         return np.zeros(0)
     state = random.Random(cfg.sim.seed).getstate()[1]
@@ -130,6 +136,7 @@ def _sim(cfg: RunConfig, path: ReferencePath) -> np.ndarray:
     true = pc.true_needle(nd)  # (raises ConfigError as pbn.loop.run does)
     sp[L.V_PKMIN], sp[L.V_PKMAX], sp[L.V_POFF] = true.kmin, true.kmax, true.offset_ref
     sp[L.V_PISO], sp[L.V_PKMEAN] = pc.efm_shape == "isotropic", true.efm.mean
+    sp[L.T_DROPOUT], sp[L.S_EST] = sc.tracker_dropout, cfg.estimator.enabled
     act = pc.actuator(sc.dt, sc.initial_offsets)
     sp[L.U_IDEAL], sp[L.U_ALPHA], sp[L.U_HALF], sp[L.U_DELAY] = act.ideal, act.alpha, act.half_play, act.delay_steps
     return sp
@@ -188,5 +195,47 @@ def pack(cfg: RunConfig, path: ReferencePath) -> Packed:
     sp = _sim(cfg, path)
     n_ctrl = int(sp[L.S_NCTRL])
     pp, P, R, K = pack_path(path)
+    if cfg.estimator.enabled:
+        ep, est_st, est_hist, nisr, _ = eskf_pack(cfg.estimator, cfg.needle, cfg.sim.control_period)
+    else:
+        ep, est_st, est_hist, nisr = NO_ESTIMATOR
     return Packed(sp, _hlc(cfg), _llc(cfg), _alloc(cfg), _gate(cfg), pp, P, R, K, pack_terms(cfg),
-                  pack_layers(cfg), rbf_centres(cfg), tracker_uniforms(cfg, n_ctrl), n_ctrl)
+                  pack_layers(cfg), rbf_centres(cfg), tracker_uniforms(cfg, n_ctrl), ep, est_st.copy(), est_hist,
+                  nisr, n_ctrl)
+
+
+# the estimator's arrays of a run without it (run_one reads none of them)
+NO_ESTIMATOR = (np.zeros(L.EP_LEN), np.zeros(L.ST_LEN), np.zeros((0, L.REC_LEN)), np.zeros(0, dtype=np.uint8))
+
+
+# ======================================================================= tip-state estimator
+def history_capacity(latency: float, period: float) -> int:
+    """Rows of the history ring for lockstep at `period` s: the records from the one at or before
+    t_k - latency to t_k, a split record per step among them, and slack."""
+    return 2 * math.ceil(latency / period - 1e-9) + 8
+
+
+def eskf_pack(cfg, needle, period: float):
+    """(ep, st, hist, nisr, wk) of an EstimatorStepper(cfg, needle, ...) in lockstep at the control
+    period `period` (s), every value taken from the objects the Python filter uses."""
+    from pbn_estimator import gate, measurement, model
+    from pbn_interfaces_py.needle import B
+
+    dof = 5 if cfg.five_dof else 6
+    ep = np.zeros(L.EP_LEN)
+    r = measurement.noise(dof, cfg.sigma_p_mm, cfg.sigma_theta_rad)
+    ep[L.E_DOF], ep[L.E_RP], ep[L.E_RT] = dof, r[0], r[3]
+    ep[L.E_GATE], ep[L.E_LAT], ep[L.E_SPAN] = gate.threshold(cfg.gate_probability, dof), cfg.latency, cfg.history
+    ep[L.E_Q:L.E_Q + 8] = model.process_noise(cfg.q_p, cfg.q_theta, cfg.q_f, 1.0)
+    sd = [cfg.p0_p_mm] * 3 + [cfg.p0_theta_rad] * 3 + [cfg.p0_f] * 2
+    if cfg.five_dof:
+        sd[3] = cfg.p0_roll_rad
+    ep[L.E_P0:L.E_P0 + 8] = np.square(sd)
+    efm = needle.efm
+    ep[L.E_KMIN], ep[L.E_KMAX], ep[L.E_V1], ep[L.E_OFF] = efm.kmin, efm.kmax, needle.v1, needle.offset_ref
+    ep[L.E_B:L.E_B + 8] = np.asarray(B, dtype=float).reshape(-1)
+    ep[L.E_BAND_LO], ep[L.E_BAND_HI] = gate.band(dof)
+    st = np.zeros(L.ST_LEN)
+    eskf_clear(st)
+    hist = np.zeros((history_capacity(cfg.latency, period), L.REC_LEN))
+    return ep, st, hist, np.zeros(cfg.nis_window, dtype=np.uint8), np.zeros(L.WK_LEN)

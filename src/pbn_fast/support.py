@@ -71,8 +71,8 @@ FIELDS: dict[str, dict[str, object]] = {
     "hlc": {"c1": ANY, "c2": ANY, "ka": ANY, "kb": ANY, "kc": ANY, "d1": ANY, "d2": ANY,
             "epsilon": ANY,  # eq. (6)'s margin: checked at load, not used by a step
             "saturate": ANY, "printed_signs": ANY},
-    # the tip-state filter is not compiled: enabled must be false, and then nothing else is read
-    "estimator": {"enabled": In((False,)), "sigma_p_mm": ANY, "sigma_theta_rad": ANY, "q_p": ANY, "q_theta": ANY,
+    # the tip-state filter in lockstep (kernels.eskf_*, called by run_one as StepChain calls it)
+    "estimator": {"enabled": ANY, "sigma_p_mm": ANY, "sigma_theta_rad": ANY, "q_p": ANY, "q_theta": ANY,
                   "q_f": ANY, "p0_p_mm": ANY, "p0_theta_rad": ANY, "p0_roll_rad": ANY, "p0_f": ANY,
                   "five_dof": ANY, "latency": ANY, "gate_probability": ANY, "history": ANY, "nis_window": ANY},
     "llc": {"mode": In(("adaptive", "pd", "ideal")), "kp": ANY, "kd": ANY,
@@ -87,7 +87,7 @@ FIELDS: dict[str, dict[str, object]] = {
                   "solver": ANY},  # (qpsolvers only)
     "sim": {"dt": ANY, "duration": ANY, "tracker_rate": ANY, "tracker_noise_mm": ANY, "tracker_noise_rad": ANY,
             "tracker_latency": ANY, "tracker_bias_walk_mm": ANY, "tracker_bias_walk_rad": ANY,
-            "tracker_five_dof": In((False,)), "tracker_dropout": In((0.0,)), "seed": ANY,
+            "tracker_five_dof": In((False,)), "tracker_dropout": ANY, "seed": ANY,  # (dropout: with the estimator, _consistency)
             "initial_error": ANY, "initial_offsets": ANY, "metrics_after": ANY},
     # the pose gate is checked in the kernel (a rejection hands the run to pbn.loop.run); the
     # stamp check passes every lockstep stamp while the control period is within stamp_max_gap
@@ -172,6 +172,9 @@ def _consistency(cfg: RunConfig) -> str | None:
     why = _terms(cfg.disturbance.terms)
     if why is not None:
         return why
+    if cfg.sim.tracker_dropout > 0 and not cfg.estimator.enabled:
+        return (f"sim.tracker_dropout = {cfg.sim.tracker_dropout!r}: the kernel implements a missing sample only "
+                "with estimator.enabled (its prediction step); without it the controllers' hold is not in the kernel")
     c = cfg.llc
     if c.rbf_layout == "rows" and c.n_rbf > MAX_RBF:
         return (f"llc.n_rbf = {c.n_rbf!r}: the kernel implements up to {MAX_RBF} with rbf_layout rows "

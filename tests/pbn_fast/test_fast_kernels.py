@@ -255,7 +255,7 @@ def test_gauss_from_uniforms_is_random_gauss():
     r2 = random.Random(7)
     u = np.array([r2.random() for _ in range(102)])
     z = K.gauss_from_uniforms(u)
-    state = np.zeros(2)
+    state = np.zeros(L.RNG_LEN)
     assert close(z[:101], expect, 1e-15) and [K.gauss(u, state) for _ in range(101)] == list(z[:101])
 
 
@@ -270,7 +270,10 @@ def test_tracker_uniforms_are_the_python_generators(seed):
 TRACKERS = [{"tracker_noise_mm": 0.02, "tracker_noise_rad": 0.001, "seed": 3},
             {"tracker_bias_walk_mm": 0.01, "tracker_bias_walk_rad": 0.001, "seed": 4},
             {"tracker_noise_mm": 0.02, "tracker_bias_walk_mm": 0.01, "tracker_latency": 0.03, "seed": 5},
-            {"tracker_latency": 0.02}, {}]
+            {"tracker_latency": 0.02}, {},
+            {"tracker_dropout": 0.3, "seed": 6}, {"tracker_dropout": 0.2, "tracker_noise_mm": 0.02, "seed": 7},
+            {"tracker_dropout": 0.25, "tracker_noise_rad": 0.002, "tracker_bias_walk_mm": 0.01,
+             "tracker_latency": 0.02, "seed": 8}]
 
 
 @pytest.mark.parametrize("kw", TRACKERS, ids=lambda kw: ",".join(kw) or "perfect")
@@ -279,13 +282,18 @@ def test_tracker_sample_sequence(kw):
     cfg = replace(CFG, sim=replace(CFG.sim, **kw))
     tm, sp = TrackerModel(cfg.sim), _sim(cfg, PATH)
     u = tracker_uniforms(cfg, 60)
-    state, hist, bias = np.zeros(2), np.zeros((int(sp[L.N_DELAY]) + 1, 12)), np.zeros(6)
+    state, hist, bias = np.zeros(L.RNG_LEN), np.zeros((int(sp[L.N_DELAY]) + 1, 12)), np.zeros(6)
     rng = random.Random(1)
+    missing = 0
     for kc in range(60):
         x = (kc * 0.01, rng.uniform(-1, 1), rng.uniform(-1, 1), *(rng.uniform(-0.2, 0.2) for _ in range(3)))
-        p, q = K._sample(sp, u, state, hist, bias, kc, x)
-        ep, eq = _tracker_sample(tm, x)
-        assert close(p, ep, 1e-12) and close(q, eq, 1e-12)
+        p, q, present = K._sample(sp, u, state, hist, bias, kc, x)
+        want = _tracker_sample(tm, x)
+        assert present == (want is not None), kc
+        missing += want is None
+        if present:
+            assert close(p, want[0], 1e-12) and close(q, want[1], 1e-12)
+    assert int(state[0]) <= len(u) and (missing > 5) == (cfg.sim.tracker_dropout > 0)
 
 
 def test_needle_params_reach_the_kernel():

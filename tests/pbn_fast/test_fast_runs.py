@@ -35,7 +35,8 @@ def kernel_status(cfg) -> tuple[int, int]:
     path = build_path(cfg)
     pk = pack(cfg, path)
     arr = np.empty((pk.n_ctrl, L.N_COLUMNS))
-    return K.run_one(pk.sp, pk.hp, pk.lp, pk.ap, pk.gp, pk.pp, pk.P, pk.R, pk.K, pk.terms, pk.lay, pk.mu, pk.u, arr)
+    return K.run_one(pk.sp, pk.hp, pk.lp, pk.ap, pk.gp, pk.pp, pk.P, pk.R, pk.K, pk.terms, pk.lay, pk.mu, pk.u,
+                     pk.ep, pk.est_st, pk.est_hist, pk.nisr, arr)
 
 
 def assert_same_run(cfg, tol: float = TOL, kernel: bool = True) -> None:
@@ -124,13 +125,15 @@ def test_a_gate_rejection_runs_in_the_loop():
 
 
 def test_unsupported_raises_or_falls_back():
-    cfg = load_config(CONFIG / "case1.yaml")  # estimator enabled
-    cfg = replace(cfg, sim=replace(cfg.sim, duration=1.0))
-    assert pbn_fast.supports(cfg) == (False, "estimator.enabled = True: the kernel implements False")
-    with pytest.raises(pbn_fast.Unsupported, match="estimator.enabled"):
+    cfg = load_config(CONFIG / "case1.yaml")
+    cfg = replace(cfg, sim=replace(cfg.sim, duration=1.0, tracker_dropout=0.1),
+                  estimator=replace(cfg.estimator, enabled=False))
+    ok, why = pbn_fast.supports(cfg)
+    assert not ok and why.startswith("sim.tracker_dropout = 0.1: the kernel implements a missing sample only"), why
+    with pytest.raises(pbn_fast.Unsupported, match="tracker_dropout"):
         pbn_fast.run(cfg)
     res = pbn_fast.run(cfg, fallback=True)
-    assert res.estimator is not None  # the loop ran it, filter and all
+    assert res.log["t"].shape == (100,)  # the loop ran it
 
 
 @pytest.mark.slow
