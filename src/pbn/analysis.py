@@ -1,5 +1,14 @@
-"""Bags analysed: one bag -> its config, provenance, log (pbn.loop.COLUMNS + pos_err/ang_err),
-RunResult and metrics, and every gap (`Run.missing`).
+"""Bags analysed: one bag -> its config, provenance, log (pbn.loop.COLUMNS + pos_err/ang_err, and
+the HLC's published error components hlc_xe ... hlc_psi_e), RunResult and metrics, and every gap
+(`Run.missing`).
+
+The log's `s` (the virtual target's arc length) is the arc length of the recorded
+/pbn/virtual_target pose on the reference path (`target_arc_length`), and `alloc_limited` is
+whether the allocator realised the projected offsets it was asked for (/pbn/projected_offset_cmd
+against B S of /pbn/segment_targets, `pbn_allocator.is_limited`), so the bag's
+final_arc_length_mm and allocator_limited_fraction are those the in-process loop reports.
+`error_components(result)` gives (x_e, y_e, z_e, phi_e, theta_e, psi_e) of a log, computed by the
+HLC's own error function (pbn_hlc.PathFollowingHLC.errors).
 
 A bag written by `pbn run --record` carries the run's resolved config (metadata record `pbn`);
 its messages are paired by stamp exactly as the live monitor pairs them (pbn.steplog.rows_to_log),
@@ -10,6 +19,7 @@ is listed as a "missing" note. Units as in pbn.metrics: mm, rad, rad/s, s.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -27,6 +37,9 @@ from .steplog import ROW_TOPICS, WALL_TIME_KEY, insertion_wall_time_s, number, r
 
 WALL_STAMP_NS = 86_400 * 10**9  # stamps later than one day are wall-clock (epoch) times, not sim time
 NEEDED = ("err", "true", "meas", "ref", "real", "joints")  # any one of these makes a report
+ERROR_KEYS = ("xe", "ye", "ze", "phi_e", "theta_e", "psi_e")  # the HLC's error components (mm, mm, mm, rad x 3)
+HLC_ERROR_COLUMNS = tuple(f"hlc_{k}" for k in ERROR_KEYS)  # as published on /pbn/tracking_error
+ARC_LENGTH_TOL_MM = 1e-6  # a virtual target farther than this from the path: not on it (s is NaN)
 
 
 @dataclass
@@ -267,7 +280,8 @@ def _step_topics(bag, path: Path) -> dict[str, int]:
 
 
 def _step_log(bag, path: Path, cfg: RunConfig, present: dict[str, int], missing: list[str]):
-    """(rows by stamp, log, True if the stamps were wall-clock times and are now relative)."""
+    """(rows by stamp, log, the first stamp ns if the stamps were wall-clock times and are now
+    relative to it, else 0)."""
     rows, t0 = _rebase(collect_rows(bag, list(present)))
     if t0:
         missing.append(f"wall-clock stamps: t is relative to the first step (stamp {t0 * 1e-9:.3f} s)")
@@ -275,7 +289,156 @@ def _step_log(bag, path: Path, cfg: RunConfig, present: dict[str, int], missing:
     if len(log["t"]) == 0:
         raise PbnError(f"{path}: no control step has all of "
                        + ", ".join(ROW_TOPICS[k].name for k in present) + " with one stamp")
-    return rows, log, bool(t0)
+    return rows, log, t0
+
+
+# ------------------------------------------------------------------ what rows_to_log leaves NaN
+def target_arc_length(path, points, orientations=None) -> np.ndarray:
+    """The arc length s (mm) of each point of `points` (N x 3, mm) on `path`: the virtual target
+    {P}(s) the HLC published is path.lookup(s), so s is found back by Gauss-Newton on the path's
+    own interpolation, from the previous point's s (the target moves little between steps), else
+    from the nearest tabulated points (with the x axes of `orientations`, N x 9 row-major, to tell
+    apart parts of the path that pass close to each other). NaN where no s within [s_min, s_max]
+    puts the path within ARC_LENGTH_TOL_MM of the point."""
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    R = None if orientations is None else np.asarray(orientations, dtype=float).reshape(-1, 9)
+    out = np.full(len(pts), np.nan)
+    lo, hi = path.s_min, path.s_max
+    tree = None
+
+    def solve(p, r, s: float) -> tuple[float, float]:
+        for _ in range(10):
+            q, Rq, _, _ = path.lookup(s)
+            step = (p[0] - q[0]) * Rq[0] + (p[1] - q[1]) * Rq[3] + (p[2] - q[2]) * Rq[6]
+            s = min(max(s + step, lo), hi)
+            if abs(step) < 1e-10:
+                break
+        q, Rq, _, _ = path.lookup(s)
+        d = math.dist(p, q)
+        if r is not None and np.isfinite(r[0]):  # the tangents must agree too (a path that passes close by)
+            d += abs(1.0 - (r[0] * Rq[0] + r[3] * Rq[3] + r[6] * Rq[6]))
+        return d, s
+
+    prev = math.nan
+    for j, p in enumerate(pts):
+        if not np.all(np.isfinite(p)):
+            continue
+        r = None if R is None else R[j]
+        d, s = solve(p, r, prev) if math.isfinite(prev) else (math.inf, math.nan)
+        if d > ARC_LENGTH_TOL_MM:
+            tree = tree or cKDTree(path.p)
+            _, idx = tree.query(p, k=min(8, len(path.s)))
+            for i in np.atleast_1d(idx):
+                d_i, s_i = solve(p, r, float(path.s[i]))
+                if d_i < d:
+                    d, s = d_i, s_i
+                if d <= ARC_LENGTH_TOL_MM:
+                    break
+        if d <= ARC_LENGTH_TOL_MM:
+            out[j] = prev = s
+    return out
+
+
+def error_components(result) -> dict[str, np.ndarray]:
+    """(x_e, y_e, z_e mm, phi_e, theta_e, psi_e rad) of every log row, keyed by ERROR_KEYS: the tip
+    pose of the log (x..psi: the true tip in simulation and in a simulated graph's bag) in
+    {P}(s), s the virtual target, by the HLC's own error function (PathFollowingHLC.errors, as
+    the HLC computes them). Where the log has no s or no tip pose, the errors the HLC published
+    (hlc_xe ..., of the pose it was given) if the log has them; else NaN."""
+    from pbn_hlc import PathFollowingHLC
+    from pbn_hlc.hlc import TipPose
+    from pbn_interfaces_py.rotations import rotation
+
+    log, cfg = result.log, result.config
+    n = len(log["t"])
+    out = {k: np.full(n, np.nan) for k in ERROR_KEYS}
+    s = log.get("s", np.full(n, np.nan))
+    pose = np.stack([log[c] for c in ("x", "y", "z", "phi", "theta", "psi")], axis=1)
+    mine = np.isfinite(s) & np.all(np.isfinite(pose), axis=1) if result.path is not None else np.zeros(n, bool)
+    if mine.any():
+        hlc = PathFollowingHLC(cfg.hlc, result.path, cfg.needle.v1, cfg.needle.kmax)
+        for i in np.flatnonzero(mine):
+            hlc.s = float(s[i])
+            x, y, z, ph, th, ps = pose[i]
+            e = hlc.errors(TipPose((x, y, z), rotation(ph, th, ps)))
+            for k, v in zip(ERROR_KEYS, e):
+                out[k][i] = v
+    if all(c in log for c in HLC_ERROR_COLUMNS):
+        rest = ~mine
+        for k, c in zip(ERROR_KEYS, HLC_ERROR_COLUMNS):
+            out[k][rest] = log[c][rest]
+    return out
+
+
+def error_source(result) -> str:
+    """What error_components(result) measured: the tip pose of the log against {P}(s), or the
+    HLC's published errors, or nothing."""
+    log = result.log
+    if result.path is not None and np.isfinite(log.get("s", np.array([np.nan]))).any() and np.isfinite(log["x"]).any():
+        return "the logged tip pose (x..psi) in {P}(s), by the HLC's error function"
+    if any(np.isfinite(log.get(c, np.array([np.nan]))).any() for c in HLC_ERROR_COLUMNS):
+        return "the HLC's own errors (/pbn/tracking_error: of the pose it was given)"
+    return "none (no virtual target s and no /pbn/tracking_error)"
+
+
+def _stamped(bag, topic: tp.Topic, t0: int) -> dict[int, object]:
+    """{header stamp ns - t0: message} of a topic of the bag ({} if absent)."""
+    return {msgs.stamp_to_ns(m.header.stamp) - t0: m for _, m in decoded(bag, topic)}
+
+
+def complete_log(bag, cfg: RunConfig, path, rows: dict[int, dict], log: dict[str, np.ndarray], t0: int,
+                 missing: list[str]) -> None:
+    """Fill what rows_to_log leaves NaN, in place: s (from /pbn/virtual_target on `path`),
+    alloc_limited (from /pbn/projected_offset_cmd and /pbn/segment_targets), and add the HLC's
+    published error components hlc_xe ... hlc_psi_e (from /pbn/tracking_error); a note in
+    `missing` for each that the bag cannot give."""
+    from pbn_allocator import is_limited
+    from pbn_interfaces_py.needle import project
+    from pbn_interfaces_py.rotations import euler_zyx
+
+    ns = [round(float(t) * 1e9) for t in log["t"]]
+    n = len(ns)
+    vt = [rows.get(k, {}).get("vt") for k in ns]
+    if path is None or not any(m is not None for m in vt):
+        why = "no reference path" if path is None else f"no {tp.VIRTUAL_TARGET.name}"
+        missing.append(f"{why}: the virtual target s (final_arc_length_mm) and the error components of the tip "
+                       "pose are absent")
+    else:
+        pts = np.full((n, 3), np.nan)
+        Rs = np.full((n, 9), np.nan)
+        for i, m in enumerate(vt):
+            if m is not None:
+                p, R = msgs.read_pose(m)
+                pts[i], Rs[i] = p, R
+        log["s"] = target_arc_length(path, pts, Rs)
+        off = int(np.sum(np.isfinite(pts[:, 0]) & ~np.isfinite(log["s"])))
+        if off:
+            missing.append(f"{off} recorded virtual target(s) are not on the reference path (farther than "
+                           f"{ARC_LENGTH_TOL_MM:g} mm): their s is NaN (another path than the run's?)")
+    err = [rows.get(k, {}).get("err") for k in ns]
+    cols = {c: np.full(n, np.nan) for c in HLC_ERROR_COLUMNS}
+    for i, m in enumerate(err):
+        if m is not None:
+            r, Re = msgs.read_pose(m)
+            for c, v in zip(HLC_ERROR_COLUMNS, (*r, *euler_zyx(Re))):
+                cols[c][i] = v
+    log.update(cols)
+    cmd, targets = _stamped(bag, tp.OFFSET_CMD, t0), _stamped(bag, tp.SEGMENT_TARGETS, t0)
+    if not cmd or not targets:
+        absent = [t.name for t, d in ((tp.OFFSET_CMD, cmd), (tp.SEGMENT_TARGETS, targets)) if not d]
+        missing.append(f"no {' or '.join(absent)}: where the allocator limited (allocator_limited_fraction) is "
+                       "absent")
+        return
+    lim = np.full(n, np.nan)
+    off = cfg.needle.offset_ref
+    for i, k in enumerate(ns):
+        c, s_t = cmd.get(k), targets.get(k)
+        if c is not None and s_t is not None:
+            S = msgs.joint_positions_mm(s_t)
+            lim[i] = float(is_limited((c.vector.y * off, c.vector.z * off), project(S, 1.0)))
+    log["alloc_limited"] = lim
 
 
 def load_run(path: Path) -> Run:
@@ -290,12 +453,13 @@ def load_run(path: Path) -> Run:
     cfg, cfg_yaml, prov, from_bag = bag_config(bag, missing)
     present = _step_topics(bag, path)
     _gaps(present, missing)
-    rows, log, rebased = _step_log(bag, path, cfg, present, missing)
+    rows, log, t0 = _step_log(bag, path, cfg, present, missing)
     if not from_bag:
         cfg = step_config(cfg, log["t"], missing)
-    missing += step_gaps(cfg, rows, tuple(present), log["t"], sim_clock=not rebased and from_bag)
-    result = RunResult(cfg, reference_path(cfg, bag, from_bag, missing), log,
-                       bag_insertion_wall_time_s(bag, present), count_steps(cfg, float(log["t"][-1])),
+    missing += step_gaps(cfg, rows, tuple(present), log["t"], sim_clock=not t0 and from_bag)
+    ref = reference_path(cfg, bag, from_bag, missing)
+    complete_log(bag, cfg, ref, rows, log, t0, missing)
+    result = RunResult(cfg, ref, log, bag_insertion_wall_time_s(bag, present), count_steps(cfg, float(log["t"][-1])),
                        estimator_status(bag))
     metrics = _mask(compute_metrics(result), present)
     metrics["bag"] = {"path": str(path), "missing": list(missing), "provenance": dict(prov)}

@@ -1,7 +1,7 @@
 """A run's output folder, written alike by `pbn simulate`, `pbn run` and `pbn report`.
 
 `write_outputs(out, metrics, results)` writes metrics.json (atomically: a temporary file, then
-os.replace, so a reader never sees half a file), the paper's figures (one run, or several
+os.replace, so a reader never sees half a file), one run's log (log.npz, for pbn.load), the paper's figures (one run, or several
 overlaid) and, for runs analysed from bags, report.html. `show(metrics, outputs)` prints the
 metrics table, any notes, and one line naming what was written.
 
@@ -109,10 +109,11 @@ class Outputs:
     metrics_json: Path
     figures: list[Path] = field(default_factory=list)
     html: Path | None = None
+    log: Path | None = None  # log.npz (pbn.load): one run's log
 
     def line(self) -> str:
         """`[pbn] wrote ...`: the files and the figure count."""
-        files = ", ".join(str(p) for p in (self.metrics_json, self.html) if p is not None)
+        files = ", ".join(str(p) for p in (self.metrics_json, self.log, self.html) if p is not None)
         figs = f" and {len(self.figures)} figures" if self.figures else ""
         return f"[pbn] wrote {files}{figs} in {self.out}"
 
@@ -125,6 +126,10 @@ def write_outputs(out: Path, metrics: dict | list[dict], results: Sequence, *, l
     make_dir(out)
     runs = metrics if isinstance(metrics, list) else [metrics]
     done = Outputs(out, write_json(out / METRICS_JSON, runs[0] if len(runs) == 1 else {"runs": runs}))
+    if len(results) == 1:  # the run's log, for pbn.load (numpy only)
+        from .frames import LOG_FILE, write_log
+
+        done.log = write_log(out / LOG_FILE, results[0])
     if not figures:
         return done
     try:
