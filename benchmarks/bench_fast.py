@@ -3,7 +3,9 @@ floor measured in the same run (issue 15).
 
 The step: Case 1 (config/case1.yaml) with the controllers at 1 kHz (sim.tracker_rate 0: one
 control step per plant step), the tip-state estimator off, the closed-form allocator: RK4 plant
-(eqs. 1, 10, 16) + HLC (eqs. 3-5) + adaptive LLC (eqs. 10-12) + allocator (eqs. 8-9).
+(eqs. 1, 10, 16) + HLC (eqs. 3-5) + adaptive LLC (eqs. 10-12) + allocator (eqs. 8-9). The rows
+"estimator on" run the same step with Case 1's tip-state filter (6-DOF ESKF, every control step)
+as well: work the floor does not do.
 
 * floor: a minimal numba loop of that step and nothing else (no tracker model, pose gate,
   message round trips or log; the LLC reads the realised v off the plant), written with
@@ -93,16 +95,16 @@ def floor_many(sp, hp, lp, ap, pp, P, R, Kt, terms, mu, n_steps):
 
 
 # ======================================================================= configs
-def step_config(duration: float):
+def step_config(duration: float, estimator: bool = False):
     cfg = load_config(ROOT / "config" / "case1.yaml")
-    return replace(cfg, estimator=replace(cfg.estimator, enabled=False),
+    return replace(cfg, estimator=replace(cfg.estimator, enabled=estimator),
                    sim=replace(cfg.sim, tracker_rate=0.0, duration=duration),
                    allocator=replace(cfg.allocator, backend="closed_form"))
 
 
 def study(cfg, n: int, seed: int = 20261214, noise: bool = True):
-    """n needles with the spread of studies/robustness.yaml (estimator off); noise=False: a perfect
-    tracker (the floor's step exactly)."""
+    """n needles with the spread of studies/robustness.yaml (the estimator as in cfg); noise=False:
+    a perfect tracker (the floor's step exactly, without the estimator)."""
     rng, out = random.Random(seed), []
     for _ in range(n):
         e = rng.uniform(0.0, 2.0)
@@ -124,22 +126,31 @@ def timed(fn) -> float:
 # ======================================================================= measurements
 # The floor and pbn's path alternate, `repeat` times, and each figure is the best of its repeats:
 # on a shared machine other load only ever adds time, so the minima are the comparable ones.
-def bench_single(cfg, path, repeat: int) -> dict:
-    """The floor and pbn_fast.run on one needle, alternating; us per step."""
+def bench_single(cfg, path, repeat: int, est_cfg=None) -> dict:
+    """The floor and pbn_fast.run on one needle, alternating; us per step (est_cfg: the same run
+    with the tip-state estimator, beside them)."""
     pk = pack(cfg, path)
     args = (pk.hp, pk.lp, pk.ap, pk.pp, pk.P, pk.R, pk.K, pk.terms, pk.mu)
     n = cfg.sim.steps
     floor_one(pk.sp, *args, 10)
     pbn_fast.run(replace(cfg, sim=replace(cfg.sim, duration=0.1)), path=path)
-    floor, kernel, whole = [], [], []
+    floor, kernel, whole, est_kernel, est_whole = [], [], [], [], []
     for _ in range(repeat):
         floor.append(timed(lambda: floor_one(pk.sp, *args, n)))
         t0 = time.perf_counter()
         r = pbn_fast.run(cfg, path=path)
         whole.append(time.perf_counter() - t0)
         kernel.append(r.wall_time_s)
-    return {"floor_us_per_step": min(floor) / n * 1e6, "kernel_us_per_step": min(kernel) / n * 1e6,
-            "call_us_per_step": min(whole) / n * 1e6}
+        if est_cfg is not None:
+            t0 = time.perf_counter()
+            r = pbn_fast.run(est_cfg, path=path)
+            est_whole.append(time.perf_counter() - t0)
+            est_kernel.append(r.wall_time_s)
+    out = {"floor_us_per_step": min(floor) / n * 1e6, "kernel_us_per_step": min(kernel) / n * 1e6,
+           "call_us_per_step": min(whole) / n * 1e6}
+    if est_cfg is not None:
+        out.update(est_kernel_us_per_step=min(est_kernel) / n * 1e6, est_call_us_per_step=min(est_whole) / n * 1e6)
+    return out
 
 
 def bench_python(cfg, path, repeat: int) -> dict:
@@ -207,16 +218,23 @@ def table(r: dict) -> str:
         ("pbn.loop.run (Python)", r["python"]["us_per_step"], r["python"]["us_per_step"] / f1, ""),
         ("pbn_fast.run, kernel", one["kernel_us_per_step"], one["kernel_us_per_step"] / f1, f"goal <= {GOAL_SINGLE:g}"),
         ("pbn_fast.run, whole call", one["call_us_per_step"], one["call_us_per_step"] / f1, f"goal <= {GOAL_SINGLE:g}"),
+        ("pbn.loop.run (Python), estimator on", r["python_est"]["us_per_step"],
+         r["python_est"]["us_per_step"] / f1, "(the floor has no estimator)"),
+        ("pbn_fast.run, kernel, estimator on", one["est_kernel_us_per_step"], one["est_kernel_us_per_step"] / f1, ""),
+        ("pbn_fast.run, whole call, estimator on", one["est_call_us_per_step"], one["est_call_us_per_step"] / f1, ""),
         (f"floor, {r['needles']} needles on {r['threads']} threads", fb, 1.0, "per needle-step"),
         (f"pbn_fast.iter_batch, {r['needles']} runs, perfect tracker", many["us_per_needle_step"],
          many["us_per_needle_step"] / fb, f"per needle-step; goal <= {1 / GOAL_BATCH:g} (throughput >= {GOAL_BATCH:g}x)"),
         (f"pbn_fast.iter_batch, {r['needles']} runs, tracker noise 0-20 um", noisy["us_per_needle_step"],
          noisy["us_per_needle_step"] / noisy["floor_us_per_needle_step"], "(the tracker model's draws: work the floor lacks)"),
+        (f"pbn_fast.iter_batch, {r['needles']} runs, noise, estimator on", r["batch_est"]["us_per_needle_step"],
+         r["batch_est"]["us_per_needle_step"] / r["batch_est"]["floor_us_per_needle_step"],
+         "(the tip-state filter too)"),
     ]
     w = max(len(a) for a, *_ in rows)
     lines = [f"{'path':<{w}}  {'us/step':>9}  {'x floor':>8}", "-" * (w + 21)]
     lines += [f"{a:<{w}}  {b:9.3f}  {c:8.2f}  {d}" for a, b, c, d in rows]
-    for label, b in (("perfect tracker", many), ("tracker noise", noisy)):
+    for label, b in (("perfect tracker", many), ("tracker noise", noisy), ("noise, estimator on", r["batch_est"])):
         lines.append(f"batch throughput, {label}: {b['needle_steps_per_s']:.3g} needle-steps/s = "
                      f"{b['needle_steps_per_s'] / b['floor_needle_steps_per_s']:.2f} x the floor's best "
                      f"({b['floor_needle_steps_per_s']:.3g}); {1 / b['ratio_median']:.2f} x the floor run just "
@@ -243,10 +261,15 @@ def main(argv=None) -> int:
     r = {"needles": a.needles, "threads": a.threads, "step": "case1, 1 kHz control, estimator off, closed_form",
          "machine": {"python": platform.python_version(), "numba": numba.__version__, "cpus": os.cpu_count(),
                      "processor": platform.processor() or platform.machine()}}
-    r["single"] = bench_single(cfg, path, 3 if q else 7)
+    est_cfg = step_config(cfg.sim.duration, estimator=True)
+    r["single"] = bench_single(cfg, path, 3 if q else 7, est_cfg)
     r["python"] = bench_python(replace(cfg, sim=replace(cfg.sim, duration=2.0 if q else 5.0)), path, 1 if q else 3)
+    r["python_est"] = bench_python(replace(est_cfg, sim=replace(est_cfg.sim, duration=2.0 if q else 5.0)), path,
+                                   1 if q else 3)
     r["batch"] = bench_batch(batch_cfg, path, a.needles, a.threads, 2 if q else 3, noise=False)
     r["batch_noise"] = bench_batch(batch_cfg, path, a.needles, a.threads, 2 if q else 3, noise=True)
+    r["batch_est"] = bench_batch(replace(batch_cfg, estimator=est_cfg.estimator), path, a.needles, a.threads,
+                                 2 if q else 3, noise=True)
     if not q:
         r["compile"] = bench_compile()
     print(table(r))

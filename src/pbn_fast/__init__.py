@@ -5,8 +5,8 @@
     result = run(cfg)                # a pbn.loop.RunResult, the same log columns
     results = run_batch(cfgs)        # N needles on all cores (numba prange)
 
-The readable cores (pbn_sim, pbn_hlc, pbn_llc, pbn_allocator, pbn.loop, pbn.chain) stay the
-source of truth; `pbn_fast.kernels` holds their compiled twins, tested against them component by
+The readable cores (pbn_sim, pbn_hlc, pbn_llc, pbn_allocator, pbn_estimator, pbn.loop, pbn.chain)
+stay the source of truth; `pbn_fast.kernels` holds their compiled twins, tested against them component by
 component and over whole runs (tests/pbn_fast). A config the kernel does not cover is refused by
 `supports()` with the reason; callers then run pbn.loop.run.
 

@@ -22,7 +22,13 @@ tests/pbn_fast: the core is the source of truth, this is its fast copy.
     last_line          pbn_drivers.limits.LastLineLimits.apply            the sim's last line
     gate_reason        pbn_safety.gate.PoseGate._reason                   the pose gate
     rotation, euler_zyx, rotation_to_quaternion, quaternion_to_rotation   pbn_interfaces_py.rotations
-    run_one            pbn.loop.run (_period, _integrate) + pbn.chain.StepChain (lockstep, no estimator)
+    uniform, gauss     random.Random.random, gauss                        the tracker model's draws
+    dist3              math.dist (CPython 3.11, bit for bit)              est_err
+    coefficients, so3_exp, so3_log, ..., eskf_step, eskf_on_pose, eskf_on_joints, eskf_summary
+                       pbn_estimator (so3, model, measurement, eskf, stepper): the tip-state filter in
+                       lockstep (its own docstring section below; layouts E_*, ST_*, R_*, W_* in layout.py)
+    run_one            pbn.loop.run (_period, _integrate) + pbn.chain.StepChain (lockstep, with or
+                       without the estimator)
 
 All kernels live in this one file on purpose: numba's on-disk cache checks only the file of the
 function it compiled, so a caller cached in one file would not see a change to a callee in

@@ -6,8 +6,11 @@ and inverse go through BLAS/LAPACK, whose summation order the kernel cannot repe
 test_eskf_kernels.py). The shipped Case 1 and Case 2 with their perfect tracker amplify round-off
 about tenfold every 0.6 s after ~15 s: pbn.loop.run itself, its initial error moved by one ulp,
 leaves 1e-9 mm at ~17 s (Case 2) and ~26 s (Case 1) (test_the_loop_itself_amplifies_one_ulp).
-Their runs here are therefore shortened to where round-off is still below 1e-9; the full-length
-run is the noisy Aurora-like tracker's, which damps it.
+Their runs here are therefore shortened to where round-off is still below 1e-9; the noisy
+Aurora-like trackers damp it longer (~56-60 s), and their full-length runs are checked to 1e-9
+for 45 s, the tip to 1e-3 mm over the 120 s. (Bit-equality would need the filter's products as
+numpy computes them: on this machine its matmuls are natural-order FMA chains, which a kernel can
+repeat, but np.linalg.inv is LAPACK's LU.)
 """
 
 from __future__ import annotations
@@ -167,8 +170,21 @@ def test_batch_with_and_without_the_estimator():
 
 # ---------------------------------------------------------------- full length
 @pytest.mark.slow
-def test_case2_aurora_6dof_sensor_full_length():
-    assert_same_run(load("case2_aurora", tracker_five_dof=False))
+@pytest.mark.parametrize("name", ["case1_aurora", "case2_aurora"])
+def test_aurora_6dof_sensor_full_length(name):
+    """120 s: every column to 1e-9 for the first 45 s; then the loop's own amplification of
+    round-off (x10 per ~0.6 s at times) reaches 1e-9 at ~56-60 s and flips an HLC saturation
+    flag: the tip stays within 1e-3 mm of the loop's, the counters equal."""
+    cfg = load(name, tracker_five_dof=False)
+    assert kernel_status(cfg)[0] == L.ST_OK
+    fast, ref = pbn_fast.run(cfg), loop_run(cfg)
+    n = int(45.0 / cfg.sim.control_period)
+    for c in COLUMNS:
+        err = float(np.nanmax(np.abs(fast.log[c][:n] - ref.log[c][:n]), initial=0.0))
+        assert err <= TOL, f"{c} in the first 45 s: {err:.3g}"
+    for c in ("x", "y", "z", "est_err"):
+        assert float(np.max(np.abs(fast.log[c] - ref.log[c]))) <= 1e-3, c
+    assert fast.estimator == ref.estimator
 
 
 @pytest.mark.slow
