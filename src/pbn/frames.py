@@ -73,7 +73,7 @@ DESCRIPTIONS = {
     "vy_ref_rad_s": "HLC reference commands", "vy_rad_s": "realised commands", "vy_est_rad_s": "estimated commands",
     "fy_1_mm": "disturbance f(omega), added to the curvature gradient K (eq. 10)",
     "dy": "projected offsets delta_y, delta_z (eq. 9)", "S1_mm": "segment offsets S_1..S_4",
-    "S1_rate_mm_s": "segment rates |dS/dt| between logged steps (bound: allocator.rate_max)",
+    "S1_rate_mm_s": "segment rates dS/dt between logged steps (bounds: +-allocator.rate_max)",
     "hlc_saturated": "the HLC's commands were clipped to Kmax v1",
     "allocator_limited": "the allocator could not realise the projected offsets asked (bounds or rate)",
     "est_err_mm": "|estimate - true tip| and its 1-sigma radius (est_sd_mm)",
@@ -182,7 +182,7 @@ def frame(result, *, metrics: dict | None = None, config_yaml: str | None = None
 
 
 def segment_rates(result) -> dict[str, np.ndarray]:
-    """|dS_i/dt| (mm/s) at each logged step, over the time since the previous one (at least one
+    """dS_i/dt (mm/s, signed) at each logged step, over the time since the previous one (at least one
     control period), as pbn.metrics counts rate violations; NaN at the first step."""
     log, sim = result.log, result.config.sim
     t = np.asarray(log["t"], dtype=float)
@@ -190,7 +190,7 @@ def segment_rates(result) -> dict[str, np.ndarray]:
     out = {}
     for i in range(1, 5):
         S = np.asarray(log[f"S{i}"], dtype=float)
-        out[f"S{i}_rate"] = np.concatenate([[np.nan], np.abs(np.diff(S)) / gaps]) if len(S) else S
+        out[f"S{i}_rate"] = np.concatenate([[np.nan], np.diff(S) / gaps]) if len(S) else S
     return out
 
 

@@ -90,7 +90,7 @@ def test_segment_rates_are_the_metrics_rates(sim_folder):
     df = pbn.load(sim_folder)
     rates = df[[f"S{i}_rate_mm_s" for i in range(1, 5)]]
     assert rates.iloc[0].isna().all()
-    assert rates.max().max() == pytest.approx(df.attrs["metrics"]["segments"]["max_rate_mm_s"], rel=1e-12)
+    assert rates.abs().max().max() == pytest.approx(df.attrs["metrics"]["segments"]["max_rate_mm_s"], rel=1e-12)
 
 
 def test_a_folder_without_a_log_or_with_two_bags_says_what_it_holds(tmp_path):
