@@ -612,6 +612,50 @@ def tuning_adaptive(R: Runs) -> list[str]:
             f"{largest(shipped)}; with faster adaptation (gamma changed): {largest(faster)}."]
 
 
+# the LLC readings of benchmarks/study_llc_readings.py (READINGS: name -> llc overrides) in the table,
+# each with the modes it runs in; and the scenarios: the tuned cases and the true plants of issue 14
+READING_ROWS = (("original (rate, 1/gamma, rows, freeze)", ("pd", "adaptive")), ("gamma gain", ("adaptive",)),
+                ("grid 5x5", ("adaptive",)), ("guard off", ("adaptive",)), ("projection", ("adaptive",)),
+                ("gamma gain, projection", ("adaptive",)), ("slotine_li", ("pd", "adaptive")),
+                ("slotine_li, gamma gain, projection", ("adaptive",)),
+                ("slotine_li, gamma gain, grid, projection", ("adaptive",)),
+                ("slotine_li matched (Kpd 32, lam 10)", ("pd",)))
+READING_SCENARIOS = (("Case 1", "case1", {}), ("Case 2", "case2", {}),
+                     ("Case 2, 50 ms actuator lag", "case2", {"plant": {"actuator_tau": 0.05}}),
+                     ("Case 2, isotropic true EFM", "case2", {"plant": {"efm_shape": "isotropic"}}),
+                     ("Case 2, true Kmin 0.64x", "case2", {"plant": {"kmin_scale": 0.64}}),
+                     ("case2_mismatch (1.15x K, layer 0.85 from 40 mm, 50 ms lag)", "case2_mismatch", {}))
+
+
+def _reading_runs(dt: float) -> dict[tuple[str, str, str], Run]:
+    rd = _load_benchmark("study_llc_readings").READINGS
+    return {(sc, name, mode): Run.of(cfg, **over, llc={**rd[name], "mode": mode}, sim={"dt": dt})
+            for sc, cfg, over in READING_SCENARIOS for name, modes in READING_ROWS for mode in modes}
+
+
+@table("tuning.readings")
+def tuning_readings(R: Runs) -> list[str]:
+    """§4: the LLC's readings (llc.form, gamma_reading, rbf_layout, adaptation_guard) side by side, PD and
+    adaptive, on the tuned cases and on true plants that are not the model (plant:)."""
+    runs = _reading_runs(0.01)
+    got = dict(zip(runs, R.metrics(list(runs.values()))))
+    body = []
+    for sc, _, _ in READING_SCENARIOS:
+        for name, modes in READING_ROWS:
+            for mode in modes:
+                m = got[(sc, name, mode)]
+                if "refused" in m:
+                    body.append([sc, name, mode, f"refused: {m['refused']}", "", "", ""])
+                    continue
+                body.append([sc, name, mode, f4(pos(m, "final")), f4(pos(m, "rms")), e2(cmd_rms(m)),
+                             pct(m["allocator_limited_fraction"])])
+    return [caption(R, list(runs.values()), "the readings of benchmarks/study_llc_readings.py (READINGS) on "
+                    "config/case1.yaml, case2.yaml and case2_mismatch.yaml, and case2 with one plant field changed"), "",
+            *md_table(["scenario", "reading", "LLC", "final [mm]", "RMS [mm]", "cmd RMS [rad/s]", "limited"], body), "",
+            "cmd RMS: sqrt(RMS(v_y - v_y,ref)^2 + RMS(v_z - v_z,ref)^2) over t >= 20 s; limited: the share of "
+            "control steps the allocator limited."]
+
+
 # ------------------------------------------------------------------ docs/derivation.md
 SPLIT_SIGNS = ("printed_rho_psi", "printed_cross_term")  # the switches the HLC needs to flip them apart
 
