@@ -1,6 +1,8 @@
 """The true plant apart from the model (the `plant` section, pbn_sim.plant_config): each kernel
-against its core on random inputs, and whole runs (config/case2_mismatch.yaml, each plant field
-alone) against pbn.loop.run, every log column bit for bit."""
+against its core on random inputs, bit for bit, and whole runs (config/case2_mismatch.yaml, each
+plant field alone) against pbn.loop.run, every log column to 1e-9 (bit for bit but where the
+LLC's RBFs meet numpy's SIMD exp, which differs from libm's in the last bit for ~5 % of
+arguments on AVX-512 machines: test_fast_runs.test_llc_readings_case2_mismatch)."""
 
 from __future__ import annotations
 
@@ -22,7 +24,7 @@ from pbn_fast.pack import _sim, pack_layers, pack_terms
 from pbn_hlc.path import paper_path
 from pbn_sim.plant_config import CurvatureLayer, PlantConfig
 
-from test_fast_runs import assert_same_run, case
+from test_fast_runs import TOL, assert_same_run, case
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 CFG = load_config(CONFIG / "case2.yaml")
@@ -111,20 +113,20 @@ def test_actuator_step(act):
 def test_case2_mismatch_20s():
     cfg = load_config(CONFIG / "case2_mismatch.yaml")
     assert_same_run(replace(cfg, estimator=replace(cfg.estimator, enabled=False),
-                            sim=replace(cfg.sim, duration=60.0)), tol=0.0)
+                            sim=replace(cfg.sim, duration=60.0)), tol=TOL)
 
 
 @pytest.mark.parametrize("plant", list(PLANTS.values()), ids=list(PLANTS))
 def test_each_plant_field_alone(plant):
-    assert_same_run(with_plant(case("case2", 45.0), **plant), tol=0.0)
+    assert_same_run(with_plant(case("case2", 45.0), **plant), tol=TOL)
 
 
 def test_plant_with_ideal_llc_and_noise():
     """llc.mode ideal (the actuator still steps toward the initial targets), a noisy tracker."""
     cfg = with_plant(case("case1", 10.0, tracker_noise_mm=0.01, seed=5), actuator_tau=0.05, actuator_delay=0.002,
                      kmax_scale=1.1)
-    assert_same_run(cfg, tol=0.0)
-    assert_same_run(replace(cfg, llc=replace(cfg.llc, mode="ideal")), tol=0.0)
+    assert_same_run(cfg, tol=TOL)
+    assert_same_run(replace(cfg, llc=replace(cfg.llc, mode="ideal")), tol=TOL)
 
 
 def test_a_bad_true_plant_raises_as_the_loop_does():
@@ -150,4 +152,4 @@ def test_batch_of_plants_equals_the_loop():
 @pytest.mark.slow
 def test_case2_mismatch_full_length():
     cfg = load_config(CONFIG / "case2_mismatch.yaml")
-    assert_same_run(replace(cfg, estimator=replace(cfg.estimator, enabled=False)), tol=0.0)
+    assert_same_run(replace(cfg, estimator=replace(cfg.estimator, enabled=False)), tol=TOL)

@@ -86,11 +86,11 @@ def test_llc_readings(llc):
 @pytest.mark.parametrize("llc", [SLOTINE, {"rbf_layout": "grid"}], ids=["slotine_li", "grid"])
 def test_llc_readings_case2_mismatch(llc):
     """The readings on the mismatched plant (the allocator limits: slotine_li's back-calculation).
-    (The grid's exponentials: numpy's SIMD exp differs from libm's in the last bit for ~5 % of
-    arguments on AVX-512 machines, and a 2-D distance meets more of them: 1e-19 here, not 0.)"""
+    (Not bit for bit everywhere: numpy's SIMD exp of the RBFs differs from libm's in the last bit
+    for ~5 % of arguments on AVX-512 machines; the grid met it here, 1e-19.)"""
     cfg = load_config(CONFIG / "case2_mismatch.yaml")
     cfg = replace(cfg, estimator=replace(cfg.estimator, enabled=False), sim=replace(cfg.sim, duration=40.0))
-    assert_same_run(replace(cfg, llc=replace(cfg.llc, **llc)), tol=0.0 if llc.get("rbf_layout") != "grid" else TOL)
+    assert_same_run(replace(cfg, llc=replace(cfg.llc, **llc)))
 
 
 @pytest.mark.parametrize("sim", [
