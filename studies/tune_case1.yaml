@@ -10,12 +10,10 @@ gains:                      # log-uniform: a gain's scale matters, not its offse
   hlc.kc: {low: 1.0, high: 20.0, log: true}     # tuned 5 (paper 15) [1/s]
   hlc.d1: {low: 20.0, high: 300.0, log: true}   # tuned 70 (paper 150) [mm]
   hlc.d2: {low: 20.0, high: 300.0, log: true}   # tuned 70 (paper 150) [mm]
-  llc.kp: {low: 10.0, high: 160.0, log: true}   # 40 (paper)
-  llc.kd: {low: 2.5, high: 40.0, log: true}     # 10 (paper)
-  llc.lam: {low: 0.5, high: 15.0, log: true}    # 3.5 (paper) [1/s]
-  llc.deriv_tau: {low: 0.005, high: 0.5, log: true}  # 0.05 s (not in the paper): with kd = 10 at 100 Hz the
-                                                # derivative's per-step gain kd dt/(tau + dt) = 1.67 makes the
-                                                # rate form unstable unless the slew limit holds it (docs/derivation.md, LLC)
+  llc.kp: {low: 20.0, high: 1280.0, log: true}  # tuned from 320 (paper 40; slotine_li, matched: Kpd Lambda)
+  llc.kd: {low: 2.5, high: 160.0, log: true}    # tuned from 42 (paper 10; matched: Kpd + Lambda)
+  llc.lam: {low: 0.5, high: 40.0, log: true}    # tuned from 10 (paper 3.5) [1/s]
+  llc.deriv_tau: {low: 0.005, high: 0.5, log: true}  # 0.05 s (not in the paper): low-pass of the derivative e'
 fixed:
   sim.dt: 0.01              # dt = 0.01 s agrees with 0.001 s to 1e-3 mm (docs/tuning.md); 10x faster
 scenarios:
@@ -38,7 +36,7 @@ objective:
   failure_penalty: 10.0               # [mm] a failed run's value, and the cap of a finished one's
   constraints:
     - {metric: bound_violations, below: 1}    # a run that leaves the offset box or rate counts as failed
-trials: 200
+trials: 300
 sampler: tpe
 seed: 0
 baseline: true                        # trial 0 = config/case1.yaml's gains, the number to beat
