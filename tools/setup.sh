@@ -20,3 +20,16 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   .venv/bin/python -m pip install -q --no-deps 'scikit-surgerynditracker>=1.0.6'
   touch "$stamp"
 fi
+# Compile the control chain's numba kernels (pbn_fast) now, into numba's on-disk cache, so the first
+# `pbn simulate` / `pbn sweep` does not wait for it: ~70 s cold on this 2-core machine (measured with
+# NUMBA_CACHE_DIR an empty folder), then ~2 s a process from the cache (1.5 s of it numba's import).
+# Again whenever a pbn_fast source is newer than the stamp (numba recompiles a changed module). Not
+# fatal: without the kernels, pbn compiles them on first use.
+warm=.venv/.pbn-fast-warm
+if [ ! -f "$warm" ] || [ -n "$(find src/pbn_fast -name '*.py' -newer "$warm" -print -quit)" ]; then
+  if .venv/bin/python -c "import sys, pbn_fast; print(f'setup: pbn_fast kernels compiled (numba cache) in {pbn_fast.warm_up():.1f} s', file=sys.stderr)"; then
+    touch "$warm"
+  else
+    echo "setup: warning: pbn_fast.warm_up() failed (above); pbn simulate/sweep fall back to the Python loop" >&2
+  fi
+fi

@@ -59,8 +59,17 @@ def _simulate(args: argparse.Namespace) -> int:
     if fast is None:
         result = run(cfg, progress=progress)
     else:  # the whole run in one call (no progress in between); a run the kernel leaves early is redone in the loop
-        with Redone() as redone:
-            result = fast.run(cfg)
+        try:
+            with Redone() as redone:
+                result = fast.run(cfg)
+        except PbnError:
+            raise  # what pbn.loop.run raises too (a path the needle cannot follow, ...)
+        except Exception as exc:  # noqa: BLE001 - a fault of the compiled path: the Python loop is the reference
+            if args.engine == "fast":
+                raise PbnError(f"the compiled chain failed ({type(exc).__name__}: {exc}); --engine auto then "
+                               "runs the Python loop") from exc
+            print(f"[pbn] the compiled chain failed ({type(exc).__name__}: {exc}): running the Python loop")
+            result = run(cfg, progress=progress)
         for note in redone.notes:
             print(f"[pbn] {note}")
     bar.n = bar.total

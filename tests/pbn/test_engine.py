@@ -64,3 +64,32 @@ def test_choose_engine():
     assert choose(cfg, "auto")[0] is not None and choose(cfg, "python") == (None, "--engine python")
     with pytest.raises(ConfigError):
         choose(cfg, "numba")
+
+
+def test_a_fault_of_the_compiled_chain_falls_back_to_python_unless_fast(tmp_path, capsys, monkeypatch):
+    import pbn_fast
+
+    def broken(cfg, **kw):
+        raise RuntimeError("kernel fault")
+
+    monkeypatch.setattr(pbn_fast, "run", broken)
+    cfg = _config(tmp_path, "short")
+    assert _simulate(cfg, tmp_path / "auto") == 0
+    out = capsys.readouterr().out
+    assert "[pbn] the compiled chain failed (RuntimeError: kernel fault): running the Python loop" in out
+    assert _metrics(tmp_path / "auto")["steps"] == 1200
+    assert _simulate(cfg, tmp_path / "fast", "--engine", "fast") == 1
+    err = capsys.readouterr().err
+    assert "the compiled chain failed (RuntimeError: kernel fault)" in err and "Traceback" not in err
+
+
+def test_a_run_the_kernel_leaves_early_is_redone_in_python_and_said(tmp_path, capsys):
+    # tracker noise against a tight pose gate: the kernel stops at the first rejection, pbn.loop.run redoes the run
+    cfg = _config(tmp_path, "gate", "safety: {max_jump_mm: 0.15}\n")
+    cfg.write_text(cfg.read_text().replace("duration: 12.0", "duration: 12.0, tracker_noise_mm: 0.05, seed: 3"))
+    assert _simulate(cfg, tmp_path / "auto") == 0
+    out = capsys.readouterr().out
+    assert "[pbn] simulating with the compiled chain" in out
+    assert "[pbn] pbn_fast: gate (the pose gate rejected" in out and "running it in pbn.loop.run" in out
+    assert _simulate(cfg, tmp_path / "python", "--engine", "python") == 0
+    assert _metrics(tmp_path / "auto") == _metrics(tmp_path / "python")

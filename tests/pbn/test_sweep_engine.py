@@ -58,10 +58,10 @@ def test_batches_give_the_rows_of_the_per_run_path(tmp_path):
 
 @pytest.mark.graph
 def test_batches_on_a_local_cluster_give_the_rows_of_the_per_run_path(tmp_path):
-    spec = _spec(n=5)
+    spec = _spec(n=4, grid={"allocator.backend": ["closed_form", "qpsolvers"]})
     _sweep(tmp_path / "python", spec, workers=0, engine="python")
-    r = _sweep(tmp_path / "local", spec, workers=2, batch=3)  # each task a batch of 3
-    assert r.engines.counts == {"fast": 10}
+    r = _sweep(tmp_path / "local", spec, workers=2, batch=3)  # tasks: batches of 3 (and 1), 4 single runs
+    assert r.engines.counts == {"fast": 4, "python": 4}
     assert _rows(tmp_path / "python") == _rows(tmp_path / "local")
 
 
@@ -95,6 +95,17 @@ def test_resume_in_the_middle_of_a_batch(tmp_path, monkeypatch):
     assert rows == _rows(tmp_path / "python")
 
 
+def test_runs_the_kernel_leaves_early_are_redone_in_python(tmp_path):
+    fixed = {"sim.dt": 0.01, "sim.duration": 12.0, "sim.tracker_noise_mm": 0.05, "safety.max_jump_mm": 0.15}
+    spec = {"fixed": fixed, "grid": {"sim.seed": [1, 2, 3]}}
+    ref = _sweep(tmp_path / "python", spec, workers=0, engine="python")
+    new = _sweep(tmp_path / "auto", spec, workers=0)
+    assert new.engines.counts["redone"] >= 1 and "pose gate" in next(
+        w for e, w in new.engines.by_run.values() if e == "redone")
+    assert "redone in the Python loop" in new.engines.line() and ref.ok == new.ok and ref.failed == new.failed
+    assert _rows(tmp_path / "python") == _rows(tmp_path / "auto")
+
+
 def test_engine_fast_refuses_a_run_the_chain_does_not_cover(tmp_path, capsys):
     spec = _spec(n=1, grid={"allocator.backend": ["closed_form", "qpsolvers"]})
     with pytest.raises(ConfigError) as exc:
@@ -113,7 +124,8 @@ def test_cli_engine_and_batch(tmp_path, capsys):
     base = ["sweep", "--config", str(PAPER1), "--spec", str(spec), "--workers", "0", "--quiet", "--no-figures"]
     assert main(base + ["--out", str(tmp_path / "a"), "--batch", "3"]) == 0
     err = capsys.readouterr().err
-    assert "in-process, 4 runs in batches of 3" in err and "4 runs on the compiled chain, 0 in the Python loop" in err
+    assert "in-process, 4 in batches of up to 3 runs on the compiled chain" in err
+    assert "4 runs on the compiled chain, 0 in the Python loop" in err
     assert main(base + ["--out", str(tmp_path / "b"), "--engine", "python"]) == 0
     assert "4 in the Python loop (--engine python: 4)" in capsys.readouterr().err
     assert _rows(tmp_path / "a") == _rows(tmp_path / "b")

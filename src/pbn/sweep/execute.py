@@ -3,13 +3,13 @@ run many: "serial" (in-process), "local" (an embedded dask.distributed.LocalClus
 processes, one thread each) and "dask" (an existing scheduler). Rows reach `record` as runs (or
 batches) finish, in any order.
 
-Engines (`pbn.engine`): "auto" (the default) groups the runs in batches; in a batch the runs
-`pbn_fast.supports()` accepts are stepped together by the compiled chain (`pbn_fast.iter_batch`,
-numba threads over the needles) and the others run one by one in `run_one` (pbn.loop.run); on
-the local and dask executors each task is a batch. "python" is the per-run path: `run_one` for
-every run, one task per run. Both give the same rows (the compiled chain is bit-identical to the
-loop on what it supports; tested on runs.csv). "fast" is "auto" once every run is checked to be
-covered (`check_fast`).
+Engines (`pbn.engine`): "auto" (the default): the runs `pbn_fast.supports()` accepts (found
+while the plan is validated: `Coverage`) go in batches, each stepped together by the compiled
+chain (`pbn_fast.iter_batch`, numba threads over the needles; on the local and dask executors
+each task is a batch), the others run one per task in `run_one` (pbn.loop.run). "python" is the
+per-run path: `run_one` for every run, one task per run. Both give the same rows (the compiled
+chain is bit-identical to the loop on what it supports; tested on runs.csv). "fast" is "auto"
+once every run is checked to be covered (`check_fast`).
 
 A row of a batch carries `_engine` ("fast"; "redone": the kernel left the run early, e.g. a pose
 gate rejection, and pbn.loop.run ran it again; "python") and `_why` (the reason for "python" and
@@ -158,12 +158,15 @@ def batches(todo: list[PlannedRun], size: int) -> list[list[Job]]:
 
 @dataclass
 class Engines:
-    """Which path the executed runs took: counts by engine, and the reasons of the Python runs."""
+    """Which path the executed runs took: counts by engine ("fast", "redone", "python"), the
+    reasons of the Python runs, and each run's (engine, why)."""
 
     counts: Counter = field(default_factory=Counter)
     reasons: Counter = field(default_factory=Counter)
+    by_run: dict = field(default_factory=dict)  # run id -> (engine, why)
 
-    def add(self, engine: str, why: str) -> None:
+    def add(self, run_id: str, engine: str, why: str) -> None:
+        self.by_run[run_id] = (engine, why)
         self.counts[engine] += 1
         if engine == "python" and why:
             self.reasons[why] += 1
@@ -185,23 +188,43 @@ class Engines:
         return text
 
 
-def check_fast(todo: list[PlannedRun]) -> None:
+@dataclass
+class Coverage:
+    """Which planned runs pbn_fast covers (from the configs the plan's validation built, so no
+    run is parsed twice for it): `add` is pbn.sweep.plan.iter_plan's on_valid."""
+
+    fast: object  # the pbn_fast module
+    covered: set = field(default_factory=set)
+    why: dict = field(default_factory=dict)  # run id -> why not, for the runs it does not cover
+
+    def add(self, pr: PlannedRun, cfg) -> None:
+        ok, why = self.fast.supports(cfg)
+        if ok:
+            self.covered.add(pr.run_id)
+        else:
+            self.why[pr.run_id] = why
+
+
+def coverage() -> Coverage | None:
+    """A Coverage to fill while planning, or None if pbn_fast cannot be imported."""
+    from ..engine import fast_module
+
+    fast, _ = fast_module()
+    return Coverage(fast) if fast is not None else None
+
+
+def check_fast(todo: list[PlannedRun], cov: Coverage | None) -> None:
     """For engine "fast": ConfigError naming the first run pbn_fast does not cover (before any runs)."""
     from pbn_interfaces_py.errors import ConfigError
 
     from ..engine import fast_module, reason_text
 
-    fast, why = fast_module()
     for pr in todo:
-        if fast is not None:
-            try:
-                ok, why = fast.supports(_config(pr.config))
-            except Exception:  # noqa: BLE001 - a run that fails to build is a failed row, whichever path
-                continue
-            if ok:
-                continue
+        if cov is not None and pr.run_id in cov.covered:
+            continue
+        why = cov.why.get(pr.run_id) if cov is not None else fast_module()[1]
         raise ConfigError("--engine", "fast", f"runs the compiled chain covers; run {pr.run_id} ({pr.params}) is not "
-                          f"covered: {reason_text(why)}; --engine auto runs such runs in the Python loop")
+                          f"covered: {reason_text(why or '?')}; --engine auto runs such runs in the Python loop")
 
 
 def probe_columns(runs: list[PlannedRun]) -> list[str]:
@@ -233,10 +256,13 @@ def _serial(todo: list[PlannedRun], record: Callable[[dict], None]) -> None:
         record(run_one(pr.run_id, pr.params, pr.config))
 
 
-def _serial_batches(todo: list[PlannedRun], record: Callable[[dict], None], size: int, engine: str) -> None:
+def _serial_batches(todo: list[PlannedRun], single: list[PlannedRun], why: dict, record: Callable[[dict], None],
+                    size: int, engine: str) -> None:
     for jobs in batches(todo, size):
         for row in iter_rows(jobs, threads=None, engine=engine):  # in-process: numba's threads, all cores
             record(row)
+    for pr in single:
+        record({**run_one(pr.run_id, pr.params, pr.config), "_engine": "python", "_why": why.get(pr.run_id, "")})
 
 
 def _client(executor: str, workers: int | None, scheduler: str | None, n_runs: int, log: Callable[[str], None],
@@ -264,7 +290,8 @@ def _failed_row(pr_or_job, exc: BaseException) -> dict:
             "wall_s": float("nan")}
 
 
-def _on_cluster(todo: list[PlannedRun], record: Callable[[dict], None], client) -> None:
+def _on_cluster(todo: list[PlannedRun], record: Callable[[dict], None], client, why: dict | None = None) -> None:
+    """One task per run (run_one); with `why` (run id -> why not the compiled chain), the rows say so."""
     from dask.distributed import as_completed
 
     plan_of = {}
@@ -278,25 +305,34 @@ def _on_cluster(todo: list[PlannedRun], record: Callable[[dict], None], client) 
         except Exception as exc:  # noqa: BLE001 - e.g. a worker died
             row = _failed_row(pr, exc)
         fut.release()
+        if why is not None:
+            row.update(_engine="python", _why=why.get(pr.run_id, ""))
         record(row)
 
 
-def _batches_on_cluster(todo: list[PlannedRun], record: Callable[[dict], None], client, size: int, threads: int,
-                        engine: str) -> None:
-    """Each task a batch (run_rows); its rows recorded when it returns."""
+def _batches_on_cluster(todo: list[PlannedRun], single: list[PlannedRun], why: dict, record: Callable[[dict], None],
+                        client, size: int, threads: int, engine: str) -> None:
+    """Each task a batch of `todo` (run_rows), then one task per run of `single` (run_one, the
+    runs pbn_fast does not cover: the small tasks last, so the workers finish together); a
+    batch's rows are recorded when it returns."""
     from dask.distributed import as_completed
 
     jobs_of = {}
     for jobs in batches(todo, size):
         f = client.submit(run_rows, jobs, threads, engine, key=f"pbn-batch-{jobs[0][0]}-{len(jobs)}", pure=False)
         jobs_of[f.key] = (jobs, f)
+    for pr in single:
+        f = client.submit(run_one, pr.run_id, pr.params, pr.config, key=f"pbn-run-{pr.run_id}", pure=False)
+        jobs_of[f.key] = ([(pr.run_id, pr.params, pr.config)], f)
     for fut in as_completed([f for _, f in jobs_of.values()]):
         jobs = jobs_of[fut.key][0]
         try:
             rows = fut.result()
-        except Exception as exc:  # noqa: BLE001 - e.g. a worker died: the batch's runs are failed rows
-            rows = [{**_failed_row(j, exc), "_engine": "python", "_why": "the batch's worker failed"} for j in jobs]
+        except Exception as exc:  # noqa: BLE001 - e.g. a worker died: the task's runs are failed rows
+            rows = [{**_failed_row(j, exc), "_engine": "python", "_why": "the task's worker failed"} for j in jobs]
         fut.release()
+        if isinstance(rows, dict):  # a run_one task
+            rows = [{**rows, "_engine": "python", "_why": why.get(rows["run_id"], "")}]
         for row in rows:
             record(row)
 
@@ -312,10 +348,12 @@ def _slots(executor: str, workers: int | None, client=None) -> int:
 
 def execute(todo: list[PlannedRun], on_row: Callable[[dict], None], *, executor: str, workers: int | None,
             scheduler: str | None, quiet: bool, log: Callable[[str], None], engine: str = "auto",
-            batch: int | None = None) -> Engines:
+            batch: int | None = None, cov: Coverage | None = None) -> Engines:
     """Run `todo` on `executor`, passing each finished row to `on_row` (with a progress bar per
-    run). engine "python": one run per task (run_one); "auto"/"fast": batches of `batch` runs
-    (default: batch_size()). Returns which path the runs took."""
+    run). engine "python": one run per task (run_one); "auto"/"fast": the runs `cov` says pbn_fast
+    covers in batches of `batch` runs (default: batch_size()), the others one per task (run_one);
+    without `cov` every run goes in a batch (each batch sorts its runs). Returns which path the
+    runs took."""
     engines = Engines()
     if not todo:
         return engines
@@ -324,39 +362,48 @@ def execute(todo: list[PlannedRun], on_row: Callable[[dict], None], *, executor:
     per_run = engine == "python"
 
     def record(row: dict) -> None:
-        engines.add(row.pop("_engine", "python"), row.pop("_why", "--engine python" if per_run else ""))
+        engines.add(row["run_id"], row.pop("_engine", "python"), row.pop("_why", "--engine python" if per_run else ""))
         on_row(row)
         done["runs"] += 1
         done["failed"] += row["status"] != "ok"
         bar.set_postfix_str(f"done {done['runs']}, failed {done['failed']}", refresh=False)
         bar.update(1)
 
+    if per_run or cov is None:
+        batched, single, why = ([] if per_run else todo), (todo if per_run else []), {}
+    else:
+        batched = [pr for pr in todo if pr.run_id in cov.covered]
+        single, why = [pr for pr in todo if pr.run_id not in cov.covered], cov.why
+    what = (f"{len(batched)} in batches of up to {{size}} run{{s}} on the compiled chain ({{how}}), "
+            f"{len(single)} one by one in the Python loop")
     try:
         if executor == "serial":
             if per_run:
                 _serial(todo, record)
             else:
-                size = batch or batch_size(len(todo), 1)
-                log(f"[pbn] sweep: in-process, {len(todo)} runs in batches of {size} (the compiled chain on all "
-                    "cores where it covers a run, else the Python loop)")
-                _serial_batches(todo, record, size, engine)
+                size = batch or batch_size(len(batched), 1)
+                log("[pbn] sweep: in-process, " + what.format(size=size, s="s" * (size > 1), how="numba threads on "
+                                                              "all cores"))
+                _serial_batches(batched, single, why, record, size, engine)
             return engines
-        if per_run:
-            client, cluster = _client(executor, workers, scheduler, len(todo), log, ", one run per task (--engine python)")
-        else:
-            client, cluster = _client(executor, workers, scheduler, len(todo), log)
+        client, cluster = _client(executor, workers, scheduler, len(todo), log,
+                                  ", one run per task (--engine python)" if per_run else "")
         try:
             if per_run:
                 _on_cluster(todo, record, client)
+            elif not batched:  # nothing for the compiled chain: the per-run tasks
+                log("[pbn] sweep: " + what.format(size=0, s="s", how="-"))
+                _on_cluster(single, record, client, why)
             else:
                 slots = _slots(executor, workers, client)
-                size = batch or batch_size(len(todo), slots)
-                # a local worker's share of the cores as numba threads (one each when workers >= cores);
+                size = batch or batch_size(len(batched), slots)
+                # a local worker's share of the cores as numba threads (one each when workers >= cores:
+                # measured faster than one worker on all of them, benchmarks/bench_sweep.py --layouts);
                 # on a cluster, one per dask thread
                 threads = max(1, (os.cpu_count() or 1) // slots) if executor == "local" else 1
-                log(f"[pbn] sweep: each task a batch of up to {size} run{'s' * (size > 1)} (the compiled chain where it covers a run, "
-                    f"{threads} numba thread{'s' * (threads > 1)} per task; else the Python loop)")
-                _batches_on_cluster(todo, record, client, size, threads, engine)
+                log("[pbn] sweep: " + what.format(size=size, s="s" * (size > 1), how=f"{threads} numba thread"
+                                                  f"{'s' * (threads > 1)} per task"))
+                _batches_on_cluster(batched, single, why, record, client, size, threads, engine)
         finally:
             client.close()
             if cluster is not None:

@@ -13,7 +13,7 @@ import hashlib
 import itertools
 import json
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -110,11 +110,12 @@ def _fmt_params(params: dict) -> str:
 
 
 # ------------------------------------------------------------------ the plan
-def validate_config(cfgd: dict, base_cfg) -> None:
-    """ConfigError if the config dict `cfgd` is not a valid run config (named and located as `base_cfg`)."""
+def validate_config(cfgd: dict, base_cfg):
+    """The RunConfig of the config dict `cfgd`, or ConfigError if it is not a valid run config
+    (named and located as `base_cfg`)."""
     from ..config import parse_config
 
-    parse_config(copy.deepcopy(cfgd), name=base_cfg.name, base_dir=base_cfg.base_dir)
+    return parse_config(copy.deepcopy(cfgd), name=base_cfg.name, base_dir=base_cfg.base_dir)
 
 
 def fixed_base(base_cfg, spec: SweepSpec) -> dict:
@@ -172,11 +173,13 @@ def _invalid(spec: SweepSpec, pr: PlannedRun, exc: ConfigError) -> ConfigError:
                        "set on_invalid: record to record such runs as invalid instead)")
 
 
-def iter_plan(base_cfg, spec: SweepSpec) -> Iterator[tuple[PlannedRun, str | None]]:
+def iter_plan(base_cfg, spec: SweepSpec, on_valid: Callable[[PlannedRun, Any], None] | None = None
+              ) -> Iterator[tuple[PlannedRun, str | None]]:
     """The runs of a sweep in their deterministic order, built and validated one at a time:
     (run, None) for a valid run, (run, error) for an invalid one with on_invalid: record; with
     on_invalid: error an invalid run raises ConfigError when it is reached. A run id seen before
-    (a duplicate) is skipped."""
+    (a duplicate) is skipped. `on_valid(run, its RunConfig)` is called for each valid run (the
+    config the validation built: e.g. to ask pbn_fast whether it covers the run)."""
     base = fixed_base(base_cfg, spec)
     seen: set[str] = set()
     # sample-major: the grid points of one sample are adjacent, so a partial sweep stays paired
@@ -187,12 +190,14 @@ def iter_plan(base_cfg, spec: SweepSpec) -> Iterator[tuple[PlannedRun, str | Non
                 continue
             seen.add(pr.run_id)
             try:
-                validate_config(pr.config, base_cfg)
+                cfg = validate_config(pr.config, base_cfg)
             except ConfigError as exc:
                 if spec.on_invalid != "record":
                     raise _invalid(spec, pr, exc) from exc
                 yield pr, str(exc)
                 continue
+            if on_valid is not None:
+                on_valid(pr, cfg)
             yield pr, None
 
 

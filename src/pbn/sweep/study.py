@@ -15,7 +15,7 @@ from pbn_interfaces_py.errors import ConfigError
 
 from .._optional import require
 from ..outputs import write_text
-from .execute import EXECUTORS, Engines, check_fast, execute, probe_columns
+from .execute import EXECUTORS, Engines, check_fast, coverage, execute, probe_columns
 from .figures import write_figures
 from .plan import PlannedRun, iter_plan, plan_size
 from .spec import SweepSpec, load_spec, parse_spec
@@ -148,7 +148,8 @@ def sweep(config: str | Path | Any, spec: str | Path | SweepSpec | dict, out: st
     sp = _spec(spec)
     size = _check_size(sp, limit)
     executor = _executor(executor, workers, scheduler)
-    walk = iter_plan(base, sp)
+    cov = coverage() if engine != "python" else None  # which runs the compiled chain covers, found while planning
+    walk = iter_plan(base, sp, on_valid=cov.add if cov is not None else None)
     head = list(itertools.islice(walk, 5))  # the probe's candidates
     columns = list(BASE_COLUMNS) + [p.column for p in sp.params] + _metric_columns([pr for pr, e in head if e is None], sp)
     outp = Path(out)
@@ -174,9 +175,9 @@ def sweep(config: str | Path | Any, spec: str | Path | SweepSpec | dict, out: st
 
     try:
         if engine == "fast":
-            check_fast(todo)
+            check_fast(todo, cov)
         engines = execute(todo, on_row, executor=executor, workers=workers, scheduler=scheduler, quiet=quiet,
-                          log=log, engine=engine, batch=batch)
+                          log=log, engine=engine, batch=batch, cov=cov)
     finally:
         sink.close()
     if todo:
