@@ -1,8 +1,8 @@
 """Robustness sweeps of the in-process closed loop: `pbn sweep --config C --spec S --out DIR`.
 
-A sweep runs `pbn.loop.run(cfg)` -> `pbn.metrics.compute_metrics` for many variations of one
-base configuration and streams one row per run to DIR/runs.csv, then writes summary figures and
-DIR/summary.json.
+A sweep runs `pbn.loop.run(cfg)` (or its compiled twin, pbn_fast) -> `pbn.metrics.compute_metrics`
+for many variations of one base configuration and streams one row per run to DIR/runs.csv, then
+writes summary figures and DIR/summary.json.
 
 Spec (YAML); every parameter is a dotted key of the run configuration (`needle.kmax`,
 `disturbance.scale`, `sim.initial_error`, `llc.mode`, `sim.seed`, an element as
@@ -36,6 +36,12 @@ ids already in DIR/runs.csv are skipped (failed ones too, unless retry_failed).
 Executors: "local" (default; an embedded dask.distributed.LocalCluster of `workers` processes,
 one thread each), "dask" (an existing scheduler: `scheduler="tcp://host:8786"`), "serial"
 (in-process, for debugging; also `workers=0`).
+
+Engines (`engine=`, `pbn sweep --engine`): "auto" (default) runs the runs pbn_fast covers in
+batches on the compiled chain (each local/dask task a batch of `batch` runs) and the others one
+by one in pbn.loop.run; "python" is the per-run path (pbn.loop.run, one task per run); "fast"
+refuses a plan with a run the chain does not cover. Same rows; `SweepResult.engines` says which
+path each run took.
 
 Modules: spec (the spec, validated; checks, dists), plan (configs and run ids), execute (one run,
 the backends), store (runs.csv), summary (summary.json), figures, study (`sweep`, end to end).
