@@ -371,8 +371,9 @@ def _errors_figure_of(runs: list[_Run], title: str):
         _metrics_after(a, runs[0].cfg)
         for r in runs if not single and durations_differ([r.result for r in runs]) else ():
             a.axvline(r.t_end, color=r.color, ls=":", lw=0.9)
-    if any(_has(a) for r in runs for a in (r.pos,)):
-        axs[0, 0].set_yscale("log"), axs[2, 0].set_yscale("log")
+    for row, attr in ((0, "pos"), (2, "ang")):  # log scale where there is something positive to show
+        if any(np.any(getattr(r, attr) > 0) for r in runs):
+            axs[row, 0].set_yscale("log")
     for row in (1, 3):
         axs[row, 0].set_yscale("symlog", linthresh=1e-2 if row == 1 else 1e-3)
     ylabels = ("|r| [mm]", "$x_e, y_e, z_e$ [mm]", "tangent angle [rad]", r"$\phi_e, \theta_e, \psi_e$ [rad]")

@@ -4,8 +4,9 @@ Each bag is analysed by pbn.analysis (its config, log, metrics and gaps); the fo
 by pbn.outputs as for `pbn simulate` and `pbn run`; the page is pbn.report_html.
 
 Output in `out/`: metrics.json (one run: the compute_metrics dict plus "bag"; several: {"runs":
-[...]}), path_3d.png, errors.png, commands.png, segments.png (several runs: overlaid) and
-report.html (figures embedded as data URIs). Units as in pbn.metrics: mm, rad, rad/s, s.
+[...]}), one run's log.npz (pbn.load), the figures of pbn.plots as PNG and PDF (several runs:
+overlaid) and report.html (interactive figures with plotly when installed, the PNGs embedded as
+data URIs). Units as in pbn.metrics: mm, rad, rad/s, s.
 """
 
 from __future__ import annotations
@@ -33,11 +34,15 @@ class ReportResult:
 
 
 def gap_notes(runs: list[Run], names: list[str]) -> list[str]:
-    """Per bag: a line saying whether it is complete, then one line per missing item."""
+    """Per bag: a line saying whether it is complete, then one line per missing item and per n/a
+    metric (with why)."""
+    from .report_html import na_metrics
+
     notes = []
     for r, name in zip(runs, names):
-        notes.append(f"[pbn] {name} ({r.bag}): " + ("complete" if not r.missing else "missing:"))
-        notes += [f"        - {note}" for note in r.missing]
+        gaps = r.missing + na_metrics(r)
+        notes.append(f"[pbn] {name} ({r.bag}): " + ("complete" if not gaps else "missing:"))
+        notes += [f"        - {note}" for note in gaps]
     return notes
 
 

@@ -113,10 +113,16 @@ def test_report_of_a_recorded_run_equals_the_runs_own_metrics(recorded, tmp_path
     keys = [k for k in want if not k.startswith(SKIP)]
     assert {"position_error_mm.final", "command_error.rms_vy", "segments.max_rate_mm_s", "bound_violations",
             "steps"} <= set(keys)
-    diff = {k: (want[k], have.get(k)) for k in keys if not same(want[k], have.get(k))}
+    # the bag gives the virtual target's s and the allocator's limits; the unrecorded run's monitor
+    # pairs neither (NaN there), so those two are the bag's own
+    from_bag = ("final_arc_length_mm", "allocator_limited_fraction")
+    diff = {k: (want[k], have.get(k)) for k in keys if not same(want[k], have.get(k))
+            and not (k in from_bag and math.isnan(want[k]))}
     assert not diff, f"report vs run: {diff}"
+    assert all(math.isfinite(have[k]) for k in from_bag), {k: have[k] for k in from_bag}
     assert set(have) - set(want) >= {"bag.path"}  # the run's keys plus "bag", nothing renamed
-    assert [f.name for f in res.figures] == ["path_3d.png", "errors.png", "commands.png", "segments.png", "estimate.png"]
+    stems = ["path_3d", "projections", "errors", "commands", "segments", "rates", "estimate"]
+    assert [f.name for f in res.figures] == [f"{s}{x}" for s in stems for x in (".png", ".pdf")]
     assert all(f.stat().st_size > 10_000 for f in res.figures)
 
 
@@ -148,14 +154,17 @@ def test_html_page_is_self_contained_and_escaped(recorded, tmp_path):
     bag, _ = recorded
     res = report([bag], tmp_path)
     page = res.html.read_text()
-    # the four figures and, the run having the estimator and a ground truth, the estimate's
-    assert [f.name for f in res.figures][-1] == "estimate.png"
-    assert len(re.findall(r'<img [^>]*src="data:image/png;base64,', page)) == len(res.figures) == 5
-    assert not re.search(r"<script|<link|(src|href)=\"(https?:|//|[^d#])", page)
+    # the figures and, the run having the estimator and a ground truth, the estimate's
+    pngs = [f for f in res.figures if f.suffix == ".png"]
+    assert pngs[-1].name == "estimate.png"
+    assert len(re.findall(r'<img [^>]*src="data:image/png;base64,', page)) == len(pngs) == 7
+    markup = re.sub(r"<script>.*?</script>", "", page, flags=re.S)  # inline scripts only (plotly.js inlined)
+    assert not re.search(r"<script src|<link|(src|href)=\"(https?:|//|[^d#])", markup)
     md = open_bag(bag).metadata["pbn"]
     assert md["git_revision"] in page and "<details>" in page
     assert md["config_yaml"].splitlines()[0] in page  # the full config
-    assert "position_error_mm.rms" in page and "insertion_wall_time_s" in page
+    assert "position error |r|, RMS, t ≥ 20 s [mm]" in page and "insertion wall time [s]" in page
+    assert ">position_error_mm.rms<" not in page  # human labels, the keys only as data-key attributes
 
 
 # ------------------------------------------------------------------ rig bags and gaps
@@ -250,11 +259,12 @@ def test_two_runs_are_overlaid(recorded, tmp_path, monkeypatch):
     m = json.loads((tmp_path / "rep" / "metrics.json").read_text())
     assert [r["bag"]["path"] for r in m["runs"]] == [str(bag), str(other)]
     assert m["runs"][0]["position_error_mm"]["final"] == res.runs[0].metrics["position_error_mm"]["final"]
-    assert sorted(lines) == sorted(f.name for f in res.figures)
-    assert lines["errors.png"][0] == 2 + 1  # both runs' errors + the metrics-window marker
+    assert sorted(lines) == sorted(f.name for f in res.figures if f.suffix == ".png")
+    # both runs' errors + the metrics-window marker + each run's end (the two differ in duration)
+    assert lines["errors.png"][0] == 2 + 1 + 2
     assert lines["segments.png"] == [2 + 2] * 4  # two runs + two bounds on each S_i
     page = res.html.read_text()
-    assert page.count("<details>") == 2 and "case1/adaptive" in page and "rig/adaptive" in page
+    assert page.count("<details><summary>config of") == 2 and "case1/adaptive" in page and "rig/adaptive" in page
 
 
 @pytest.mark.graph
