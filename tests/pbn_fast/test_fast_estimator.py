@@ -2,15 +2,15 @@
 every log column (est_err and est_sd too) to <= 1e-9 and estimator_summary's counters exactly.
 
 The compiled filter agrees with pbn_estimator to round-off, not bit for bit (numpy's 8x8 products
-and inverse go through BLAS/LAPACK, whose summation order the kernel cannot repeat:
-test_eskf_kernels.py). The shipped Case 1 and Case 2 with their perfect tracker amplify round-off
-about tenfold every 0.6 s after ~15 s: pbn.loop.run itself, its initial error moved by one ulp,
-leaves 1e-9 mm at ~17 s (Case 2) and ~26 s (Case 1) (test_the_loop_itself_amplifies_one_ulp).
-Their runs here are therefore shortened to where round-off is still below 1e-9; the noisy
-Aurora-like trackers damp it longer (~56-60 s), and their full-length runs are checked to 1e-9
-for 45 s, the tip to 1e-3 mm over the 120 s. (Bit-equality would need the filter's products as
-numpy computes them: on this machine its matmuls are natural-order FMA chains, which a kernel can
-repeat, but np.linalg.inv is LAPACK's LU.)
+and inverse go through BLAS/LAPACK: test_eskf_kernels.py), so every run here is held to 1e-9.
+With the paper's rate-form LLC gains the closed loop amplifies round-off about tenfold every
+0.6 s at times: pbn.loop.run itself, its initial error moved by one ulp, leaves 1e-9 mm at ~17 s
+(Case 2) and ~26 s (Case 1) with a perfect tracker, ~56-60 s with the Aurora-like one
+(test_the_loop_itself_amplifies_one_ulp); with the matched slotine_li LLC (docs/tuning.md §4.1)
+it does not, and whole 120 s runs agree to ~1e-11. The runs on the configs as they are are
+therefore shortened; the full-length ones name their LLC. (Bit-equality would need the filter's
+products as numpy computes them: on this machine its matmuls are natural-order FMA chains, which
+a kernel can repeat, but np.linalg.inv is LAPACK's LU.)
 """
 
 from __future__ import annotations
@@ -169,13 +169,30 @@ def test_batch_with_and_without_the_estimator():
 
 
 # ---------------------------------------------------------------- full length
+MATCHED = {"form": "slotine_li", "kp": 320.0, "kd": 42.0, "lam": 10.0}  # docs/tuning.md §4.1's LLC
+PAPER_LLC = {"form": "rate", "kp": 40.0, "kd": 10.0, "lam": 3.5}        # the paper's gains, form rate
+
+
+def with_llc(cfg, llc):
+    return replace(cfg, llc=replace(cfg.llc, **llc))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["case1", "case2", "case1_aurora", "case2_aurora"])
+def test_full_length_matched_llc(name):
+    """The whole 120 s with the matched slotine_li LLC (the shipped configs' tuning; the Aurora
+    configs on a 6-DOF sensor): every column to 1e-9 (~1e-11 here)."""
+    cfg = with_llc(load(name, **({"tracker_five_dof": False} if "aurora" in name else {})), MATCHED)
+    assert_same_run(cfg)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["case1_aurora", "case2_aurora"])
-def test_aurora_6dof_sensor_full_length(name):
-    """120 s: every column to 1e-9 for the first 45 s; then the loop's own amplification of
-    round-off (x10 per ~0.6 s at times) reaches 1e-9 at ~56-60 s and flips an HLC saturation
-    flag: the tip stays within 1e-3 mm of the loop's, the counters equal."""
-    cfg = load(name, tracker_five_dof=False)
+def test_full_length_paper_llc(name):
+    """The paper's rate-form gains amplify round-off (x10 per ~0.6 s at times: the loop against
+    itself, test_the_loop_itself_amplifies_one_ulp): 1e-9 for the first 45 s; by ~56-60 s an HLC
+    saturation flag flips, the tip stays within 1e-3 mm of the loop's, the counters equal."""
+    cfg = with_llc(load(name, tracker_five_dof=False), PAPER_LLC)
     assert kernel_status(cfg)[0] == L.ST_OK
     fast, ref = pbn_fast.run(cfg), loop_run(cfg)
     n = int(45.0 / cfg.sim.control_period)
@@ -190,11 +207,14 @@ def test_aurora_6dof_sensor_full_length(name):
 @pytest.mark.slow
 @pytest.mark.parametrize("name,horizon", [("case1", 30.0), ("case2", 20.0)])
 def test_the_loop_itself_amplifies_one_ulp(name, horizon):
-    """Why test_shipped_case is shortened: pbn.loop.run against itself with the initial error one
-    ulp off leaves 1e-9 mm within `horizon` s (the kernel's round-off does the same)."""
+    """Why runs with the paper's LLC gains and the estimator are held to 1e-9 for a limited time:
+    pbn.loop.run against itself with the initial error one ulp off leaves 1e-9 mm within
+    `horizon` s (the kernel's round-off does the same); with the matched LLC it stays at 1e-15."""
     cfg = load(name, horizon)
     ie = list(cfg.sim.initial_error)
     ie[0] = float(np.nextafter(ie[0], 0.0))
-    a, b = loop_run(cfg), loop_run(replace(cfg, sim=replace(cfg.sim, initial_error=tuple(ie))))
-    d = max(float(np.nanmax(np.abs(a.log[c] - b.log[c]))) for c in ("x", "y", "z", "S1", "S2"))
-    assert d > 1e-9
+    moved = replace(cfg, sim=replace(cfg.sim, initial_error=tuple(ie)))
+    for llc, amplifies in ((PAPER_LLC, True), (MATCHED, False)):
+        a, b = loop_run(with_llc(cfg, llc)), loop_run(with_llc(moved, llc))
+        d = max(float(np.nanmax(np.abs(a.log[c] - b.log[c]))) for c in ("x", "y", "z", "S1", "S2"))
+        assert (d > 1e-9) == amplifies, (llc, d)
