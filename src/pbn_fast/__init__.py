@@ -12,8 +12,10 @@ component and over whole runs (tests/pbn_fast). A config the kernel does not cov
 
 Compilation is cached on disk (numba cache=True): next to the source in __pycache__ when that is
 writable, else in $XDG_CACHE_HOME/pbn/numba (~/.cache/pbn/numba); NUMBA_CACHE_DIR overrides both.
-The first call with an empty cache compiles for ~7-12 s (run) and ~2-3 s more (run_batch) on
-this 2-core machine; from the cache, ~0.2 s. `warm_up()` does it ahead (e.g. at install).
+The first call with an empty cache compiles for ~65 s (run: the chain with the tip-state filter)
+and ~26 s more (run_batch) on this shared 2-core machine (~7-12 s and ~2-3 s before the filter
+joined the run kernel); from the cache, ~0.7 s and ~0.2 s. `warm_up()` does it ahead (e.g. at
+install).
 """
 
 from __future__ import annotations
