@@ -139,7 +139,7 @@ def test_scenarios_are_drawn_once_and_gains_go_on_top():
     assert base_values(a, sp.gains) == {"hlc.kb": 5.0, "llc.kp": 1.0}
     cfgs = with_gains(a, sp.gains, {"hlc.kb": 3.0, "llc.kp": 1.5})
     for c, r in zip(cfgs, a.runs):
-        assert c["hlc"]["kb"] == 3.0 and c["llc"]["kp"] == pytest.approx(60.0)  # 1.5 x the base config's 40
+        assert c["hlc"]["kb"] == 3.0 and c["llc"]["kp"] == pytest.approx(1.5 * base.llc.kp)  # 1.5 x the base's
         assert c["disturbance"]["scale"] == r.config["disturbance"]["scale"] and c["sim"]["dt"] == 0.01
     assert a.runs[0].config["hlc"]["kb"] == 5.0  # the scenarios themselves are untouched
 
@@ -221,3 +221,25 @@ def test_no_baseline_trial_for_a_base_value_outside_its_range():
     assert not study.trials and "hlc.kb = 5 is outside [6, 10]" in said[0]
     _enqueue_baseline(study, parse_spec(_spec()), {"hlc.kb": 5.0, "llc.kp": 1.0}, said.append)
     assert len(study.trials) == 1 and study.trials[0].user_attrs == {"baseline": True}
+
+
+def test_gain_jitter_multiplies_each_scenarios_gains_by_a_fixed_factor_within_the_bound():
+    """gain_jitter (margin): every scenario holds one factor per gain in [1 - j, 1 + j], drawn once."""
+    base = load_config(REPO / "config" / "case1.yaml")
+    sp = parse_spec(_spec(gain_jitter=0.2))
+    scen, again = draw(base, sp), draw(base, sp)
+    assert scen.jitter == again.jitter and len(scen.jitter) == len(scen)
+    cfgs = with_gains(scen, sp.gains, {g.key: 2.0 for g in sp.gains})
+    for c, jit in zip(cfgs, scen.jitter):
+        assert all(0.8 <= f <= 1.2 for f in jit.values())
+        assert c["hlc"]["kb"] == pytest.approx(2.0 * jit["hlc.kb"])
+        assert c["llc"]["kp"] == pytest.approx(2.0 * jit["llc.kp"] * base.llc.kp)  # relative: of the base's
+    assert len({round(j[sp.gains[0].key], 9) for j in scen.jitter}) == len(scen)
+    assert parse_spec(_spec()).identity() != sp.identity()
+
+
+@pytest.mark.parametrize("bad", [-0.1, 1.0, "x", True])
+def test_gain_jitter_out_of_range_names_the_key(bad):
+    with pytest.raises(ConfigError) as exc:
+        parse_spec(_spec(gain_jitter=bad))
+    assert "gain_jitter" in str(exc.value)

@@ -2,11 +2,15 @@
 (pbn.sweep.plan: the base config + `fixed` + one draw of `scenarios.params` each, drawn once with
 `scenarios.seed`), the SAME for every trial (common random numbers); a trial's configs are its
 gains applied on top of each scenario's config (pbn.sweep.plan.apply: dotted keys, relative
-factors of the base config's value)."""
+factors of the base config's value). With `gain_jitter` j > 0 every scenario also holds one factor
+per gain, uniform in [1 - j, 1 + j] and drawn once with the scenarios, that multiplies the
+trial's value: the objective then scores the gains' neighbourhood, not one point (margin).
+"""
 
 from __future__ import annotations
 
 import copy
+import random
 from dataclasses import dataclass, replace
 
 from pbn_interfaces_py.errors import ConfigError
@@ -21,6 +25,7 @@ class Scenarios:
     base: dict                      # the base config with `fixed` (plain data)
     runs: tuple[PlannedRun, ...]    # one per scenario: its params (column -> value) and config
     seed: int
+    jitter: tuple[dict, ...] = ()   # one {gain key: factor} per scenario (gain_jitter), or none
 
     @property
     def ids(self) -> list[str]:
@@ -47,17 +52,27 @@ def draw(base_cfg, sp: TuneSpec, *, n: int | None = None, seed: int | None = Non
         if exc.key.startswith("random."):  # (iter_plan names its own spec's keys)
             raise ConfigError("scenarios." + exc.key[len("random."):], exc.value, exc.allowed) from exc
         raise
-    return Scenarios(fixed_base(base_cfg, sw), tuple(runs), seed)
+    return Scenarios(fixed_base(base_cfg, sw), tuple(runs), seed, _jitter(sp, len(runs), seed))
+
+
+def _jitter(sp: TuneSpec, n: int, seed: int) -> tuple[dict, ...]:
+    """Per scenario, a factor in [1 - j, 1 + j] for each gain (seeded apart from the scenarios' draws)."""
+    j = sp.gain_jitter
+    if j <= 0:
+        return ()
+    rnd = random.Random(f"pbn-tune-jitter-{seed}")
+    return tuple({g.key: rnd.uniform(1.0 - j, 1.0 + j) for g in sp.gains} for _ in range(n))
 
 
 def with_gains(scen: Scenarios, gains: tuple[Gain, ...], values: dict) -> list[dict]:
     """The run configs of a trial: `values` (gain key -> value, a factor if relative) applied on
     top of every scenario's config (relative to the base config's value)."""
     out = []
-    for r in scen.runs:
+    for i, r in enumerate(scen.runs):
         c = copy.deepcopy(r.config)
+        jit = scen.jitter[i] if scen.jitter else {}
         for g in gains:
-            apply(c, g.key, float(values[g.key]), g.relative, f"gains.{g.key}", scen.base)
+            apply(c, g.key, float(values[g.key]) * jit.get(g.key, 1.0), g.relative, f"gains.{g.key}", scen.base)
         out.append(c)
     return out
 

@@ -21,7 +21,7 @@ from ..sweep.spec import Param, Success, random_section
 from .objective import DEFAULT_REPORT, Objective
 
 SPEC_KEYS = ("gains", "fixed", "scenarios", "objective", "trials", "sampler", "seed", "baseline", "validate",
-             "report", "description")
+             "report", "description", "gain_jitter")
 SAMPLERS = ("tpe", "random", "cma")
 
 
@@ -89,6 +89,7 @@ class TuneSpec:
     validate_seed: int = 0
     report: tuple[str, ...] = DEFAULT_REPORT
     description: str = ""
+    gain_jitter: float = 0.0         # each scenario's gains times a factor in [1 - j, 1 + j] (margin)
 
     def identity(self) -> dict:
         """What makes two studies the same (plain data): not trials, description, validate, report."""
@@ -97,7 +98,7 @@ class TuneSpec:
                               "params": {p.key: {"dist": p.dist, "relative": p.relative, **p.args}
                                          for p in self.scenarios}},
                 "objective": to_dict(self.objective), "sampler": self.sampler, "seed": self.seed,
-                "baseline": self.baseline}
+                "baseline": self.baseline, **({"gain_jitter": self.gain_jitter} if self.gain_jitter else {})}
 
 
 def digest(data: Any) -> str:
@@ -174,13 +175,17 @@ def parse_spec(data: Any) -> TuneSpec:
                            for k in ("trials", "sampler", "seed", "baseline", "description") if k in data})
     if opts.sampler == "cma" and len(gains) < 2:
         raise ConfigError("sampler", "cma", "tpe or random for a single gain (CMA-ES needs two or more)")
+    jit = data.get("gain_jitter", 0.0)
+    if isinstance(jit, bool) or not isinstance(jit, (int, float)) or not 0.0 <= jit < 1.0:
+        raise ConfigError("gain_jitter", jit, "a number in [0, 1): each scenario's gains times a factor in "
+                          "[1 - gain_jitter, 1 + gain_jitter], e.g. 0.2 for the +-20 % margin")
     val = data.get("validate")
     if isinstance(val, int) and not isinstance(val, bool):
         val = {"n": val}
     v = build_at(Validate, val or {}, "validate")
     return TuneSpec(gains, dict(fixed), scen, n, sseed, obj, opts.trials, opts.sampler, opts.seed, opts.baseline,
                     n if v.n is None else v.n, sseed + 1000 if v.seed is None else v.seed,
-                    _report(data.get("report")), opts.description)
+                    _report(data.get("report")), opts.description, float(jit))
 
 
 def load_spec(path: str | Path) -> TuneSpec:
