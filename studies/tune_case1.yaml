@@ -37,6 +37,8 @@ objective:
   constraints:
     - {metric: bound_violations, below: 1}    # a run that leaves the offset box or rate counts as failed
 trials: 300
+gain_jitter: 0.2                      # every scenario's gains x a factor in [0.8, 1.2] (drawn once): the objective
+                                      # scores the gains' +-20 % neighbourhood, so the tuned point has margin
 sampler: tpe
 seed: 0
 baseline: true                        # trial 0 = config/case1.yaml's gains, the number to beat
