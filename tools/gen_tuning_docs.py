@@ -8,7 +8,8 @@ The hand-written prose of the two documents holds generated blocks,
     <!-- END generated: NAME -->
 
 and NAME is a table of the registry `TABLES`: a function that runs the in-process loop
-(`pbn.loop.run` on a shipped config/<config>.yaml with overrides, `pbn.metrics.compute_metrics`)
+(`pbn.loop.run` on a shipped config/<config>.yaml with overrides, `pbn.metrics.compute_metrics`;
+the compiled chain pbn_fast instead where it covers the config: bit for bit the same numbers)
 and returns the block's markdown. So a number in those documents is what the code gives at this revision.
 
     .venv/bin/python tools/gen_tuning_docs.py [--only NAME ...] [--ci] [--check] [--jobs N] [--list]
@@ -173,6 +174,7 @@ def build_config(config: str, over: str = "{}"):
 def simulate(config: str, over: str = "{}") -> dict:
     """compute_metrics of one run, with "setting" (what the caption prints); {"refused": why} when
     the config validation refuses the overrides. Runs in a worker process."""
+    from pbn import engine
     from pbn.loop import run
     from pbn.metrics import compute_metrics
     from pbn_interfaces_py.errors import ConfigError
@@ -181,7 +183,8 @@ def simulate(config: str, over: str = "{}") -> dict:
         cfg = build_config(config, over)
     except ConfigError as exc:
         return {"refused": str(exc)}
-    m = compute_metrics(run(cfg))
+    fast, _ = engine.choose(cfg)  # the compiled chain where it is exact (bit for bit the loop), else the loop
+    m = compute_metrics((fast.run if fast is not None else run)(cfg))
     sc = cfg.sim
     m["setting"] = {"dt": sc.dt, "duration": sc.duration, "control_rate": 1.0 / sc.control_period,
                     "llc": cfg.llc.mode, "metrics_after": sc.metrics_after}
