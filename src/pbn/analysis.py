@@ -107,9 +107,17 @@ def bag_config(bag, missing: list[str]) -> tuple[RunConfig, str, dict[str, str],
         missing.append("no 'pbn' metadata (not recorded by `pbn run --record`): the default config is used "
                        "for dt, bounds and the metrics window; no provenance")
     cfg = parse_config({}, name=bag.path.stem)
-    from .provenance import config_yaml
+    return cfg, config_text(cfg), md, False
 
-    return cfg, config_yaml(cfg), md, False
+
+def config_text(cfg: RunConfig) -> str:
+    """The resolved config as YAML, as pbn.provenance.config_yaml writes it (not imported: it
+    imports the package for its version, and the package exports pbn.load)."""
+    import yaml
+
+    from pbn_interfaces_py.schema import to_dict
+
+    return yaml.safe_dump(to_dict(cfg), sort_keys=False)
 
 
 # ------------------------------------------------------------------ messages -> log
@@ -381,6 +389,20 @@ def error_source(result) -> str:
     if any(np.isfinite(log.get(c, np.array([np.nan]))).any() for c in HLC_ERROR_COLUMNS):
         return "the HLC's own errors (/pbn/tracking_error: of the pose it was given)"
     return "none (no virtual target s and no /pbn/tracking_error)"
+
+
+def segment_rates(result) -> dict[str, np.ndarray]:
+    """dS_i/dt (mm/s, signed) at each logged step, over the time since the previous one (at least
+    one control period), as pbn.metrics counts rate violations; NaN at the first step. Keys
+    S1_rate .. S4_rate."""
+    log, sim = result.log, result.config.sim
+    t = np.asarray(log["t"], dtype=float)
+    gaps = np.maximum(np.diff(t), sim.dt * sim.control_every) if len(t) > 1 else np.zeros(0)
+    out = {}
+    for i in range(1, 5):
+        S = np.asarray(log[f"S{i}"], dtype=float)
+        out[f"S{i}_rate"] = np.concatenate([[np.nan], np.diff(S) / gaps]) if len(S) else S
+    return out
 
 
 def _stamped(bag, topic: tp.Topic, t0: int) -> dict[int, object]:

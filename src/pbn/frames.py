@@ -18,14 +18,13 @@ run's config (a dict, and its YAML), its metrics (as metrics.json), what is miss
 where the errors come from, and the source. A column the run did not record is NaN (see
 attrs["missing"]); a bag's frame adds the errors the HLC published (hlc_x_e_mm ...).
 
-A `pbn simulate` folder holds its log as log.npz (LOG_FILE, written by pbn.outputs with
-metrics.json; `write_log` / `read_log`): numpy only, so that pandas is needed only to load.
+A `pbn simulate` folder holds its log as log.npz (LOG_FILE, written with metrics.json by
+pbn.outputs.write_log; `read_log` here): numpy only, so that pandas is needed only to load.
 pandas is the `pandas` extra (pip install 'pbn[pandas]'); without it load() says so.
 """
 
 from __future__ import annotations
 
-import io
 import json
 import math
 import os
@@ -37,9 +36,7 @@ from pbn_interfaces_py.errors import PbnError
 
 from ._optional import require
 
-LOG_FILE = "log.npz"
-LOG_FORMAT = 1
-_META = ("_format", "_config_yaml", "_config_name", "_wall_time_s", "_steps")
+from .outputs import LOG_FILE, LOG_FORMAT, LOG_META
 
 # log column -> (frame column, unit); the index t -> t_s
 COLUMNS = {
@@ -86,32 +83,7 @@ def _pandas():
     return require("pandas", "pandas", "pbn.load (a run as a pandas DataFrame)")
 
 
-# ------------------------------------------------------------------ the simulate log, numpy only
-def write_log(path: Path, result) -> Path:
-    """A RunResult's log as `path` (log.npz: every column, the resolved config YAML, the wall time
-    and step count), written atomically (a temporary file, then os.replace)."""
-    from .provenance import config_yaml
-
-    arrays = {k: np.asarray(v, dtype=float) for k, v in result.log.items()}
-    arrays.update(_format=np.array(LOG_FORMAT), _config_yaml=np.array(config_yaml(result.config)),
-                  _config_name=np.array(result.config.name), _wall_time_s=np.array(float(result.wall_time_s)),
-                  _steps=np.array(int(result.steps)))
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        buf = io.BytesIO()
-        np.savez_compressed(buf, **arrays)
-        with open(tmp, "wb") as f:
-            f.write(buf.getvalue())
-        os.replace(tmp, path)
-    except OSError as exc:
-        from .outputs import OutputError
-
-        raise OutputError(f"could not write {path}: {exc.strerror or exc}") from exc
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
-
-
+# ------------------------------------------------------------------ the simulate log (pbn.outputs.write_log)
 def read_log(path: Path, metrics: dict | None = None):
     """The RunResult of a log.npz (the path rebuilt from its config: None if it no longer builds,
     e.g. a csv path moved) and notes on what is missing."""
@@ -134,7 +106,7 @@ def read_log(path: Path, metrics: dict | None = None):
     except PbnError as exc:
         ref = None
         notes.append(f"the config's path does not build here ({exc}): no error components")
-    log = {k: v for k, v in data.items() if k not in _META}
+    log = {k: v for k, v in data.items() if k not in LOG_META}
     est = (metrics or {}).get("estimator")
     result = RunResult(cfg, ref, log, float(data["_wall_time_s"]), int(data["_steps"]),
                        {k: est[k] for k in ESTIMATOR_KEYS if k in est} if est else None)
@@ -149,9 +121,8 @@ def frame(result, *, metrics: dict | None = None, config_yaml: str | None = None
     pd = _pandas()
     from pbn_interfaces_py.schema import to_dict
 
-    from .analysis import error_components, error_source
+    from .analysis import config_text, error_components, error_source, segment_rates
     from .metrics import compute_metrics, tracking_errors
-    from .provenance import config_yaml as to_yaml
 
     log = dict(result.log)
     if "pos_err" not in log:
@@ -174,24 +145,11 @@ def frame(result, *, metrics: dict | None = None, config_yaml: str | None = None
     cfg = result.config
     df.attrs.update(
         units=units, descriptions={k: v for k, v in DESCRIPTIONS.items() if k in units},
-        config=to_dict(cfg), config_yaml=config_yaml or to_yaml(cfg), config_name=cfg.name, llc=cfg.llc.mode,
+        config=to_dict(cfg), config_yaml=config_yaml or config_text(cfg), config_name=cfg.name, llc=cfg.llc.mode,
         metrics=metrics if metrics is not None else compute_metrics(result), missing=list(missing),
         errors=error_source(result), metrics_after_s=cfg.sim.metrics_after,
         source=source or {"kind": "in-process"}, provenance=dict(provenance or {}))
     return df
-
-
-def segment_rates(result) -> dict[str, np.ndarray]:
-    """dS_i/dt (mm/s, signed) at each logged step, over the time since the previous one (at least one
-    control period), as pbn.metrics counts rate violations; NaN at the first step."""
-    log, sim = result.log, result.config.sim
-    t = np.asarray(log["t"], dtype=float)
-    gaps = np.maximum(np.diff(t), sim.dt * sim.control_every) if len(t) > 1 else np.zeros(0)
-    out = {}
-    for i in range(1, 5):
-        S = np.asarray(log[f"S{i}"], dtype=float)
-        out[f"S{i}_rate"] = np.concatenate([[np.nan], np.diff(S) / gaps]) if len(S) else S
-    return out
 
 
 def load(path: str | os.PathLike):

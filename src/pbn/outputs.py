@@ -48,6 +48,40 @@ def write_text(path: Path, text: str) -> Path:
     return path
 
 
+LOG_FILE = "log.npz"  # one run's log, read by pbn.load (pbn.frames.read_log)
+LOG_FORMAT = 1
+LOG_META = ("_format", "_config_yaml", "_config_name", "_wall_time_s", "_steps")
+
+
+def write_log(path: Path, result) -> Path:
+    """A RunResult's log as `path` (log.npz: every column, the resolved config YAML, the wall time
+    and step count), written atomically (a temporary file, then os.replace)."""
+    import io
+
+    import numpy as np
+    import yaml
+
+    from pbn_interfaces_py.schema import to_dict
+
+    arrays = {k: np.asarray(v, dtype=float) for k, v in result.log.items()}
+    arrays.update(_format=np.array(LOG_FORMAT), _config_yaml=np.array(yaml.safe_dump(to_dict(result.config),
+                                                                                    sort_keys=False)),
+                  _config_name=np.array(result.config.name), _wall_time_s=np.array(float(result.wall_time_s)),
+                  _steps=np.array(int(result.steps)))
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(buf.getvalue())
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise OutputError(f"could not write {path}: {exc.strerror or exc} (free space, or choose another --out)") from exc
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
 def write_json(path: Path, data) -> Path:
     """Write `data` as indented JSON to `path` atomically (`write_text`)."""
     return write_text(path, json.dumps(data, indent=2) + "\n")
@@ -127,8 +161,6 @@ def write_outputs(out: Path, metrics: dict | list[dict], results: Sequence, *, l
     runs = metrics if isinstance(metrics, list) else [metrics]
     done = Outputs(out, write_json(out / METRICS_JSON, runs[0] if len(runs) == 1 else {"runs": runs}))
     if len(results) == 1:  # the run's log, for pbn.load (numpy only)
-        from .frames import LOG_FILE, write_log
-
         done.log = write_log(out / LOG_FILE, results[0])
     if not figures:
         return done

@@ -77,7 +77,7 @@ def _components(result, log: dict) -> dict[str, np.ndarray]:
 
 
 def _rates(result, log: dict) -> dict[str, np.ndarray]:
-    from .frames import segment_rates
+    from .analysis import segment_rates
 
     return segment_rates(SimpleNamespace(config=result.config, log=log))
 

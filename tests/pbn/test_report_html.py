@@ -34,6 +34,18 @@ def case1(duration: float, dt: float = 0.001):
     return dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, duration=duration, dt=dt))
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _quick_figures():
+    """The page is what is tested here, not the figures' resolution (tests/pbn/test_plots.py): PNG
+    at 50 dpi, no PDF, to keep the unit lane quick."""
+    from pbn import plots
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(plots, "DPI", 50)
+        mp.setattr(plots, "FORMATS", (".png",))
+        yield
+
+
 @pytest.fixture(scope="module")
 def short_bag(tmp_path_factory):
     """A 2 s run: the metrics over t >= 20 s are n/a."""
@@ -116,7 +128,6 @@ def test_the_figures_are_interactive_and_the_pngs_kept(short_page):
     assert '"aspectmode":"data"' in page  # the 3D path with equal axes
     pngs = [f for f in res.figures if f.suffix == ".png"]
     assert len(re.findall(r'<img [^>]*src="data:image/png;base64,', page)) == len(pngs) >= 6
-    assert all(f.with_suffix(".pdf").is_file() for f in pngs)
 
 
 def test_without_plotly_the_page_says_how_to_get_it(short_bag, tmp_path, monkeypatch):
