@@ -23,4 +23,8 @@ class HLCConfig:
                                                       unit="rad", doc="margin of eq. (6)"))
     saturate: bool = field(default=True, metadata=spec(doc="limit |v_ref| to Kmax v1"))
     printed_signs: bool = field(default=False, metadata=spec(
-        doc="use the signs of eqs. (3), (5) as printed (diverges; for demonstration only)"))
+        doc="use the signs of eqs. (3), (5) as printed (diverges; for demonstration only): both of the two below"))
+    printed_rho_psi: bool = field(default=False, metadata=spec(
+        doc="rho_psi = +asin(...) as printed in eq. (3) (alone it converges; docs/derivation.md)"))
+    printed_cross_term: bool = field(default=False, metadata=spec(
+        doc="the u_psi cross term of eq. (5) with its printed sign and without cos(theta_e) (alone it diverges)"))

@@ -66,7 +66,11 @@ class PathFollowingHLC:
     def __init__(self, config: HLCConfig, path: ReferencePath, v1: float, kmax: float):
         self.config, self.path, self.v1, self.kmax = config, path, float(v1), float(kmax)
         self._g = config.c2 / config.c1
-        self._sy = 1.0 if config.printed_signs else -1.0  # sign of rho_psi and of its cross term
+        rho = config.printed_signs or config.printed_rho_psi
+        crs = config.printed_signs or config.printed_cross_term
+        self._sy = 1.0 if rho else -1.0   # sign of rho_psi (eq. 3)
+        self._sx = 1.0 if crs else -1.0   # sign of the u_psi cross term (eq. 5)
+        self._cos = not crs               # the corrected cross term carries cos(theta_e)
         self.reset()
 
     def reset(self, s0: float = 0.0) -> None:
@@ -98,8 +102,8 @@ class PathFollowingHLC:
         rho_p_dot = self._sy * c.d2 / ((abs(ye) + c.d2) ** 2 * math.sqrt(1.0 - gy * gy)) * ye_dot
         et, ep = the - rho_t, pse - rho_p
         u_t = -c.kb * et + self._g * ze * v1 * _sin_diff_ratio(the, rho_t) + rho_t_dot
-        cross = cth if not c.printed_signs else 1.0
-        u_p = -c.kc * ep + self._sy * self._g * ye * v1 * cross * _sin_diff_ratio(pse, rho_p) + rho_p_dot
+        cross = cth if self._cos else 1.0
+        u_p = -c.kc * ep + self._sx * self._g * ye * v1 * cross * _sin_diff_ratio(pse, rho_p) + rho_p_dot
         # eq. (5) in exact form: omega_e = Rot(phi_e) [u_t, u_p cos th_e]; v = omega_e + R_N^T omega_P
         cf, sf = math.cos(phe), math.sin(phe)
         wy = cf * u_t + sf * u_p * cth

@@ -361,3 +361,18 @@ def test_printed_signs_diverge(saturate, T):
     assert _lateral(bad[-1]) > 1.2 * lat0
     cu = HLCConfig()
     assert lyapunov(bad[-1], cu) > lyapunov(bad[0], cu)
+
+
+def test_the_two_printed_signs_apart():
+    """printed_rho_psi flips rho_psi alone, printed_cross_term the cross term alone, printed_signs both."""
+    pose = pose_from_errors(_paper(), 0.0, (0.0, 1.5, 0.0, 0.0, 0.2, 0.1))
+
+    def run(**kw):
+        hlc = PathFollowingHLC(HLCConfig(**kw), _paper(), V1, KMAX)
+        hlc.step(pose, 0.01)
+        return hlc.log()
+
+    base, rho, crs, both = run(), run(printed_rho_psi=True), run(printed_cross_term=True), run(printed_signs=True)
+    assert rho["rho_psi"] == pytest.approx(-base["rho_psi"]) and crs["rho_psi"] == base["rho_psi"]
+    assert both == run(printed_rho_psi=True, printed_cross_term=True)
+    assert len({(r["vy_ref"], r["vz_ref"]) for r in (base, rho, crs, both)}) == 4
