@@ -3,7 +3,9 @@
 
 - `pbn_interfaces_py`, the pure contract, imports no other pbn package and nothing of ROS;
 - `pbn_ros`, the ROS runtime, imports only pbn_interfaces_py among pbn packages;
-- role packages never import `pbn`, the application;
+- role packages never import `pbn`, the application, or `pbn_fast`, its compiled twin (one layer with
+  `pbn`: it builds pbn's RunResult from pbn's RunConfig, and pbn imports it optionally; a top-level
+  package of its own so that numba's on-disk cache and a missing numba stay apart from pbn);
 - controllers never import the plant or the drivers (pbn_sim, pbn_drivers);
 - in role packages only node modules (node.py, *_node.py) import rclpy, pbn_ros or ROS messages;
 - the packages import each other without cycles, and so do the modules of each package.
@@ -21,9 +23,15 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 CONTRACT = "pbn_interfaces_py"
 RUNTIME = "pbn_ros"
 APP = "pbn"
+FAST = "pbn_fast"  # the application's compiled twin: one layer with APP (module docstring)
 CONTROLLERS = {"pbn_hlc", "pbn_llc", "pbn_allocator", "pbn_estimator"}
 ROLES = CONTROLLERS | {"pbn_sim", "pbn_drivers", "pbn_safety", "pbn_tracking", "pbn_record", "pbn_estimator"}
-PACKAGES = {CONTRACT, RUNTIME, APP} | ROLES
+PACKAGES = {CONTRACT, RUNTIME, APP, FAST} | ROLES
+
+
+def layer(package: str) -> str:
+    """The layer of a package: its own name, pbn for pbn_fast."""
+    return APP if package == FAST else package
 
 
 @dataclass(frozen=True)
@@ -119,8 +127,8 @@ def violations(imports: list[Import]) -> list[str]:
             out.append(f"{i} (the contract, pbn_interfaces_py, imports nothing of ROS)")
         if p == RUNTIME and other_pbn and q != CONTRACT:
             out.append(f"{i} (the ROS runtime, pbn_ros, imports only pbn_interfaces_py among pbn packages)")
-        if p in ROLES and q == APP:
-            out.append(f"{i} (a role package never imports the application, pbn)")
+        if p in ROLES and layer(q) == APP:
+            out.append(f"{i} (a role package never imports the application, pbn or pbn_fast)")
         if p in CONTROLLERS and q in ("pbn_sim", "pbn_drivers"):
             out.append(f"{i} (a controller never imports the plant or the drivers)")
         if p in ROLES and not is_node_module(i.module) and (q == RUNTIME or is_ros(i.target)):
@@ -200,14 +208,15 @@ def test_imports_keep_the_layer_rules():
 
 
 def test_the_packages_import_each_other_without_cycles():
-    edges = _graph(IMPORTS, lambda i: (i.package, i.target_package if i.target_package in PACKAGES else None))
+    edges = _graph(IMPORTS, lambda i: (layer(i.package), layer(i.target_package) if i.target_package in PACKAGES
+                                       and layer(i.target_package) != layer(i.package) else None))
     bad = describe_cycles(edges)
     assert not bad, _report("import cycles between packages", bad)
 
 
 def test_the_modules_of_a_package_import_each_other_without_cycles():
-    edges = _graph(IMPORTS, lambda i: (i.module, i.target if i.target_package == i.package and _is_module(i.target)
-                                       else None))
+    edges = _graph(IMPORTS, lambda i: (i.module, i.target if layer(i.target_package) == layer(i.package)
+                                       and _is_module(i.target) else None))
     bad = describe_cycles(edges)
     assert not bad, _report("import cycles between the modules of a package", bad)
 

@@ -33,7 +33,10 @@ def curvature_demand(cfg, path: ReferencePath) -> tuple[float, float]:
     return float(demand[i]), float(s[i])
 
 
-def feasibility(cfg, path: ReferencePath) -> dict:
-    """metrics.json's "feasibility": the demand ratio, where, and whether the true needle can follow."""
+def feasibility(cfg, path: ReferencePath | None) -> dict | None:
+    """metrics.json's "feasibility": the demand ratio, where, and whether the true needle can follow
+    (None without a path: a bag whose path could not be rebuilt)."""
+    if path is None:
+        return None
     d, at = curvature_demand(cfg, path)
     return {"curvature_demand": d, "at_mm": at, "feasible": bool(d <= 1.0 + 1e-9)}
