@@ -41,18 +41,22 @@ ROOT = Path(__file__).resolve().parents[1]
 # slotine_li's gains from the search (--search; docs/derivation.md, "LLC"): the paper's kp = 40,
 # kd = 10, lam = 3.5 (within 3 % of the best RMS, the smallest kp there); and the best point of
 # the matched family (Kpd = 32, lam = 10), for which the proof's s-dynamics hold exactly
-SLOTINE = {"form": "slotine_li"}
-SLOTINE_MATCHED = {"form": "slotine_li", "kp": 320.0, "kd": 42.0, "lam": 10.0}
+# every reading starts from the paper's LLC (Sec. III-B gains, today's reading), whatever the
+# case config's own llc section holds (the tuned configs run slotine_li with tuned gains)
+PAPER = {"form": "rate", "kp": 40.0, "kd": 10.0, "lam": 3.5, "gamma": 15.0, "gamma_reading": "inverse",
+         "rbf_layout": "rows", "adaptation_guard": "freeze", "deriv_tau": 0.05}
+SLOTINE = {**PAPER, "form": "slotine_li"}
+SLOTINE_MATCHED = {**SLOTINE, "kp": 320.0, "kd": 42.0, "lam": 10.0}
 
 # name -> llc overrides (merged into the case's llc section)
 READINGS: dict[str, dict] = {
-    "original (rate, 1/gamma, rows, freeze)": {},
-    "gamma gain": {"gamma_reading": "gain"},
-    "grid 5x5": {"rbf_layout": "grid"},
-    "guard off": {"adaptation_guard": "off"},
-    "projection": {"adaptation_guard": "projection"},
-    "gamma gain, guard off": {"gamma_reading": "gain", "adaptation_guard": "off"},
-    "gamma gain, projection": {"gamma_reading": "gain", "adaptation_guard": "projection"},
+    "original (rate, 1/gamma, rows, freeze)": PAPER,
+    "gamma gain": {**PAPER, "gamma_reading": "gain"},
+    "grid 5x5": {**PAPER, "rbf_layout": "grid"},
+    "guard off": {**PAPER, "adaptation_guard": "off"},
+    "projection": {**PAPER, "adaptation_guard": "projection"},
+    "gamma gain, guard off": {**PAPER, "gamma_reading": "gain", "adaptation_guard": "off"},
+    "gamma gain, projection": {**PAPER, "gamma_reading": "gain", "adaptation_guard": "projection"},
     "slotine_li": SLOTINE,
     "slotine_li, gamma gain": {**SLOTINE, "gamma_reading": "gain"},
     "slotine_li, gamma gain, projection": {**SLOTINE, "gamma_reading": "gain", "adaptation_guard": "projection"},
@@ -60,6 +64,7 @@ READINGS: dict[str, dict] = {
                                                  "adaptation_guard": "projection"},
     "slotine_li matched (Kpd 32, lam 10)": SLOTINE_MATCHED,
     "slotine_li matched, gamma gain": {**SLOTINE_MATCHED, "gamma_reading": "gain"},
+    "the case config's own llc (tuned)": {},
 }
 
 # the fields that matter with mode pd (the adaptive term's are left out of the cache key)

@@ -1,5 +1,6 @@
 # Case 2, TUNED set. Same plant, path, disturbances and bounds as config/paper_case2.yaml;
-# only controller gains and the allocator's neutral offset differ, each marked "TUNED" with the reason (evidence: docs/tuning.md).
+# only the controllers (gains, the LLC's reading, the tip-state estimator), the control rate and the allocator's
+# neutral offset differ, each marked "TUNED" with the reason (evidence: docs/tuning.md).
 # Units: mm, s, rad, 1/mm.
 description: "Tuned gains, Case 2: Case 1 plus high-frequency disturbances (Sec. III-B)"
 path:

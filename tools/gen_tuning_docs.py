@@ -622,7 +622,7 @@ READING_ROWS = (("original (rate, 1/gamma, rows, freeze)", ("pd", "adaptive")), 
                 ("gamma gain, projection", ("adaptive",)), ("slotine_li", ("pd", "adaptive")),
                 ("slotine_li, gamma gain, projection", ("adaptive",)),
                 ("slotine_li, gamma gain, grid, projection", ("adaptive",)),
-                ("slotine_li matched (Kpd 32, lam 10)", ("pd",)))
+                ("slotine_li matched (Kpd 32, lam 10)", ("pd",)), ("the case config's own llc (tuned)", ("pd", "adaptive")))
 READING_SCENARIOS = (("Case 1", "case1", {}), ("Case 2", "case2", {}),
                      ("Case 2, 50 ms actuator lag", "case2", {"plant": {"actuator_tau": 0.05}}),
                      ("Case 2, isotropic true EFM", "case2", {"plant": {"efm_shape": "isotropic"}}),
