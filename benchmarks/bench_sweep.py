@@ -26,6 +26,13 @@ which is which.
 covers it) through the default path when its estimate is under 10 min, reports the wall time and
 checks its rows of the sample's runs against the per-run path's. Results are printed and written
 as JSON to --out (default benchmarks/results/bench_sweep.json).
+
+Measured on this 2-core VM (shared with other jobs: load 2-5), config/case1.yaml with the
+estimator, covered since pbn_fast's ESKF twin: the 40-run sample 17.7 s (default) vs 234.7 s
+(per-run), 13.2x, rows to 4e-13 mm; the whole study 149 s = 2.5 min on the default path (the
+per-run path extrapolates to ~97 min). Layouts, 1,000 runs: 2 workers x 1 thread 191 s, 1 worker x
+2 threads 187 s, in-process 176 s (within the load's noise; without the estimator, at a lower
+load: 86 s, 101 s, 141 s, so the default stays one single-threaded worker per core).
 """
 
 from __future__ import annotations
@@ -163,7 +170,8 @@ def _full(name: str, config: Path, spec: dict, workers: int, estimate: float, tm
     out = tmp / f"{name}-full"
     r, t = _timed(config, spec, out, workers=workers)
     cmp_ = _compare(_rows(out), _rows(tmp / f"{name}-python"))
-    print(f"\n{name}: the whole study, {len(r.executed)} runs ({r.ok} ok, {r.failed} failed), on the default path: "
+    print(f"\n{name}: the whole study, {len(r.executed)} runs executed ({r.ok} ok; {r.failed} failed or invalid of "
+          f"the plan's {r.planned}), on the default path: "
           f"{t:.1f} s = {t / 60:.2f} min (goal: <= 5 min on 2 cores) [{r.engines.line()}]")
     print(f"  against the per-run path on the sample's {cmp_['runs_compared']} runs: identical {cmp_['identical']}, "
           f"largest position difference {cmp_['max_position_diff_mm']:.3g} mm")
