@@ -66,7 +66,7 @@ def test_tiny_tune_writes_every_output_and_resumes(tmp_path, monkeypatch):
         assert (out / f).is_file() and (out / f).stat().st_size > 0, f
     rows = _trials(out)
     assert [int(x["trial"]) for x in rows] == [0, 1, 2] and {x["state"] for x in rows} == {"complete"}
-    assert rows[0]["baseline"] == "True" and float(rows[0]["hlc.kb"]) == 5.0 and float(rows[0]["llc.kp[rel]"]) == 1.0
+    assert rows[0]["baseline"] == "True" and float(rows[0]["hlc.kb"]) == load_config(CASE1).hlc.kb and float(rows[0]["llc.kp[rel]"]) == 1.0
     for x in rows:
         assert 0 < float(x["objective"]) < 10 and x["failed"] == "0" and x["infeasible"] == "0"
         assert float(x["position_error_mm.rms.max"]) >= float(x["position_error_mm.rms.mean"]) > 0
@@ -77,7 +77,7 @@ def test_tiny_tune_writes_every_output_and_resumes(tmp_path, monkeypatch):
     text = (out / "best.yaml").read_text()
     cfg = load_config(out / "best.yaml")
     assert cfg.hlc.kb == pytest.approx(float(best["hlc.kb"]))
-    assert cfg.llc.kp == pytest.approx(40.0 * float(best["llc.kp[rel]"]))
+    assert cfg.llc.kp == pytest.approx(load_config(CASE1).llc.kp * float(best["llc.kp[rel]"]))
     assert cfg.sim.dt == load_config(CASE1).sim.dt and cfg.sim.duration == 120.0
     head = [ln for ln in text.splitlines() if ln.startswith("#")]
     for words in ("gains TUNED by `pbn tune`", f"sha256 {__import__('hashlib').sha256(spec.read_bytes()).hexdigest()}",

@@ -136,12 +136,12 @@ def test_scenarios_are_drawn_once_and_gains_go_on_top():
     a, b = draw(base, sp), draw(base, sp)
     assert a.ids == b.ids and len(set(a.ids)) == 3  # deterministic, distinct
     assert draw(base, sp, seed=4).ids != a.ids
-    assert base_values(a, sp.gains) == {"hlc.kb": 5.0, "llc.kp": 1.0}
+    assert base_values(a, sp.gains) == {"hlc.kb": base.hlc.kb, "llc.kp": 1.0}
     cfgs = with_gains(a, sp.gains, {"hlc.kb": 3.0, "llc.kp": 1.5})
     for c, r in zip(cfgs, a.runs):
         assert c["hlc"]["kb"] == 3.0 and c["llc"]["kp"] == pytest.approx(1.5 * base.llc.kp)  # 1.5 x the base's
         assert c["disturbance"]["scale"] == r.config["disturbance"]["scale"] and c["sim"]["dt"] == 0.01
-    assert a.runs[0].config["hlc"]["kb"] == 5.0  # the scenarios themselves are untouched
+    assert a.runs[0].config["hlc"]["kb"] == base.hlc.kb  # the scenarios themselves are untouched
 
 
 # ------------------------------------------------------------------ the score
