@@ -11,27 +11,28 @@ needle:
   kmax: 0.015            # maximum curvature, one forward segment [1/mm]
   kmin: 0.0125           # NOT in the paper: two forward segments [1/mm]; docs/derivation.md, "EFM"
   offset_ref: 35.0       # NOT in the paper: projected offset of delta_pr = 1 [mm] (= b_upper)
-hlc:                     # gains from `pbn tune` over 16 scenarios (disturbance x0.5-1.5, initial error x0-1.5,
-  c1: 1.1                #   true Kmin/Kmax +-5 %, 0-50 ms actuator lag, 0-20 um noise; each gain jittered +-20 %)
-  c2: 0.1267             # TUNED by pbn tune (studies/tune_case1.yaml, trial 138; docs/tuning.md §3)
+hlc:
+  c1: 1.1
+  c2: 0.066             # TUNED (paper 1.24): c2/c1 = 0.06; the cross term c2/c1 v1 z_e is a
+                         # position gain; 1.13 1/s asks for curvature rates the 2 mm/s segments lack
   ka: 0.8                # [1/s]
-  kb: 6.658              # TUNED by pbn tune (studies/tune_case1.yaml, trial 138; docs/tuning.md §3)
-  kc: 19.97              # TUNED by pbn tune (studies/tune_case1.yaml, trial 138; docs/tuning.md §3)
-  d1: 140.8              # TUNED by pbn tune (studies/tune_case1.yaml, trial 138; docs/tuning.md §3)
-  d2: 31.67              # TUNED by pbn tune (studies/tune_case1.yaml, trial 138; docs/tuning.md §3)
+  kb: 5.0                # TUNED (paper 15) [1/s]: angle loop slower than the segment slew
+  kc: 5.0                # TUNED (paper 15) [1/s]
+  d1: 70.0               # TUNED (paper 150) [mm]: steeper approach, done before the path
+  d2: 70.0               # TUNED (paper 150) [mm]   curvature peaks (s = 30 mm, 95 % of Kmax)
 llc:
   mode: adaptive         # adaptive | pd | ideal
   form: slotine_li       # TUNED (default rate): u drives the offset command's acceleration and s = e' + Lambda e
                          # the update, the reading of the paper's proof (eqs. 13-15); docs/tuning.md §4.1
-  kp: 655.9              # TUNED by pbn tune (studies/tune_case1.yaml, trial 138; docs/tuning.md §3)
-  kd: 90.51              # TUNED by pbn tune (studies/tune_case1.yaml, trial 138; docs/tuning.md §3)
+  kp: 320.0              # TUNED (paper 40): kp = Kpd Lambda, kd = Kpd + Lambda with Kpd = 32 ("matched",
+  kd: 42.0               # TUNED (paper 10)   the structure of the proof); holds a 50 ms actuator lag (§4.1);
+                         # pbn tune's gains are not used: worse with an Aurora-like tracker (§3.1)
   n_rbf: 25              # m RBFs per channel, equally spaced on [rbf_min, rbf_max]
   rbf_min: -0.03         # [rad/s] (the paper's "[-0.03 0.03] mm^-1" times v1 = 1 mm/s)
   rbf_max: 0.03
   sigma: 0.01            # [rad/s]
   gamma: 15.0            # Gamma = 15 I
-  lam: 27.68             # TUNED by pbn tune (studies/tune_case1.yaml, trial 138; docs/tuning.md §3)
-  deriv_tau: 0.02472     # TUNED by pbn tune (studies/tune_case1.yaml, trial 138; docs/tuning.md §3)
+  lam: 10.0              # TUNED (paper 3.5) [1/s]: Lambda of the matched gains
 estimator:                # the tip-state filter (docs/derivation.md, "Tip-state estimation"): the HLC and
   enabled: true           # the LLC use its pose and realised commands instead of raw tracker samples
   sigma_p_mm: 0.05        # [mm] tracker noise the filter assumes (Aurora-like; robust to a perfect tracker)
