@@ -130,4 +130,7 @@ def test_the_graph_sim_node_integrates_the_same_true_plant_as_the_loop(tmp_path)
     for c in ("vy", "vz"):
         assert np.max(np.abs(r.log[c] - glog[c])) < 1e-9, c
     model = run(config(5.0)).log
-    assert np.max(np.abs(r.log["z"] - model["z"])) > 0.01  # the plant made a difference
+    # the plant made a difference: to the offsets the segments hold (lag, backlash, delay) and to the
+    # tip (far above the 1e-6 mm of the graph's equality above)
+    assert min(np.max(np.abs(r.log[c] - model[c])) for c in ("S1", "S2", "S3", "S4")) > 0.1
+    assert np.max(np.abs(r.log["z"] - model["z"])) > 1e-3
