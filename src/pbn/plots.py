@@ -440,14 +440,18 @@ def _commands_figure_of(runs: list[_Run], title: str):
 
 
 # ------------------------------------------------------------------ segments (Fig. 9/12) and rates
-def _segments_figure_of(runs: list[_Run], title: str):
-    single = len(runs) == 1
+def _segment_axes(single: bool):
+    """(figure, one axes per segment): one shared axes for a single run, a 2 x 2 grid for several."""
     if single:
         fig, ax = plt.subplots(figsize=(11, 4.5), layout="constrained")
-        axs = [ax] * 4
-    else:
-        fig, grid = plt.subplots(2, 2, figsize=(12, 6.5), sharex=True, layout="constrained")
-        axs = list(grid.flat)
+        return fig, [ax] * 4
+    fig, grid = plt.subplots(2, 2, figsize=(12, 6.5), sharex=True, layout="constrained")
+    return fig, list(grid.flat)
+
+
+def _segments_figure_of(runs: list[_Run], title: str):
+    single = len(runs) == 1
+    fig, axs = _segment_axes(single)
     r0 = runs[0]
     for i, a in enumerate(axs, start=1):
         for r in runs:
@@ -473,12 +477,7 @@ def _segments_figure_of(runs: list[_Run], title: str):
 
 def _rates_figure_of(runs: list[_Run], title: str):
     single = len(runs) == 1
-    if single:
-        fig, ax = plt.subplots(figsize=(11, 4.5), layout="constrained")
-        axs = [ax] * 4
-    else:
-        fig, grid = plt.subplots(2, 2, figsize=(12, 6.5), sharex=True, layout="constrained")
-        axs = list(grid.flat)
+    fig, axs = _segment_axes(single)
     for i, a in enumerate(axs, start=1):
         for r in runs:
             if _has(r.rate[f"S{i}_rate"]):

@@ -179,20 +179,7 @@ def hypot(a, b):
     if e < -1021:
         return math.hypot(a, b)  # (subnormal scale: never met by the cores' arguments)
     scale = math.ldexp(1.0, -e)
-    csum, frac1, frac2 = 1.0, 0.0, 0.0
-    for x in (a * scale, b * scale):
-        ph, pl = _dl_mul(x, x)
-        csum, sl = _dl_sum(csum, ph)
-        frac1 += pl
-        frac2 += sl
-    h = math.sqrt(csum - 1.0 + (frac1 + frac2))
-    ph, pl = _dl_mul(-h, h)
-    csum, sl = _dl_sum(csum, ph)
-    frac1 += pl
-    frac2 += sl
-    x = csum - 1.0 + (frac1 + frac2)
-    h += x / (2.0 * h)
-    return h / scale
+    return _compensated_norm(a, b, 0.0, scale)  # (a zero third term adds exactly nothing)
 
 
 @njit(cache=True)
@@ -214,6 +201,13 @@ def dist3(p, q):
     if e < -1021:
         return math.sqrt(a * a + b * b + c * c)  # (subnormal scale: never met by the cores' arguments)
     scale = math.ldexp(1.0, -e)
+    return _compensated_norm(a, b, c, scale)
+
+
+@njit(cache=True)
+def _compensated_norm(a, b, c, scale):
+    """sqrt(a^2 + b^2 + c^2) as CPython 3.11's vector_norm computes it from the scaled values:
+    compensated sums of the squares, then one differential correction (shared by hypot, dist3)."""
     csum, frac1, frac2 = 1.0, 0.0, 0.0
     for x in (a * scale, b * scale, c * scale):
         ph, pl = _dl_mul(x, x)
