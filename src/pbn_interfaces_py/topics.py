@@ -26,6 +26,17 @@ paper's millimetres; messages are converted only in `pbn_ros.msgs`.
 | /pbn/resume | std_msgs/String | the user (`pbn resume`) | request to leave a halt: a token signed with the run's key (pbn_interfaces_py.authority); unsigned ones are refused |
 | /pbn/authority | std_msgs/String | safety supervisor, pbn run | signed tokens (pbn_interfaces_py.authority): the supervisor's resume grants (the only thing that clears a halt), pbn run's heartbeat (20 Hz) |
 | /rosout | rcl_interfaces/Log | every node (rclpy) | log lines; recorded so a bag keeps the run's log |
+| /tf | tf2_msgs/TFMessage | tip-state source (estimator, else tracker), HLC | world -> tip, world -> virtual_target, each stamped like the message it comes from |
+| /tf_static | tf2_msgs/TFMessage | needle sim / tracker source | world -> tracker (the registration), transient-local |
+| /parameter_events | rcl_interfaces/ParameterEvent | every node (rclpy) | parameter changes; recorded so a bag keeps every live gain change |
+
+Services (std_srvs, names relative to the graph's namespace like the topics):
+
+| service | type | server | what it does |
+|---|---|---|---|
+| /pbn/safety/halt | std_srvs/Trigger | safety supervisor | halt now (anyone may stop the rig); success = halted |
+| /pbn/safety/status | std_srvs/Trigger | safety supervisor | success = not halted; message = the supervisor's state as JSON |
+| /pbn/safety/resume | std_srvs/Trigger | safety supervisor | the verdict on the latest signed resume request (/pbn/resume): the domain is unauthenticated, so a bare call never resumes |
 
 Every stamped message of one control step carries the stamp of the tip pose it was computed
 from, so a node can pair its inputs by stamp (see `StampSync`).
@@ -85,6 +96,9 @@ AUTHORITY = Topic("/pbn/authority", "std_msgs/msg/String", bounded=10)  # signed
 ALL = (CLOCK, JOINT_STATES, TIP_POSE_TRUE, REALISED_COMMAND, TIP_POSE, TIP_STATE, COMMAND_REF, VIRTUAL_TARGET,
        TRACKING_ERROR, REFERENCE_PATH, OFFSET_CMD, SEGMENT_COMMANDS, SEGMENT_TARGETS, DIAGNOSTICS, PATH_MARKERS, NEEDLE_MARKERS, START,
        HALT, RESUME, AUTHORITY)
+TF = Topic("/tf", "tf2_msgs/msg/TFMessage")
+TF_STATIC = Topic("/tf_static", "tf2_msgs/msg/TFMessage", latched=True)
+PARAMETER_EVENTS = Topic("/parameter_events", "rcl_interfaces/msg/ParameterEvent")  # rclpy's own publisher
 RECORDED_EXTRA = (ROSOUT,)
 RECORDED = ALL + RECORDED_EXTRA  # what `pbn run --record` records
 
@@ -93,3 +107,16 @@ ROLES = ("sim", "tracker", "estimator", "hlc", "llc", "allocator", "safety")
 NODE_NAMES = {"sim": "needle_sim", "tracker": "em_tracker", "estimator": "estimator", "hlc": "hlc", "llc": "llc",
               "allocator": "allocator", "safety": "safety"}
 TIP_FRAME = "tip"  # the child frame of /pbn/tip_state (the needle tip {N})
+TRACKER_FRAME = "tracker"  # the EM tracker's field generator frame; world -> tracker is the registration (/tf_static)
+
+
+@dataclass(frozen=True)
+class Service:
+    name: str
+    type: str  # "pkg/srv/Type"
+
+
+HALT_SRV = Service("/pbn/safety/halt", "std_srvs/srv/Trigger")
+STATUS_SRV = Service("/pbn/safety/status", "std_srvs/srv/Trigger")
+RESUME_SRV = Service("/pbn/safety/resume", "std_srvs/srv/Trigger")
+SERVICES = (HALT_SRV, STATUS_SRV, RESUME_SRV)
