@@ -26,9 +26,6 @@ paper's millimetres; messages are converted only in `pbn_ros.msgs`.
 | /pbn/resume | std_msgs/String | the user (`pbn resume`) | request to leave a halt: a token signed with the run's key (pbn_interfaces_py.authority); unsigned ones are refused |
 | /pbn/authority | std_msgs/String | safety supervisor, pbn run | signed tokens (pbn_interfaces_py.authority): the supervisor's resume grants (the only thing that clears a halt), pbn run's heartbeat (20 Hz) |
 | /rosout | rcl_interfaces/Log | every node (rclpy) | log lines; recorded so a bag keeps the run's log |
-| /tf | tf2_msgs/TFMessage | tip-state source (estimator, else tracker), HLC | world -> tip, world -> virtual_target, each stamped like the message it comes from |
-| /tf_static | tf2_msgs/TFMessage | needle sim / tracker source | world -> tracker (the registration), transient-local |
-| /parameter_events | rcl_interfaces/ParameterEvent | every node (rclpy) | parameter changes; recorded so a bag keeps every live gain change |
 
 Services (std_srvs, names relative to the graph's namespace like the topics):
 
@@ -96,9 +93,6 @@ AUTHORITY = Topic("/pbn/authority", "std_msgs/msg/String", bounded=10)  # signed
 ALL = (CLOCK, JOINT_STATES, TIP_POSE_TRUE, REALISED_COMMAND, TIP_POSE, TIP_STATE, COMMAND_REF, VIRTUAL_TARGET,
        TRACKING_ERROR, REFERENCE_PATH, OFFSET_CMD, SEGMENT_COMMANDS, SEGMENT_TARGETS, DIAGNOSTICS, PATH_MARKERS, NEEDLE_MARKERS, START,
        HALT, RESUME, AUTHORITY)
-TF = Topic("/tf", "tf2_msgs/msg/TFMessage")
-TF_STATIC = Topic("/tf_static", "tf2_msgs/msg/TFMessage", latched=True)
-PARAMETER_EVENTS = Topic("/parameter_events", "rcl_interfaces/msg/ParameterEvent")  # rclpy's own publisher
 RECORDED_EXTRA = (ROSOUT,)
 RECORDED = ALL + RECORDED_EXTRA  # what `pbn run --record` records
 
