@@ -31,9 +31,9 @@ Services (std_srvs, names relative to the graph's namespace like the topics):
 
 | service | type | server | what it does |
 |---|---|---|---|
-| /pbn/safety/halt | std_srvs/Trigger | safety supervisor | halt now (anyone may stop the rig); success = halted |
-| /pbn/safety/status | std_srvs/Trigger | safety supervisor | success = not halted; message = the supervisor's state as JSON |
-| /pbn/safety/resume | std_srvs/Trigger | safety supervisor | the verdict on the latest signed resume request (/pbn/resume): the domain is unauthenticated, so a bare call never resumes |
+| `/pbn/safety/halt` | std_srvs/Trigger | safety supervisor | halt now (anyone may stop the rig); success = halted |
+| `/pbn/safety/status` | std_srvs/Trigger | safety supervisor | success = not halted; message = the supervisor's state as JSON |
+| `/pbn/safety/resume` | std_srvs/Trigger | safety supervisor | the verdict on the latest signed resume request (/pbn/resume): the domain is unauthenticated, so a bare call never resumes |
 
 Every stamped message of one control step carries the stamp of the tip pose it was computed
 from, so a node can pair its inputs by stamp (see `StampSync`).
