@@ -20,6 +20,9 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   .venv/bin/python -m pip install -q --no-deps 'scikit-surgerynditracker>=1.0.6'
   touch "$stamp"
 fi
+# tf2_msgs (/tf, /tf_static) has no PyPI wheel: generate and compile it into .venv from
+# interfaces/ with the wheels' rosidl tool chain and gcc (~2 s; skipped while up to date)
+.venv/bin/python tools/build_interfaces.py
 # Compile the control chain's numba kernels (pbn_fast) now, into numba's on-disk cache, so the first
 # `pbn simulate` / `pbn sweep` does not wait for it: ~70 s cold on this 2-core machine (measured with
 # NUMBA_CACHE_DIR an empty folder), then ~2 s a process from the cache (1.5 s of it numba's import).
