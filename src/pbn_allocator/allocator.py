@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pbn_interfaces_py.errors import SolverError
+from pbn_interfaces_py.live import check_live
 from pbn_interfaces_py.needle import B
 
 from .config import AllocatorConfig
@@ -80,13 +81,22 @@ class SegmentAllocator:
     """Plain object: solve(problem) -> AllocationSolution. Stateless; the caller keeps S_prev."""
 
     def __init__(self, config: AllocatorConfig):
-        self.config = config
-        self.Q = np.diag(config.weights)
         if config.backend == "qpsolvers":
             import qpsolvers  # the solver name was checked by AllocatorConfig
 
             self._solve_qp = qpsolvers.solve_qp
+        self._use(config)
+
+    def _use(self, config: AllocatorConfig) -> None:
+        self.config = config
+        self.Q = np.diag(config.weights)
         self._w = tuple(config.weights)
+
+    def set_config(self, config: AllocatorConfig) -> None:
+        """A new objective (weights, neutral) from the next solve on. Only live fields
+        (pbn_interfaces_py.live) may differ: a ConfigError names a read-only one (the bounds)."""
+        check_live("allocator", self.config, config)
+        self._use(config)
 
     def box(self, s_prev, dt: float) -> tuple[list[float], list[float]]:
         """Per-segment bounds (lo, hi) in mm combining offset and rate limits."""

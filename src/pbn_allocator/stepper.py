@@ -30,6 +30,7 @@ import math
 from typing import Callable
 
 from pbn_interfaces_py.bounds import within_bounds
+from pbn_interfaces_py.live import Handover
 from pbn_interfaces_py.needle import NeedleParams
 from pbn_interfaces_py.sync import StampSync
 from pbn_safety.config import SafetyConfig
@@ -42,9 +43,11 @@ from .config import AllocatorConfig
 class AllocatorStepper:
     def __init__(self, needle: NeedleParams, cfg: AllocatorConfig, dt: float, pairing: str = "stamp",
                  error: Callable[[str], None] | None = None, clock: Callable[[], int] | None = None,
-                 safety: SafetyConfig | None = None):
+                 safety: SafetyConfig | None = None,
+                 applied: Callable[[int, AllocatorConfig, AllocatorConfig], None] | None = None):
         self.needle = needle
         self.alloc = SegmentAllocator(cfg)
+        self.live = Handover("allocator", cfg, applied)  # live objective changes, taken at the next step
         self.dt = dt
         self.pairing = pairing
         self.error = error
@@ -57,6 +60,11 @@ class AllocatorStepper:
         self.halted = False
         self.limited_now = False
         self.steps = self.blocked = self.limited_steps = 0
+
+    def set_config(self, cfg: AllocatorConfig) -> None:
+        """A new live objective (pbn_interfaces_py.live), applied from the next step on; a
+        ConfigError names a read-only field that differs (the bounds)."""
+        self.live.offer(cfg)
 
     def on_halt(self, data: bool) -> None:
         self.halted = bool(data)
@@ -87,6 +95,9 @@ class AllocatorStepper:
             prev = tuple(d["joints"])
             if self.rate_ref is not None:
                 prev = self.rate_ref
+            new = self.live.take(step_ns)
+            if new is not None:
+                self.alloc.set_config(new)
             sol = self.alloc.solve(AllocationProblem((dy * off, dz * off), prev, self.dt))
             self.limited_steps += sol.limited
             self.limited_now = bool(sol.limited)

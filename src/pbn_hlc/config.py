@@ -10,15 +10,20 @@ from pbn_interfaces_py.schema import spec
 
 @dataclass(frozen=True)
 class HLCConfig:
-    """Gains of eqs. (3)-(5). Lengths in mm, rates in 1/s."""
+    """Gains of eqs. (3)-(5). Lengths in mm, rates in 1/s.
 
-    c1: float = field(default=1.1, metadata=spec(0.0, None, lo_open=True, unit="mm^2 (Lyapunov weight)"))
-    c2: float = field(default=1.24, metadata=spec(0.0, None, lo_open=True, unit="rad^2 (Lyapunov weight)"))
-    ka: float = field(default=0.8, metadata=spec(0.0, None, lo_open=True, unit="1/s", doc="eq. (4)"))
-    kb: float = field(default=15.0, metadata=spec(0.0, None, lo_open=True, unit="1/s", doc="pitch gain, eq. (5)"))
-    kc: float = field(default=15.0, metadata=spec(0.0, None, lo_open=True, unit="1/s", doc="yaw gain, eq. (5)"))
-    d1: float = field(default=150.0, metadata=spec(0.0, None, lo_open=True, unit="mm", doc="eq. (3), z"))
-    d2: float = field(default=150.0, metadata=spec(0.0, None, lo_open=True, unit="mm", doc="eq. (3), y"))
+    Live (spec live=True, changeable while a run goes on): the gains and weights of eqs. (3)-(5),
+    read afresh at every step (the virtual target's s is kept). Read-only: epsilon (eq. 6's
+    margin, checked at load and not used by a step: a change would do nothing), saturate (a
+    limit) and the printed_* sign choices (which law runs)."""
+
+    c1: float = field(default=1.1, metadata=spec(0.0, None, lo_open=True, unit="mm^2 (Lyapunov weight)", live=True))
+    c2: float = field(default=1.24, metadata=spec(0.0, None, lo_open=True, unit="rad^2 (Lyapunov weight)", live=True))
+    ka: float = field(default=0.8, metadata=spec(0.0, None, lo_open=True, unit="1/s", doc="eq. (4)", live=True))
+    kb: float = field(default=15.0, metadata=spec(0.0, None, lo_open=True, unit="1/s", doc="pitch gain, eq. (5)", live=True))
+    kc: float = field(default=15.0, metadata=spec(0.0, None, lo_open=True, unit="1/s", doc="yaw gain, eq. (5)", live=True))
+    d1: float = field(default=150.0, metadata=spec(0.0, None, lo_open=True, unit="mm", doc="eq. (3), z", live=True))
+    d2: float = field(default=150.0, metadata=spec(0.0, None, lo_open=True, unit="mm", doc="eq. (3), y", live=True))
     epsilon: float = field(default=0.1, metadata=spec(0.0, math.pi / 2, lo_open=True, hi_open=True,
                                                       unit="rad", doc="margin of eq. (6)"))
     saturate: bool = field(default=True, metadata=spec(doc="limit |v_ref| to Kmax v1"))

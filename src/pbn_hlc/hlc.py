@@ -27,6 +27,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from pbn_interfaces_py.live import check_live
+
 from .config import HLCConfig
 from .path import ReferencePath
 
@@ -64,14 +66,24 @@ class PathFollowingHLC:
     """
 
     def __init__(self, config: HLCConfig, path: ReferencePath, v1: float, kmax: float):
-        self.config, self.path, self.v1, self.kmax = config, path, float(v1), float(kmax)
+        self.path, self.v1, self.kmax = path, float(v1), float(kmax)
+        self._use(config)
+        self.reset()
+
+    def _use(self, config: HLCConfig) -> None:
+        self.config = config
         self._g = config.c2 / config.c1
         rho = config.printed_signs or config.printed_rho_psi
         crs = config.printed_signs or config.printed_cross_term
         self._sy = 1.0 if rho else -1.0   # sign of rho_psi (eq. 3)
         self._sx = 1.0 if crs else -1.0   # sign of the u_psi cross term (eq. 5)
         self._cos = not crs               # the corrected cross term carries cos(theta_e)
-        self.reset()
+
+    def set_config(self, config: HLCConfig) -> None:
+        """New gains from the next step on; s (the virtual target) is kept. Only live fields
+        (pbn_interfaces_py.live) may differ: a ConfigError names a read-only one."""
+        check_live("hlc", self.config, config)
+        self._use(config)
 
     def reset(self, s0: float = 0.0) -> None:
         self.s = float(s0)

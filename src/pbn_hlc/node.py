@@ -19,7 +19,7 @@ from pbn_interfaces_py.step_params import StepParams
 from pbn_ros import msgs
 from pbn_ros.halt import HaltFollower
 from pbn_ros.node import publisher, run_node, subscription
-from pbn_ros.ros_params import declare_config
+from pbn_ros.ros_params import applied_logger, declare_config
 from pbn_safety.config import SafetyConfig
 from pbn_safety.stamps import node_clock
 
@@ -36,9 +36,11 @@ class HLCNode(rclpy.node.Node):
         step = declare_config(self, "step", StepParams)
         dt = step.control_period
         self.path = make_path(path_cfg, needle.kmax, step.base_dir)
-        self.core = HLCStepper(declare_config(self, "hlc", HLCConfig), self.path, needle.v1, needle.kmax,
+        # hlc.* gains are live (set at run time, applied at the next step; pbn_ros.ros_params)
+        hlc_cfg = declare_config(self, "hlc", HLCConfig, on_change=lambda c: self.core.set_config(c))
+        self.core = HLCStepper(hlc_cfg, self.path, needle.v1, needle.kmax,
                                declare_config(self, "safety", SafetyConfig), dt, warn=self.get_logger().warning,
-                               clock=node_clock(step.clock_mode))
+                               clock=node_clock(step.clock_mode), applied=applied_logger(self, "hlc"))
         self.pubs = {t.name: publisher(self, t) for t in (tp.COMMAND_REF, tp.VIRTUAL_TARGET, tp.TRACKING_ERROR)}
         self.Cmd, self.Pose = msgs.msg_class(tp.COMMAND_REF), msgs.msg_class(tp.VIRTUAL_TARGET)
         self.pub_path = publisher(self, tp.REFERENCE_PATH)

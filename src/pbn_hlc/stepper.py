@@ -22,6 +22,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import NamedTuple
 
+from pbn_interfaces_py.live import Handover
 from pbn_interfaces_py.rotations import quaternion_to_rotation, rotation
 from pbn_safety.config import SafetyConfig
 from pbn_safety.gate import PoseGate, RejectionLog
@@ -54,9 +55,11 @@ class HLCOutput(NamedTuple):
 
 class HLCStepper:
     def __init__(self, cfg: HLCConfig, path: ReferencePath, v1: float, kmax: float, safety: SafetyConfig,
-                 dt: float, warn: Callable[[str], None] | None = None, clock: Callable[[], int] | None = None):
+                 dt: float, warn: Callable[[str], None] | None = None, clock: Callable[[], int] | None = None,
+                 applied: Callable[[int, HLCConfig, HLCConfig], None] | None = None):
         self.path = path
         self.hlc = PathFollowingHLC(cfg, path, v1, kmax)
+        self.live = Handover("hlc", cfg, applied)  # live gain changes, taken at the next step
         self.v1 = v1
         self.dt = dt
         self.gate = PoseGate(safety)
@@ -69,6 +72,11 @@ class HLCStepper:
         self.last_out: HLCOutput | None = None
         self.halted = False
         self.steps = self.saturated = self.held = 0
+
+    def set_config(self, cfg: HLCConfig) -> None:
+        """New live gains (pbn_interfaces_py.live), applied from the next stepped pose on; a
+        ConfigError names a read-only field that differs."""
+        self.live.offer(cfg)
 
     def on_halt(self, data: bool) -> None:
         """While halted the HLC does not step (the virtual target waits for the needle); on resume
@@ -103,6 +111,9 @@ class HLCStepper:
             return self.last_held
         self.stamps.accept()
         self.last_ns = ns
+        new = self.live.take(ns)
+        if new is not None:
+            self.hlc.set_config(new)
         s_before = self.hlc.s
         cmd = self.hlc.step(TipPose(tuple(p_mm), quaternion_to_rotation(*q)), self.dt)
         self.steps += 1

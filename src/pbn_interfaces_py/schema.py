@@ -6,6 +6,11 @@ A config dataclass declares each field's allowed range and unit in its metadata:
 
 `build(cls, data, prefix)` rejects unknown keys, wrong types and out-of-range values with a
 :class:`ConfigError` naming the full dotted key and the allowed range.
+
+`spec(..., live=True)` marks a field safe to change while a run goes on (a gain read afresh at
+every step, no structure, limit or state built from it): its ROS parameter is writable and a
+change is validated by `build` like a config file and applied at the next step
+(pbn_interfaces_py.live, pbn_ros.ros_params). Every other field is read-only at run time.
 """
 
 from __future__ import annotations
@@ -23,10 +28,11 @@ T = TypeVar("T")
 
 def spec(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
          hi_open: bool = False, unit: str = "", choices: tuple | None = None,
-         length: int | None = None, doc: str = "") -> dict:
-    """Field metadata: numeric range (closed unless *_open), unit, allowed choices."""
+         length: int | None = None, doc: str = "", live: bool = False) -> dict:
+    """Field metadata: numeric range (closed unless *_open), unit, allowed choices; live: the
+    parameter may change at run time (taking effect at the next step), else it is read-only."""
     return {"lo": lo, "hi": hi, "lo_open": lo_open, "hi_open": hi_open, "unit": unit,
-            "choices": choices, "length": length, "doc": doc}
+            "choices": choices, "length": length, "doc": doc, "live": live}
 
 
 def describe_range(md: dict) -> str:

@@ -20,12 +20,15 @@ paper's millimetres; messages are converted only in `pbn_ros.msgs`.
 | /pbn/segment_targets | sensor_msgs/JointState | allocator | the same targets, stamped with their step (lockstep pairing; names segment_1..4, m) |
 | /pbn/markers/path | visualization_msgs/MarkerArray | HLC | the path as a line strip (transient-local), for RViz/Foxglove |
 | /pbn/markers/needle | visualization_msgs/MarkerArray | needle sim | the tip's trail as a line strip, 1 Hz |
+| /tf | tf2_msgs/TFMessage | tip-state source (estimator, else the EM tracker source), HLC | world -> tip (from /pbn/tip_state, else /pbn/tip_pose), world -> virtual_target (from /pbn/virtual_target); each stamped like the pose it comes from, SI (pbn_ros.tf) |
+| /tf_static | tf2_msgs/TFMessage | EM tracker source | world -> tracker, the registration (`tracking.registration`; identity for the sim's tracker, which measures in world), once, transient-local |
 | /diagnostics | diagnostic_msgs/DiagnosticArray | every node, 1 Hz | health and counters (latency, late periods, rejected samples, limited allocations) |
 | /pbn/start | std_msgs/Empty | pbn run | the insertion starts (the graph is connected) |
 | /pbn/halt | std_msgs/Bool | safety supervisor, pbn run, any node that must stop | true: halt (no insertion, segments hold), sticky (pbn_interfaces_py.halt); false: the supervisor's state after a resume, clears nothing (transient-local) |
 | /pbn/resume | std_msgs/String | the user (`pbn resume`) | request to leave a halt: a token signed with the run's key (pbn_interfaces_py.authority); unsigned ones are refused |
 | /pbn/authority | std_msgs/String | safety supervisor, pbn run | signed tokens (pbn_interfaces_py.authority): the supervisor's resume grants (the only thing that clears a halt), pbn run's heartbeat (20 Hz) |
 | /rosout | rcl_interfaces/Log | every node (rclpy) | log lines; recorded so a bag keeps the run's log |
+| /parameter_events | rcl_interfaces/ParameterEvent | every node (rclpy) | parameter changes (declarations, live gain changes); recorded so a bag keeps every live change |
 
 Services (std_srvs, names relative to the graph's namespace like the topics):
 
@@ -47,6 +50,8 @@ publisher, and every reader that is a sink (the recorder, `pbn run`'s monitor), 
 readers a bounded queue and cannot starve them: in lockstep at most two samples of a topic are in
 flight (a step and its re-send), in real time 10 samples are 0.1 s at 100 Hz, 0.25 s at 40 Hz,
 older than anything the controllers should still act on.
+/tf and /tf_static keep the last `TF_DEPTH` on every side (`bounded`): viewers (RViz, Foxglove)
+read them, and a frozen viewer must never block the writer, which publishes in the control step.
 """
 
 from __future__ import annotations
@@ -89,11 +94,15 @@ HALT = Topic("/pbn/halt", "std_msgs/msg/Bool", latched=True)  # true: stop inser
 RESUME = Topic("/pbn/resume", "std_msgs/msg/String")  # a user's signed request to leave a halt
 AUTHORITY = Topic("/pbn/authority", "std_msgs/msg/String", bounded=10)  # signed resume grants and pbn run's heartbeat
 # (bounded: a frozen node's reader filled pbn run's keep-all writer, whose publish then blocked holding the GIL)
+TF_DEPTH = 1000  # /tf, /tf_static history on every side: 5 s of both /tf writers at 100 Hz (a recorder's lag)
+TF = Topic("/tf", "tf2_msgs/msg/TFMessage", bounded=TF_DEPTH)  # world -> tip, world -> virtual_target
+TF_STATIC = Topic("/tf_static", "tf2_msgs/msg/TFMessage", latched=True, bounded=TF_DEPTH)  # world -> tracker
 
 ALL = (CLOCK, JOINT_STATES, TIP_POSE_TRUE, REALISED_COMMAND, TIP_POSE, TIP_STATE, COMMAND_REF, VIRTUAL_TARGET,
        TRACKING_ERROR, REFERENCE_PATH, OFFSET_CMD, SEGMENT_COMMANDS, SEGMENT_TARGETS, DIAGNOSTICS, PATH_MARKERS, NEEDLE_MARKERS, START,
-       HALT, RESUME, AUTHORITY)
-RECORDED_EXTRA = (ROSOUT,)
+       HALT, RESUME, AUTHORITY, TF, TF_STATIC)
+PARAMETER_EVENTS = Topic("/parameter_events", "rcl_interfaces/msg/ParameterEvent")  # rclpy's own publisher
+RECORDED_EXTRA = (ROSOUT, PARAMETER_EVENTS)
 RECORDED = ALL + RECORDED_EXTRA  # what `pbn run --record` records
 
 # the graph's roles, in start order, and the node name each role's pbn node has (its /diagnostics status name)

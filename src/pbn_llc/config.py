@@ -17,21 +17,27 @@ GUARDS = ("freeze", "off", "projection")
 
 @dataclass(frozen=True)
 class LLCConfig:
-    """PD + Gaussian-RBF adaptive term, eqs. (10)-(12). Commands v in rad/s."""
+    """PD + Gaussian-RBF adaptive term, eqs. (10)-(12). Commands v in rad/s.
+
+    Live (changeable while a run goes on, the adaptive weights and the filters' states kept):
+    kp, kd, gamma, lam and deriv_tau, read afresh at every step. Read-only: mode, form and the
+    readings (which law runs), the RBF network (n_rbf, n_rbf_grid, rbf_min/max, sigma: the
+    weights' meaning), estimator_tau (the estimate's filter is built with it), the adaptation
+    guard and its bound a_max (a limit)."""
 
     mode: str = field(default="adaptive", metadata=spec(choices=("adaptive", "pd", "ideal"),
                       doc="ideal: v = v_ref exactly (bypasses LLC, allocator and EFM)"))
-    kp: float = field(default=40.0, metadata=spec(0.0, None, unit="1/s (rate), 1/s^2 (slotine_li)"))
-    kd: float = field(default=10.0, metadata=spec(0.0, None, unit="- (rate), 1/s (slotine_li)"))
+    kp: float = field(default=40.0, metadata=spec(0.0, None, unit="1/s (rate), 1/s^2 (slotine_li)", live=True))
+    kd: float = field(default=10.0, metadata=spec(0.0, None, unit="- (rate), 1/s (slotine_li)", live=True))
     n_rbf: int = field(default=25, metadata=spec(1, 1000, doc="m, RBFs per channel"))
     rbf_min: float = field(default=-0.03, metadata=spec(-10.0, 10.0, unit="rad/s"))
     rbf_max: float = field(default=0.03, metadata=spec(-10.0, 10.0, unit="rad/s"))
     sigma: float = field(default=0.01, metadata=spec(0.0, None, lo_open=True, unit="rad/s"))
     gamma: float = field(default=15.0, metadata=spec(0.0, None, lo_open=True, unit="-",
-                         doc="Gamma = gamma I; update rate is 1/gamma (eq. 12) or gamma (gamma_reading)"))
-    lam: float = field(default=3.5, metadata=spec(0.0, None, unit="1/s", doc="Lambda = lam I"))
+                         doc="Gamma = gamma I; update rate is 1/gamma (eq. 12) or gamma (gamma_reading)", live=True))
+    lam: float = field(default=3.5, metadata=spec(0.0, None, unit="1/s", doc="Lambda = lam I", live=True))
     deriv_tau: float = field(default=0.05, metadata=spec(0.0, 10.0, unit="s",
-                             doc="low-pass time constant of the derivative estimates"))
+                             doc="low-pass time constant of the derivative estimates", live=True))
     estimator_tau: float = field(default=0.0, metadata=spec(0.0, 10.0, unit="s",
                                  doc="low-pass time constant of the realised-command estimate; 0 = none"))
     anti_windup: bool = field(default=True, metadata=spec(

@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pbn_interfaces_py.live import check_live
+
 from .config import LLCConfig
 from .rbf import GaussianRBF, GaussianRBFGrid
 
@@ -71,6 +73,14 @@ class AdaptiveLLC:
         self.guard = c.guard
         self.slotine = c.form == "slotine_li"
         self.reset()
+
+    def set_config(self, config: LLCConfig) -> None:
+        """New gains from the next step on; the adaptive weights, the derivative filter's and
+        the rate state's values are kept. Only live fields (pbn_interfaces_py.live: kp, kd,
+        gamma, lam, deriv_tau, all read at every step) may differ: a ConfigError names a
+        read-only one."""
+        check_live("llc", self.config, config)
+        self.config = config
 
     def reset(self) -> None:
         self._a = np.zeros((2, len(self.rbf)))

@@ -25,6 +25,7 @@ import math
 from typing import Callable, NamedTuple
 
 from pbn_allocator import is_limited
+from pbn_interfaces_py.live import Handover
 from pbn_interfaces_py.needle import NeedleParams, project
 from pbn_interfaces_py.rotations import quaternion_to_rotation
 from pbn_interfaces_py.sync import StampSync
@@ -48,9 +49,11 @@ class LLCOutput(NamedTuple):
 class LLCStepper:
     def __init__(self, needle: NeedleParams, cfg: LLCConfig, safety: SafetyConfig, dt: float,
                  pairing: str = "stamp", warn: Callable[[str], None] | None = None,
-                 clock: Callable[[], int] | None = None):
+                 clock: Callable[[], int] | None = None,
+                 applied: Callable[[int, LLCConfig, LLCConfig], None] | None = None):
         self.needle = needle
         self.llc = AdaptiveLLC(cfg, needle.efm.mean, needle.v1)
+        self.live = Handover("llc", cfg, applied)  # live gain changes, taken at the next step
         self.dt = dt
         self.est = CommandEstimator(cfg.estimator_tau)
         self.v_used = (0.0, 0.0)  # the realised commands (v_y, v_z) the last step used
@@ -68,6 +71,11 @@ class LLCStepper:
         self.sync = StampSync(["ref", "pose", "joints"] if pairing == "stamp" else ["ref", "pose"])
         self.halted = False
         self.steps = self.held = self.limited_steps = 0
+
+    def set_config(self, cfg: LLCConfig) -> None:
+        """New live gains (pbn_interfaces_py.live), applied from the next step on; a ConfigError
+        names a read-only field that differs."""
+        self.live.offer(cfg)
 
     def on_halt(self, data: bool) -> None:
         """While halted nothing steps (no integration, no adaptation); on resume the pose gate
@@ -162,6 +170,9 @@ class LLCStepper:
         limited = self.last_request is not None and is_limited(self.last_request, d_real)
         self.steps += 1
         self.limited_steps += limited
+        new = self.live.take(ns)
+        if new is not None:
+            self.llc.set_config(new)
         cmd = self.llc.step(LLCObservation(vy_ref, vz_ref, vy, vz, d_real[0] / off, d_real[1] / off, limited),
                             self.dt)
         self.last_request = (cmd.dy * off, cmd.dz * off)

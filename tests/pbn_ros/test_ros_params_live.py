@@ -1,0 +1,114 @@
+"""Live parameters on the ROS side (pbn_ros.ros_params.LiveSections), on a stand-in node: a set of
+a live gain is validated like a config file and handed over; out-of-range values, read-only
+fields and sections without a consumer are refused with a reason; nothing else is touched.
+No DDS: the callback is what the node's /set_parameters service runs."""
+
+from __future__ import annotations
+
+import pytest
+from rclpy.parameter import Parameter
+
+from pbn_allocator.config import AllocatorConfig
+from pbn_hlc.config import HLCConfig
+from pbn_llc.config import LLCConfig
+from pbn_ros.ros_params import LiveSections, declare_config
+
+
+class _Logger:
+    def __init__(self):
+        self.lines: list[str] = []
+
+    def info(self, text: str) -> None:
+        self.lines.append(text)
+
+
+class FakeNode:
+    """What declare_config uses of an rclpy node: parameters, the on-set callbacks, a logger."""
+
+    def __init__(self):
+        self.params: dict = {}
+        self.descriptors: dict = {}
+        self.callbacks: list = []
+        self.logger = _Logger()
+
+    def declare_parameter(self, name, value, desc):
+        for cb in self.callbacks:  # rclpy runs the on-set callbacks on a declaration too
+            assert cb([Parameter(name, value=value)]).successful
+        self.params[name], self.descriptors[name] = value, desc
+        return Parameter(name, value=value)
+
+    def add_on_set_parameters_callback(self, cb):
+        self.callbacks.append(cb)
+
+    def set(self, name, value):
+        (cb,) = self.callbacks
+        res = cb([Parameter(name, value=value)])
+        if res.successful:
+            self.params[name] = value
+        return res
+
+    def get_logger(self):
+        return self.logger
+
+    def get_name(self):
+        return "fake"
+
+
+@pytest.fixture
+def node():
+    n = FakeNode()
+    n.handed = []
+    n.hlc = declare_config(n, "hlc", HLCConfig, on_change=n.handed.append)
+    n.llc = declare_config(n, "llc", LLCConfig)  # no consumer: every llc.* is read-only here
+    return n
+
+
+def test_one_callback_for_every_section_and_live_descriptors_say_so(node):
+    assert len(node.callbacks) == 1 and isinstance(getattr(node, LiveSections.ATTR), LiveSections)
+    assert "live" in node.descriptors["hlc.kb"].additional_constraints
+    assert "read-only" in node.descriptors["hlc.saturate"].additional_constraints
+    assert "read-only" in node.descriptors["llc.kp"].additional_constraints  # no consumer on this node
+
+
+def test_a_live_gain_is_validated_handed_over_and_logged_old_to_new(node):
+    res = node.set("hlc.kb", 2.0)
+    assert res.successful, res.reason
+    (cfg,) = node.handed
+    assert cfg == HLCConfig(kb=2.0) and cfg.kc == node.hlc.kc
+    assert any("hlc.kb 15.0 -> 2.0" in line for line in node.logger.lines)
+    assert node.set("hlc.kb", 2.0).successful and len(node.handed) == 1  # the same value: nothing new
+    assert node.set("hlc.kc", 3.0).successful
+    assert node.handed[-1] == HLCConfig(kb=2.0, kc=3.0)  # merged into the current section, not the start
+
+
+def test_an_out_of_range_value_is_refused_with_the_config_files_message(node):
+    res = node.set("hlc.kb", -1.0)
+    assert not res.successful
+    assert "hlc.kb" in res.reason and "0 < value 1/s" in res.reason  # schema.describe_range, as in a config
+    assert node.handed == []
+
+
+def test_a_read_only_field_is_refused_saying_why(node):
+    res = node.set("hlc.saturate", False)
+    assert not res.successful and "hlc.saturate is read-only" in res.reason
+    assert "read once when the node starts" in res.reason and "set it in the config" in res.reason
+    res = node.set("llc.kp", 1.0)  # live in the config, but this node applies no llc.* change
+    assert not res.successful and "llc.kp is read-only" in res.reason and "does not apply changes" in res.reason
+    assert node.handed == []
+
+
+def test_cross_field_checks_hold_at_run_time_too():
+    n = FakeNode()
+    handed = []
+    declare_config(n, "allocator", AllocatorConfig, on_change=handed.append)
+    res = n.set("allocator.neutral", 50.0)  # in its own range, outside [b_lower, b_upper] = [0, 35]
+    assert not res.successful and "allocator.neutral (50.0) must lie in [b_lower, b_upper]" in res.reason
+    res = n.set("allocator.weights", [1.0, 2.0, 1.0, 1.0])
+    assert res.successful and handed[-1].weights == (1.0, 2.0, 1.0, 1.0)
+    res = n.set("allocator.weights", [1.0, 2.0])
+    assert not res.successful and "exactly 4 items" in res.reason
+
+
+def test_unknown_names_pass_untouched(node):
+    (cb,) = node.callbacks
+    assert cb([Parameter("use_sim_time", value=True)]).successful
