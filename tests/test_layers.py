@@ -25,7 +25,7 @@ RUNTIME = "pbn_ros"
 APP = "pbn"
 FAST = "pbn_fast"  # the application's compiled twin: one layer with APP (module docstring)
 CONTROLLERS = {"pbn_hlc", "pbn_llc", "pbn_allocator", "pbn_estimator"}
-ROLES = CONTROLLERS | {"pbn_sim", "pbn_drivers", "pbn_safety", "pbn_tracking", "pbn_record", "pbn_estimator"}
+ROLES = CONTROLLERS | {"pbn_sim", "pbn_drivers", "pbn_safety", "pbn_tracking", "pbn_record", "pbn_estimator", "pbn_foxglove"}
 PACKAGES = {CONTRACT, RUNTIME, APP, FAST} | ROLES
 
 

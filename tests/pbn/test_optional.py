@@ -37,7 +37,7 @@ def test_dask_is_only_in_the_sweep_extra_and_the_tests_take_every_extra_they_nee
     assert dask and all(r.endswith('extra=="sweep"') for r in dask), dask
     test_self = [r for r in reqs if r.startswith("pbn[") and r.endswith('extra=="test"')]
     assert len(test_self) == 1 and set(test_self[0][4:test_self[0].index("]")].split(",")) == \
-        {"tracking", "serial", "sweep", "tune", "pandas", "report"}, reqs
+        {"tracking", "serial", "sweep", "tune", "pandas", "report", "foxglove"}, reqs
 
 
 def test_the_license_is_an_spdx_expression_with_its_file():
