@@ -3,7 +3,7 @@
 Sub /pbn/tip_pose, /joint_states (the offsets held over the period that ends at their stamp)
 and /pbn/halt; pub /pbn/tip_state (nav_msgs/Odometry, frame `world`, child `tip`: the pose with
 its covariance, the realised commands v as the twist's angular y/z with theirs; the
-robot_localization convention) with the pose's stamp, and /diagnostics (the filter's counters,
+robot_localization convention) with the pose's stamp, the same pose as /tf world -> tip, and /diagnostics (the filter's counters,
 the last NIS and the share of recent NIS inside their 95 % band, f). The per-input logic (pose
 gate, stamp pairing, prediction through rejected samples, halts) is `EstimatorStepper`, on plain
 values, which the in-process loop and `pbn replay` run too (pbn.chain).
@@ -17,7 +17,7 @@ import rclpy.node
 from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.needle import NeedleParams
 from pbn_interfaces_py.step_params import StepParams
-from pbn_ros import msgs
+from pbn_ros import msgs, tf
 from pbn_ros.halt import HaltFollower
 from pbn_ros.node import publisher, run_node, subscription
 from pbn_ros.ros_params import declare_config
@@ -38,6 +38,7 @@ class EstimatorNode(rclpy.node.Node):
                                      warn=self.get_logger().warning, clock=node_clock(step.clock_mode))
         self.Odometry = msgs.msg_class(tp.TIP_STATE)
         self.pub = publisher(self, tp.TIP_STATE)
+        self.pub_tf = publisher(self, tp.TF)  # world -> tip, the tip-state source's (pbn_ros.tf)
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
         self.subs = [subscription(self, tp.TIP_POSE, lambda m: self.add("pose", m, msgs.read_pose_quaternion(m))),
                      subscription(self, tp.JOINT_STATES, lambda m: self.add("joints", m, msgs.joint_positions_or_nan(m)))]
@@ -48,7 +49,10 @@ class EstimatorNode(rclpy.node.Node):
         for out in self.core.add(key, msgs.stamp_to_ns(msg.header.stamp), value):
             st = out.state
             v1 = 0.0 if self.core.halted else self.needle.v1
-            self.pub.publish(msgs.fill_odometry(self.Odometry(), st.p, st.q, st.v, v1, st.pose_cov, st.v_cov, out.ns))
+            state = msgs.fill_odometry(self.Odometry(), st.p, st.q, st.v, v1, st.pose_cov, st.v_cov, out.ns)
+            self.pub.publish(state)
+            if self.pub_tf.wanted():  # after the state, which the HLC waits for
+                tf.broadcast(self.pub_tf, tf.from_odometry(state))
 
     def publish_diagnostics(self) -> None:
         c, f = self.core, self.core.filter

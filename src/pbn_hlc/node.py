@@ -1,6 +1,6 @@
 """hlc node: tip pose in, reference commands out (eqs. 3-5), plus the virtual target and errors.
 
-Sub /pbn/tip_pose (or the estimator's /pbn/tip_state, step.use_estimate); pub /pbn/command_ref, /pbn/virtual_target, /pbn/tracking_error (all with the
+Sub /pbn/tip_pose (or the estimator's /pbn/tip_state, step.use_estimate); pub /pbn/command_ref, /pbn/virtual_target, /pbn/tracking_error, /tf world -> virtual_target (all with the
 pose's stamp) and, once, /pbn/reference_path (transient-local). Every pose passes the
 pbn_safety pose gate first (NaN/Inf, non-unit quaternion, outside the workspace, jump from the
 last accepted pose; `safety.*` params): a rejected one is dropped and counted per reason on
@@ -16,7 +16,7 @@ import rclpy.node
 from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.needle import NeedleParams
 from pbn_interfaces_py.step_params import StepParams
-from pbn_ros import msgs
+from pbn_ros import msgs, tf
 from pbn_ros.halt import HaltFollower
 from pbn_ros.node import publisher, run_node, subscription
 from pbn_ros.ros_params import applied_logger, declare_config
@@ -41,7 +41,7 @@ class HLCNode(rclpy.node.Node):
         self.core = HLCStepper(hlc_cfg, self.path, needle.v1, needle.kmax,
                                declare_config(self, "safety", SafetyConfig), dt, warn=self.get_logger().warning,
                                clock=node_clock(step.clock_mode), applied=applied_logger(self, "hlc"))
-        self.pubs = {t.name: publisher(self, t) for t in (tp.COMMAND_REF, tp.VIRTUAL_TARGET, tp.TRACKING_ERROR)}
+        self.pubs = {t.name: publisher(self, t) for t in (tp.COMMAND_REF, tp.VIRTUAL_TARGET, tp.TRACKING_ERROR, tp.TF)}
         self.Cmd, self.Pose = msgs.msg_class(tp.COMMAND_REF), msgs.msg_class(tp.VIRTUAL_TARGET)
         self.pub_path = publisher(self, tp.REFERENCE_PATH)
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
@@ -66,9 +66,14 @@ class HLCNode(rclpy.node.Node):
         self.pubs[tp.COMMAND_REF.name].publish(msgs.fill_command(self.Cmd(), out.vy, out.vz, self.core.v1, ns))
         if out.held:
             return
-        if self.pubs[tp.VIRTUAL_TARGET.name].wanted():
+        target_wanted, tf_wanted = self.pubs[tp.VIRTUAL_TARGET.name].wanted(), self.pubs[tp.TF.name].wanted()
+        if target_wanted or tf_wanted:  # world -> virtual_target on /tf: the same pose, stamp and units
             p_p, R_p, _, _ = self.path.lookup(out.s)
-            self.pubs[tp.VIRTUAL_TARGET.name].publish(msgs.fill_pose(self.Pose(), p_p, R_p, ns))
+            target = msgs.fill_pose(self.Pose(), p_p, R_p, ns)
+            if target_wanted:
+                self.pubs[tp.VIRTUAL_TARGET.name].publish(target)
+            if tf_wanted:
+                tf.broadcast(self.pubs[tp.TF.name], tf.from_pose(target, tp.TARGET_FRAME))
         if self.pubs[tp.TRACKING_ERROR.name].wanted():
             self.pubs[tp.TRACKING_ERROR.name].publish(
                 msgs.fill_pose(self.Pose(), out.errors[:3], out.error_rotation, ns, tp.TARGET_FRAME))

@@ -3,6 +3,8 @@
 Republishes /pbn/tip_pose_true as /pbn/tip_pose through the tracker model (pbn_sim.tracker: noise
 sim.tracker_noise_mm, sim.tracker_noise_rad, the same as the in-process loop's), same stamp. In lockstep the sim publishes one true pose per tracker
 sample, so the tracker rate is the sim's control rate (sim.tracker_rate).
+TF (pbn_ros.tf): /tf_static world -> tracker, the identity (the model measures in world), once;
+/tf world -> tip with each pose unless the estimator runs (step.use_estimate), which owns `tip` then.
 
 Fault injection (`faults.tracker_*`, off by default): the time t of a sample is its stamp (sim s
 since the start; the sim stamps k dt in both clock modes). At the first sample with t >= the
@@ -18,8 +20,9 @@ import math
 import rclpy.node
 
 from pbn_interfaces_py import topics as tp
+from pbn_interfaces_py.step_params import StepParams
 from pbn_interfaces_py.units import MM_PER_M
-from pbn_ros import msgs
+from pbn_ros import msgs, tf
 from pbn_ros.node import publisher, run_node, subscription
 from pbn_ros.ros_params import declare_config
 
@@ -44,6 +47,9 @@ class TrackerNode(rclpy.node.Node):
         self.dropout_logged = False
         self.last = None
         self.pub = publisher(self, tp.TIP_POSE)
+        # TF: world -> tracker is the identity (the model measures in world); world -> tip unless the estimator runs
+        use_estimate = declare_config(self, "step", StepParams).use_estimate
+        self.tf = tf.SourceTF(publisher(self, tp.TF_STATIC), None if use_estimate else publisher(self, tp.TF))
         self.sub = subscription(self, tp.TIP_POSE_TRUE, self.on_true)
         self.samples = 0
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
@@ -70,6 +76,7 @@ class TrackerNode(rclpy.node.Node):
         self.last = (ns, msg)
         self.samples += 1
         self.pub.publish(msg)
+        self.tf.tip(msg)
 
     def inject(self, t: float, ns: int, msg):
         """The sample to publish at time t (s) with the configured faults applied; None = drop it."""

@@ -1,5 +1,7 @@
 """What both tracker source nodes share: the poll timer, the time base of the stamps, publishing
 the converted pose on /pbn/tip_pose, and the 1 Hz diagnostics timer (status `em_tracker`).
+TF (pbn_ros.tf): /tf_static world -> tracker (`tracking.registration`), once; /tf world -> tip
+with each pose unless the estimator runs (step.use_estimate), which owns `tip` then.
 
 Time base (tracking.time_base): `insertion` (default) stamps every pose with the time since
 /pbn/start, the time base of the driver node and the sim (`source.InsertionTime`), and publishes
@@ -14,8 +16,10 @@ from __future__ import annotations
 import rclpy.node
 
 from pbn_interfaces_py import topics as tp
-from pbn_ros import msgs
+from pbn_interfaces_py.step_params import StepParams
+from pbn_ros import msgs, tf
 from pbn_ros.node import publisher, subscription
+from pbn_ros.ros_params import declare_config
 
 from .source import InsertionTime
 
@@ -33,6 +37,10 @@ class PollingSourceNode(rclpy.node.Node):
         if self.insertion is not None:
             subscription(self, tp.START, lambda _m: self.insertion.start(self.now_ns()))
         self.pub = publisher(self, tp.TIP_POSE)
+        # TF: world -> tracker is tracking.registration (/tf_static); world -> tip unless the estimator runs
+        use_estimate = declare_config(self, "step", StepParams).use_estimate
+        self.tf = tf.SourceTF(publisher(self, tp.TF_STATIC), None if use_estimate else publisher(self, tp.TF),
+                              self.cfg.T_world_tracker)
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
         self.timer = self.create_timer(1.0 / self.cfg.rate_hz, self.poll)
         self.diag_timer = self.create_timer(1.0, self.diagnostics)
@@ -49,7 +57,9 @@ class PollingSourceNode(rclpy.node.Node):
                 stamp = self.insertion.stamp(stamp, now)
                 if stamp is None:  # before /pbn/start
                     return
-            self.pub.publish(msgs.fill_pose(self.Msg(), p, R, stamp))
+            pose = msgs.fill_pose(self.Msg(), p, R, stamp)
+            self.pub.publish(pose)
+            self.tf.tip(pose)
 
     def time_base_values(self) -> dict:
         """Diagnostics: the time base, whether /pbn/start came, the raw stamp at insertion time 0."""
