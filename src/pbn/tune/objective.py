@@ -60,12 +60,15 @@ class Score:
     infeasible: int
     aggregates: dict
     errors: tuple[str, ...] = ()
+    margin: dict | None = None       # pbn.tune.margin.margin_summary, when the spec has `margin:`
 
     def flat(self) -> dict:
         """{"objective", "failed", "infeasible", "METRIC.mean", "METRIC.max", ...} for a CSV row."""
         out = {"objective": self.value, "failed": self.failed, "infeasible": self.infeasible}
         for m, a in self.aggregates.items():
             out[f"{m}.mean"], out[f"{m}.max"] = a["mean"], a["max"]
+        for k, v in (self.margin or {}).items():
+            out[f"margin.{k}"] = v
         return out
 
 

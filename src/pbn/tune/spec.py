@@ -18,10 +18,11 @@ from pbn_interfaces_py.schema import build, spec, to_dict
 
 from ..sweep.checks import FieldError, build_at, only
 from ..sweep.spec import Param, Success, random_section
+from .margin import Margin, parse_margin
 from .objective import DEFAULT_REPORT, Objective
 
 SPEC_KEYS = ("gains", "fixed", "scenarios", "objective", "trials", "sampler", "seed", "baseline", "validate",
-             "report", "description", "gain_jitter")
+             "report", "description", "gain_jitter", "margin")
 SAMPLERS = ("tpe", "random", "cma")
 
 
@@ -90,6 +91,12 @@ class TuneSpec:
     report: tuple[str, ...] = DEFAULT_REPORT
     description: str = ""
     gain_jitter: float = 0.0         # each scenario's gains times a factor in [1 - j, 1 + j] (margin)
+    margin: Margin | None = None     # the single-gain +-factor term of the objective (pbn.tune.margin)
+
+    def describe_objective(self) -> str:
+        """The objective in words: the aggregate, and the margin term if any."""
+        text = self.objective.describe()
+        return f"{text} + {self.margin.describe()}" if self.margin is not None else text
 
     def identity(self) -> dict:
         """What makes two studies the same (plain data): not trials, description, validate, report."""
@@ -98,7 +105,8 @@ class TuneSpec:
                               "params": {p.key: {"dist": p.dist, "relative": p.relative, **p.args}
                                          for p in self.scenarios}},
                 "objective": to_dict(self.objective), "sampler": self.sampler, "seed": self.seed,
-                "baseline": self.baseline, **({"gain_jitter": self.gain_jitter} if self.gain_jitter else {})}
+                "baseline": self.baseline, **({"gain_jitter": self.gain_jitter} if self.gain_jitter else {}),
+                **({"margin": to_dict(self.margin)} if self.margin is not None else {})}
 
 
 def digest(data: Any) -> str:
@@ -185,7 +193,8 @@ def parse_spec(data: Any) -> TuneSpec:
     v = build_at(Validate, val or {}, "validate")
     return TuneSpec(gains, dict(fixed), scen, n, sseed, obj, opts.trials, opts.sampler, opts.seed, opts.baseline,
                     n if v.n is None else v.n, sseed + 1000 if v.seed is None else v.seed,
-                    _report(data.get("report")), opts.description, float(jit))
+                    _report(data.get("report")), opts.description, float(jit),
+                    parse_margin(data.get("margin"), tuple(g.key for g in gains)))
 
 
 def load_spec(path: str | Path) -> TuneSpec:

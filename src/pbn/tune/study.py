@@ -12,6 +12,7 @@ the current trial (a second Ctrl-C abandons it: it is recorded as failed and not
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import datetime as _dt
 import hashlib
 import json
@@ -33,6 +34,7 @@ from ..sweep.execute import probe_columns
 from ..sweep.plan import validate_config
 from . import outputs as o
 from .evaluate import Evaluator
+from .margin import changes, margin_configs, margin_summary
 from .objective import DEFAULT_REPORT, Score, penalty_score, score
 from .sampler import distributions, make_sampler
 from .scenarios import Scenarios, base_values, check_gains, draw, with_gains
@@ -223,13 +225,28 @@ class _StopOnCtrlC:
 
 def _evaluate(ev: Evaluator, base_cfg, scen: Scenarios, sp: TuneSpec, values: dict,
               report: tuple[str, ...]) -> Score:
-    """The Score of the gains `values` on the scenarios `scen`."""
+    """The Score of the gains `values` on the scenarios `scen` (and, with the spec's `margin:`,
+    its term added: the nominal run and its single-gain changes, in the same batch)."""
     try:
         configs = with_gains(scen, sp.gains, values)
         validate_config(configs[0], base_cfg)
+        extra = margin_configs(scen.base, base_cfg, sp.margin, sp.gains, values) if sp.margin else []
     except ConfigError as exc:  # e.g. eq. (6) fails for this c2 and d: every run would fail
-        return penalty_score(sp.objective, len(scen), f"invalid gains: {exc}", report)
-    return score(ev.evaluate(configs), sp.objective, report)
+        sc = penalty_score(sp.objective, len(scen), f"invalid gains: {exc}", report)
+        return _with_margin(sc, sp, [None] * (1 + len(changes(sp.margin)))) if sp.margin else sc
+    valid = [c for c in extra if c is not None]
+    rows = ev.evaluate(configs + valid)
+    sc = score(rows[:len(configs)], sp.objective, report)
+    if not sp.margin:
+        return sc
+    it = iter(rows[len(configs):])
+    return _with_margin(sc, sp, [None if c is None else next(it) for c in extra])
+
+
+def _with_margin(sc: Score, sp: TuneSpec, rows: list) -> Score:
+    """sc with the margin term (pbn.tune.margin) added to its value."""
+    m = margin_summary(rows, sp.margin, sp.objective)
+    return dataclasses.replace(sc, value=sc.value + sp.margin.weight * m["term"], margin=m)
 
 
 def _run_trial(study, ev: Evaluator, base_cfg, scen: Scenarios, sp: TuneSpec, report: tuple[str, ...]) -> Score:
@@ -307,7 +324,7 @@ def _header(base_cfg, config_file: str, spec_file: str, spec_sha: str, sp: TuneS
              f"  study        {name} in {out / JOURNAL} (sampler {sp.sampler}, seed {sp.seed})",
              f"  best trial   {best.number} of {n_done} finished" + ("" if n_done >= target else f" (target {target}: "
                                                                     "incomplete)") +
-             f": {sp.objective.describe()} = {best.value:.6g} over {n_scen} scenarios (seed {sp.scenario_seed})"]
+             f": {sp.describe_objective()} = {best.value:.6g} over {n_scen} scenarios (seed {sp.scenario_seed})"]
     if baseline is not None:
         lines.append(f"  baseline     trial {baseline.number}, the base config's gains: {baseline.value:.6g}")
     if validation:
@@ -338,7 +355,7 @@ def _write_outputs(out: Path, study, base_cfg, sp: TuneSpec, scen: Scenarios, me
     summary = {"study": meta["study"], "config": meta["config_file"], "spec": meta["spec_file"],
                "spec_sha256": meta["spec_sha256"], "trials": len(done), "target": target,
                "complete": len(done) >= target, "sampler": sp.sampler, "seed": sp.seed,
-               "objective": sp.objective.describe(), "failure_penalty": sp.objective.failure_penalty,
+               "objective": sp.describe_objective(), "failure_penalty": sp.objective.failure_penalty,
                "scenarios": {"n": len(scen), "seed": sp.scenario_seed},
                "wall_per_trial_s": {"median": walls[len(walls) // 2], "max": walls[-1]} if walls else None,
                "baseline": {"trial": baseline.number, "objective": baseline.value,
