@@ -39,6 +39,7 @@ from pbn_hlc import HLCConfig, ReferencePath
 from pbn_hlc.path_config import PathConfig, make_path
 from pbn_hlc.stability import check_eq6
 from pbn_interfaces_py.errors import ConfigError
+from pbn_interfaces_py.namespace import validate_namespace
 from pbn_interfaces_py.needle import NeedleParams
 from pbn_interfaces_py.schema import build, spec, to_dict
 from pbn_interfaces_py.topics import ROLES
@@ -80,7 +81,10 @@ class GraphConfig:
     realtime_priority: int = field(default=0, metadata=spec(0, 99, doc=(
         "--clock wall: SCHED_FIFO priority of the control-chain processes (sim/driver, tracker, hlc, llc, "
         "allocator); 0 = the normal scheduler. Needs root or an rtprio limit (README 'Real-time priority')")))
-    domain_id: int = field(default=-1, metadata=spec(-1, 101, doc="ROS_DOMAIN_ID (0-101 on Linux); -1 = pick one per run"))
+    domain_id: int = field(default=-1, metadata=spec(-1, 101, doc="ROS_DOMAIN_ID (0-101 on Linux); -1 = an exported ROS_DOMAIN_ID, else one picked per run; `pbn run --domain` wins"))
+    namespace: str = field(default="", metadata=spec(doc=(
+        "ROS namespace of the whole graph (e.g. rig_a): every node, topic and service of the run under it, so "
+        "two rigs can share a domain; '' = none; `pbn run --namespace` wins (README 'Domains and namespaces')")))
     discovery: str = field(default="localhost", metadata=spec(choices=("localhost", "subnet"),
                            doc="ROS_AUTOMATIC_DISCOVERY_RANGE: localhost (default, nothing leaves the machine) "
                                "or subnet (controller PC + rig PC; see README 'Across machines')"))
@@ -91,6 +95,7 @@ class GraphConfig:
                                  doc="lockstep: no progress for this long is a failure"))
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "namespace", validate_namespace(self.namespace))  # ('/rig_a' form, '' for none)
         bad = [r for r in self.external if r not in ROLES]
         if bad:
             raise ConfigError("graph.external", list(self.external), f"a list of roles among {', '.join(ROLES)}")

@@ -104,8 +104,17 @@ def write_params(param_dir: Path, name: str, params: dict) -> Path:
     return f
 
 
+def namespace_args(namespace: str) -> list[str]:
+    """The ROS arguments (after a `--ros-args`) that put a node under the graph's namespace
+    (graph.namespace, '/rig_a' form): `-r __ns:=/rig_a`; none without one. Every process pbn run
+    starts gets them (the recorder and a composed container too)."""
+    return ["-r", f"__ns:={namespace}"] if namespace else []
+
+
 def node_specs(cfg: RunConfig, param_dir: Path, clock: str = "sim", path: ReferencePath | None = None) -> list[NodeSpec]:
-    """Specs of the roles pbn run starts, writing each role's params YAML into param_dir."""
+    """Specs of the roles pbn run starts, writing each role's params YAML into param_dir; every
+    process under graph.namespace (namespace_args)."""
+    ns = namespace_args(cfg.graph.namespace)
     if cfg.llc.mode == "ideal":
         raise ConfigError("llc.mode", "ideal", "adaptive or pd for `pbn run` (ideal bypasses the segments)")
     if clock == "sim" and cfg.sim.tracker_dropout > 0:
@@ -118,7 +127,7 @@ def node_specs(cfg: RunConfig, param_dir: Path, clock: str = "sim", path: Refere
         files = {role: write_params(param_dir, role, params[role]) for role in roles}
         if len(roles) == 1:
             role = roles[0]
-            argv = command_for(role, getattr(cfg.graph, role)) + ["--ros-args", "--params-file", str(files[role])]
+            argv = command_for(role, getattr(cfg.graph, role)) + ["--ros-args", "--params-file", str(files[role]), *ns]
             specs.append(NodeSpec(role, tuple(argv), params[role], roles))
             continue
         name = "+".join(roles)
@@ -129,10 +138,11 @@ def node_specs(cfg: RunConfig, param_dir: Path, clock: str = "sim", path: Refere
                 raise ConfigError("graph.compose", name, f"roles run by a Python node module; graph.{role} is "
                                   f"'{module}' (a command line or arguments cannot be composed: run it as its own process)")
             args.append(f"{module}={files[role]}")
-        specs.append(NodeSpec(name, (sys.executable, "-u", "-m", "pbn_ros.container", *args), params, roles))
+        tail = ("--ros-args", *ns) if ns else ()
+        specs.append(NodeSpec(name, (sys.executable, "-u", "-m", "pbn_ros.container", *args, *tail), params, roles))
     if cfg.graph.slicer:  # a viewer beside the graph: not a role, nothing waits for it
         params = params_for("slicer", cfg.slicer)
         f = write_params(param_dir, "slicer", params)
         specs.append(NodeSpec("slicer", (sys.executable, "-u", "-m", "pbn_tracking.slicer_node", "--ros-args",
-                                         "--params-file", str(f)), params))
+                                         "--params-file", str(f), *ns), params))
     return specs

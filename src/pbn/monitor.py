@@ -13,6 +13,9 @@ When `recording`, the bag is the record of the run (pbn run computes the metrics
 `pbn report` does), so the monitor only follows /pbn/tracking_error for the progress bar, the
 stall check and the insertion's wall time: four fewer readers per control step for the
 publishers to serve.
+
+Under graph.namespace the monitor is a node of that namespace like the graph's (`pbn_run` in
+/rig_a): its topics are the namespace's, and the graph it waits for is only the nodes there.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from rclpy.serialization import deserialize_message
 from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.authority import HEARTBEAT, Signer, Verifier
 from pbn_interfaces_py.halt import ORCHESTRATOR
+from pbn_interfaces_py.namespace import endpoint_name, wire_name
 from pbn_record.recorder import cdr_time_ns
 from pbn_ros import msgs
 from pbn_ros.node import publisher, subscription
@@ -70,7 +74,8 @@ class Monitor(rclpy.node.Node):
     it has matched a reader drops the sample for that reader."""
 
     def __init__(self, cfg, recording: bool = False, statuses: tuple[str, ...] = (), key: bytes | None = None):
-        super().__init__("pbn_run")
+        self.namespace = cfg.graph.namespace  # ('' for none: the contract's names as they are)
+        super().__init__("pbn_run", namespace=self.namespace or None)
         # the run's key: signs our heartbeat (the actuator halts without it) and checks that a
         # node's /diagnostics status is its own and not a forgery under its name
         self.signer = Signer(key, ORCHESTRATOR) if key is not None else None
@@ -79,7 +84,7 @@ class Monitor(rclpy.node.Node):
         self.pub_auth = publisher(self, tp.AUTHORITY)
         self.cfg, self.recording, self.statuses = cfg, recording, statuses
         self.follow = (WALL_TIME_KEY,) if recording else LIVE_KEYS
-        self.key_of = {ROW_TOPICS[k].name: k for k in self.follow}
+        self.key_of = {endpoint_name(ROW_TOPICS[k].name): k for k in self.follow}
         # the insertion's progress: the HLC's outputs (a pose's stamp) when recording or when the
         # actuator is another machine's (a rig publishes no true tip), else the sim's true tip
         self.clock_key = WALL_TIME_KEY if recording or "sim" in cfg.graph.external else "true"
@@ -91,10 +96,11 @@ class Monitor(rclpy.node.Node):
         self.pub_start = publisher(self, tp.START)
         self.pub_halt = publisher(self, tp.HALT)
         subscription(self, tp.DIAGNOSTICS, self.on_diag)
-        self.log_node = rclpy.create_node("pbn_run_log", context=self.context)
+        self.log_node = rclpy.create_node("pbn_run_log", namespace=self.namespace or None, context=self.context)
         self.taker = RawTaker(self.log_node)
         for key in self.follow:
-            self.taker.add(ROW_TOPICS[key].name, msgs.msg_class(ROW_TOPICS[key]), msgs.qos(ROW_TOPICS[key]))
+            self.taker.add(endpoint_name(ROW_TOPICS[key].name), msgs.msg_class(ROW_TOPICS[key]),
+                           msgs.qos(ROW_TOPICS[key]))
 
     # ---------------------------------------------------------------- the step messages
     def collect(self) -> int:
@@ -179,7 +185,7 @@ class Monitor(rclpy.node.Node):
             for k, v in d.items():
                 if k.startswith(msgs.MATCHED) and isinstance(v, int):
                     topic = k[len(msgs.MATCHED):]
-                    need = self.count_subscribers(topic)
+                    need = self.count_subscribers(endpoint_name(topic))  # (a contract name: ours in the namespace)
                     if v < need:
                         out.append(f"{topic}: {name} has matched {v} of {need} subscribers")
         return out
@@ -187,15 +193,18 @@ class Monitor(rclpy.node.Node):
     def _recorder_missing(self) -> list[str]:
         if not self.recording:
             return []
+        ns = self.namespace or "/"
         return [f"{t.name} (recorder not subscribed)" for t in tp.RECORDED
-                if not any(i.node_name == RECORDER_NODE for i in self.get_subscriptions_info_by_topic(t.name))]
+                if not any(i.node_name == RECORDER_NODE and i.node_namespace == ns
+                           for i in self.get_subscriptions_info_by_topic(endpoint_name(t.name)))]
 
     def _endpoints_missing(self) -> list[str]:
         out = []
         for topic, pubs, subs in expected_endpoints(self.cfg):
-            np_, ns_ = self.count_publishers(topic.name), self.count_subscribers(topic.name)
-            own_subs = sum(s.topic_name == topic.name for s in [*self.subscriptions, *self.log_node.subscriptions])
-            own_pubs = sum(p.topic_name == topic.name for p in self.publishers)
+            name, wire = endpoint_name(topic.name), wire_name(topic.name, self.namespace)
+            np_, ns_ = self.count_publishers(name), self.count_subscribers(name)
+            own_subs = sum(s.topic_name == wire for s in [*self.subscriptions, *self.log_node.subscriptions])
+            own_pubs = sum(p.topic_name == wire for p in self.publishers)
             if np_ - own_pubs < pubs or ns_ - own_subs < subs:
                 out.append(f"{topic.name} ({np_} publishers, {ns_} subscribers)")
         return out

@@ -14,6 +14,15 @@ SIGINT/SIGTERM: stop taking new topics, drain what has arrived, write the index,
 Heartbeat: a /diagnostics status `pbn_recorder` every second (messages and topics so far), so
 that pbn run sees a hung recorder like any hung node.
 
+Namespace: a recorder started under one (`-r __ns:=/rig_a`, as pbn run starts it under
+graph.namespace; `pbn record --namespace`) takes the topic names it is given as the contract's
+and records that graph's: `/pbn/tip_pose` is `/rig_a/pbn/tip_pose`, every topic (none given) is
+every topic under /rig_a, and of the global topics (/rosout, /parameter_events) only what
+/rig_a's nodes published (a log line's logger name, a parameter event's node name). The bag
+keeps the names on the wire (what `ros2 bag` would record; `ros2 bag play` puts them back where
+they were) and says its namespace in the `pbn` metadata (`namespace`); pbn_record.reader.open_bag
+gives readers the contract's names.
+
 No executor: the recorder waits on a wait set of its subscriptions and takes every ready sample
 (bytes and sample info) itself, which costs a fraction of the SingleThreadedExecutor's
 per-callback machinery (the EventsExecutor cannot deliver the sample info that publish time
@@ -33,6 +42,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.errors import ConfigError
+from pbn_interfaces_py.namespace import GLOBAL, contract_name, logger_prefix, wire_name
 from pbn_ros import msgs
 from pbn_ros.node import publisher
 from pbn_ros.ros_params import declare_config
@@ -86,9 +96,15 @@ class RecorderNode(rclpy.node.Node):
 
     def __init__(self):
         super().__init__("pbn_recorder")
+        self.ns = "" if self.get_namespace() == "/" else self.get_namespace()
         self.cfg, meta = recorder_config(declare_config(self, SECTION, RecorderParams))
+        if meta or self.ns:
+            meta["namespace"] = self.ns
         self.rec = Recorder(self.cfg, meta)
-        self.wanted = parse_topics([t for t in self.declare_parameter(TOPICS, [""]).value if t])
+        self.rec.clock_topic = wire_name(self.rec.clock_topic, self.ns)
+        self.log_prefix = logger_prefix(self.ns)
+        self.wanted = {wire_name(n, self.ns): typ for n, typ in
+                       parse_topics([t for t in self.declare_parameter(TOPICS, [""]).value if t]).items()}
         self.record_all = not self.wanted
         self.taker = RawTaker(self)
         self.subs = self.taker.subs
@@ -103,8 +119,8 @@ class RecorderNode(rclpy.node.Node):
 
     def _subscribe_known(self) -> None:
         for name, typ in self.wanted.items():
-            if typ is None and name in CONTRACT:
-                typ = CONTRACT[name].type
+            if typ is None and contract_name(name, self.ns) in CONTRACT:
+                typ = CONTRACT[contract_name(name, self.ns)].type
             if typ is not None:
                 self._subscribe(name, typ)
 
@@ -127,11 +143,18 @@ class RecorderNode(rclpy.node.Node):
         for name, types in self.get_topic_names_and_types():
             if name in self.subs or not types or (not self.record_all and name not in self.wanted):
                 continue
+            if self.record_all and not self._ours(name):
+                continue
             self._subscribe(name, types[0])
 
+    def _ours(self, name: str) -> bool:
+        """Whether a topic belongs to the recorder's graph: with a namespace, those under it and /rosout."""
+        return not self.ns or name.startswith(self.ns + "/") or name in GLOBAL
+
     def _qos(self, name: str):
-        if name in CONTRACT:
-            return msgs.qos(CONTRACT[name])
+        contract = name if name in CONTRACT else contract_name(name, self.ns)
+        if contract in CONTRACT:
+            return msgs.qos(CONTRACT[contract])
         offers = [i.qos_profile for i in self.get_publishers_info_by_topic(name)]
         reliable = bool(offers) and all(q.reliability == ReliabilityPolicy.RELIABLE for q in offers)
         latched = bool(offers) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offers)
@@ -150,10 +173,22 @@ class RecorderNode(rclpy.node.Node):
         self.rec.add_topic(name, self.types[name], [qos_dict(i.qos_profile) for i in infos], th)
 
     def _on(self, name: str, data: bytes, info: dict) -> None:
+        if self.ns and name in GLOBAL and not self._own_global(name, data):
+            return  # another graph's log line or parameter event (a global topic)
         if self.rec.bag.channel(name) is None:
             self._register(name)
         self.rec.on_message(name, data, info.get("received_timestamp") or time.time_ns(),
                             info.get("source_timestamp") or 0)
+
+    def _own_global(self, name: str, data: bytes) -> bool:
+        """Whether a message of a global topic comes from a node of the recorder's namespace: a
+        /rosout line by its logger's name, a /parameter_events event by its node's."""
+        from rclpy.serialization import deserialize_message
+
+        msg = deserialize_message(data, msgs.msg_class(tp.Topic(name, self.types[name])))
+        if name == tp.ROSOUT.name:
+            return msg.name.startswith(self.log_prefix)
+        return getattr(msg, "node", "").startswith(self.ns + "/")
 
     def close(self) -> None:
         for name in self.subs:  # topics subscribed but silent still appear, as in rosbag2

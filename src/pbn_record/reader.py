@@ -1,6 +1,13 @@
 """Read pbn/rosbag2 MCAP bags: topics, metadata and messages, also from a file a crash left
 without its index; and `recover()`, which rewrites such a file into a complete, indexed bag.
 
+A bag keeps the names a graph had on the wire: `/rig_a/pbn/tip_pose` for a graph under
+namespace /rig_a (pbn_interfaces_py.namespace). `open_bag` gives every reader (pbn.analysis,
+pbn.frames, pbn report, replay, the metrics) the contract's names whatever the namespace was: it
+is the `pbn` metadata's `namespace`, or for a bag without one (`pbn record` of a namespaced graph
+by hand, `ros2 bag record`) the single prefix under which the bag holds contract topics and none
+bare. `scan` (pbn bag info, recover) shows the names as recorded.
+
 Decoding uses the installed message classes (rclpy's C deserialiser), so it is fast and exact;
 the tests also open our bags with independent readers (rosbags, mcap_ros2).
 """
@@ -15,7 +22,8 @@ import yaml
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-from pbn_interfaces_py.errors import PbnError
+from pbn_interfaces_py.errors import ConfigError, PbnError
+from pbn_interfaces_py.namespace import GLOBAL, contract_name, validate_namespace
 
 
 class BagError(PbnError):
@@ -203,9 +211,11 @@ def _copy(s: Scan, w, topics: list[_Topic], src) -> None:
 
 @dataclass
 class Bag:
-    """A bag opened for analysis: topic types, metadata records and decoded messages."""
+    """A bag opened for analysis: topic types, metadata records and decoded messages, under the
+    contract's topic names (`namespace`: the graph's, '' for none; see the module's docstring)."""
 
     scan: Scan
+    namespace: str = ""
 
     @property
     def path(self) -> Path:
@@ -224,4 +234,51 @@ class Bag:
 
 
 def open_bag(path: str | os.PathLike) -> Bag:
-    return Bag(scan(path))
+    s = scan(path)
+    ns = bag_namespace(s)
+    return Bag(contract_view(s, ns), ns)
+
+
+def _contract_names() -> tuple[str, ...]:
+    from pbn_interfaces_py.topics import RECORDED
+
+    return tuple(t.name for t in RECORDED if t.name not in GLOBAL)
+
+
+def bag_namespace(s: Scan) -> str:
+    """The namespace of the graph a bag recorded: the `pbn` metadata's `namespace` if it has one,
+    else inferred (the one prefix under which contract topics are there, none of them bare), else ''."""
+    recorded = s.metadata.get("pbn", {}).get("namespace")
+    if recorded is not None:
+        try:
+            return validate_namespace(recorded, "the bag's pbn metadata 'namespace'")
+        except ConfigError as exc:
+            raise BagError(f"{s.path}: {exc}") from None
+    topics = {c.topic for c in s.channels.values()}
+    names = _contract_names()
+    if topics & set(names):
+        return ""
+    prefixes = {t[:-len(n)] for t in topics for n in names if t.endswith(n) and len(t) > len(n)}
+    if len(prefixes) != 1:
+        return ""
+    try:
+        return validate_namespace(prefixes.pop())
+    except ConfigError:
+        return ""
+
+
+def contract_view(s: Scan, namespace: str) -> Scan:
+    """`s` with its topics under `namespace` renamed to the contract's (in place; returned)."""
+    if not namespace:
+        return s
+    import copy
+
+    for cid, ch in list(s.channels.items()):
+        name = contract_name(ch.topic, namespace)
+        if name != ch.topic:
+            ch = copy.copy(ch)
+            ch.topic = name
+            s.channels[cid] = ch
+    for m in s.messages:
+        m.topic = contract_name(m.topic, namespace)
+    return s

@@ -51,6 +51,7 @@ class RecorderConfig:
 class Recorder:
     def __init__(self, cfg: RecorderConfig, metadata: dict[str, str] | None = None):
         self.cfg = cfg
+        self.clock_topic = CLOCK_TOPIC  # /clock as the recorder's graph names it (/rig_a/clock under a namespace)
         self.bag = BagWriter(cfg.output, compression=cfg.compression, chunk_size=cfg.chunk_size)
         if metadata:
             self.bag.add_metadata("pbn", metadata)
@@ -64,7 +65,7 @@ class Recorder:
 
     def on_message(self, topic: str, data: bytes, received_ns: int, source_ns: int) -> None:
         """Record one message of a registered topic."""
-        if topic == CLOCK_TOPIC:
+        if topic == self.clock_topic:
             t = cdr_time_ns(data)
             if t is not None and t > self.sim_ns:
                 self.sim_ns = t

@@ -15,6 +15,7 @@ import time
 import traceback
 
 from pbn_interfaces_py.errors import ConfigError, PbnError
+from pbn_interfaces_py.namespace import endpoint_name
 from pbn_interfaces_py.topics import Topic
 
 from .msgs import msg_class, qos
@@ -34,7 +35,7 @@ class _Publisher:
     """A publisher that goes quiet once the context is shut down (SIGINT races a callback)."""
 
     def __init__(self, node, topic: Topic):
-        self._pub = node.create_publisher(msg_class(topic), topic.name, qos(topic))
+        self._pub = node.create_publisher(msg_class(topic), endpoint_name(topic.name), qos(topic))
         self._context = node.context
         self._name = topic.name
         self._node = node.get_name()
@@ -68,17 +69,21 @@ class _Publisher:
 
 
 def publisher(node, topic: Topic) -> _Publisher:
-    """A publisher of a contract topic; the node's diagnostics then report how many subscribers
-    DDS has matched to it (`matched <topic>`), which `pbn run` waits for before it starts."""
+    """A publisher of a contract topic, under the node's namespace (the name made relative,
+    pbn_interfaces_py.namespace: /pbn/tip_pose is /rig_a/pbn/tip_pose in a node of /rig_a, itself
+    with none); the node's diagnostics then report how many subscribers DDS has matched to it
+    (`matched <contract name>`), which `pbn run` waits for before it starts."""
     p = _Publisher(node, topic)
     node.__dict__.setdefault("_pbn_publishers", []).append(p)
     return p
 
 
 def subscription(node, topic: Topic, callback):
+    """A subscription of a contract topic, under the node's namespace like `publisher`."""
     if TRACE is not None:
         callback = _traced(callback, node.get_name(), topic.name)
-    return node.create_subscription(msg_class(topic), topic.name, callback, qos(topic, subscription=True))
+    return node.create_subscription(msg_class(topic), endpoint_name(topic.name), callback,
+                                    qos(topic, subscription=True))
 
 
 def make_executor():

@@ -24,10 +24,10 @@ class FakeNode:
         return "fake"
 
     def create_subscription(self, cls, name, callback, qos):
-        self.subs[name] = qos
+        self.subs["/" + name.lstrip("/")] = qos  # (a relative name resolves so in a node without a namespace)
 
     def create_publisher(self, cls, name, qos):
-        self.pubs[name] = qos
+        self.pubs["/" + name.lstrip("/")] = qos
 
 
 def test_the_controllers_input_subscriptions_keep_the_last_samples():
