@@ -94,6 +94,10 @@ def _add_run(sub) -> None:
                     help="replace a previous run in the default output directory, and an existing --record bag")
     rp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     rp.add_argument("--quiet", action="store_true", help="no progress bar")
+    rp.add_argument("--domain", type=int, metavar="N", help="ROS_DOMAIN_ID 0-101 (wins over graph.domain_id, which "
+                    "wins over an exported ROS_DOMAIN_ID; none of them: one picked for this run)")
+    rp.add_argument("--namespace", metavar="NS", help="run the whole graph under this ROS namespace (e.g. rig_a; "
+                    "overrides graph.namespace): two rigs can then share a domain")
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -109,7 +113,8 @@ def _run(args: argparse.Namespace) -> int:
         refuse_existing_bag(Path(args.record), "--record")
     check_dir(out)
     run_graph(cfg, out=out, duration=args.duration, quiet=args.quiet, figures=not args.no_figures, clock=args.clock,
-              record=Path(args.record) if args.record else None, argv=["pbn"] + args.argv_used)
+              record=Path(args.record) if args.record else None, argv=["pbn"] + args.argv_used, domain=args.domain,
+              namespace=args.namespace)
     return 0
 
 
@@ -122,6 +127,8 @@ def _add_record(sub) -> None:
                      help="log time: latest /clock (sim) or reception time (wall, default)")
     rec.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
     rec.add_argument("--domain", type=int, help="ROS_DOMAIN_ID to record on (default: the environment's)")
+    rec.add_argument("--namespace", metavar="NS", help="the graph's namespace (pbn run --namespace): TOPICS are the "
+                     "contract's names under it, none = every topic under it (and its nodes' /rosout lines)")
 
 
 def _record(args: argparse.Namespace) -> int:
@@ -135,6 +142,12 @@ def _record(args: argparse.Namespace) -> int:
         ros += ["-p", f"{SECTION}.{key}:={value}"]
     if args.topics:
         ros += ["-p", f"{TOPICS}:=[" + ",".join(f"'{t}'" for t in args.topics) + "]"]
+    if args.namespace is not None:
+        from pbn_interfaces_py.namespace import validate_namespace
+
+        from .graph import namespace_args
+
+        ros += namespace_args(validate_namespace(args.namespace, "--namespace"))
     if args.domain is not None:
         os.environ["ROS_DOMAIN_ID"] = str(args.domain)
     print(f"[pbn] recording {'every topic' if not args.topics else ' '.join(args.topics)} to {args.output}; "

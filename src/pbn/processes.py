@@ -1,8 +1,8 @@
 """The graph's OS processes: their environment, starting them (output prefixed with the role,
 SCHED_FIFO on the control chain if asked), and stopping them in order.
 
-Isolation: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID of its own unless
-graph.domain_id says otherwise. Stopping: the sim/driver first, then the others in reverse
+Isolation: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID (domain_choice: --domain >
+graph.domain_id > an exported ROS_DOMAIN_ID > one picked per run), claimed per (domain, namespace). Stopping: the sim/driver first, then the others in reverse
 start order, the recorder last; each SIGINT -> SIGTERM -> SIGKILL after timeouts.
 """
 
@@ -137,34 +137,71 @@ def check_realtime(priority: int) -> None:
     os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
+DOMAIN_ENV = "ROS_DOMAIN_ID"
+DOMAIN_MAX = 101  # domains above 101 collide with Linux's ephemeral ports (ROS 2 docs, "The ROS_DOMAIN_ID")
+DOMAIN_DIR = Path(tempfile.gettempdir()) / "pbn-domains"
+
+
+def domain_choice(cli: int | None, cfg: RunConfig, environ=None) -> tuple[int | None, str]:
+    """(domain, where it comes from) by precedence: `pbn run --domain`, graph.domain_id (>= 0), an
+    exported ROS_DOMAIN_ID (ConfigError naming it if it is not an integer 0-101; empty = unset),
+    else (None, "picked"): claim_domain picks a free one. Printed at start with its source."""
+    if cli is not None:
+        if not 0 <= cli <= DOMAIN_MAX:
+            raise ConfigError("--domain", cli, f"an integer 0-{DOMAIN_MAX} (the Linux-safe ROS_DOMAIN_ID range)")
+        return cli, "--domain"
+    if cfg.graph.domain_id >= 0:
+        return cfg.graph.domain_id, "graph.domain_id"
+    text = (os.environ if environ is None else environ).get(DOMAIN_ENV, "").strip()
+    if not text:
+        return None, "picked"
+    if not text.isdigit() or int(text) > DOMAIN_MAX:
+        raise ConfigError(DOMAIN_ENV, text, f"an integer 0-{DOMAIN_MAX} in the environment (the Linux-safe range; "
+                          "higher ids collide with ephemeral ports), or unset it to let pbn run pick a domain")
+    return int(text), DOMAIN_ENV
+
+
+def lock_name(domain: int, namespace: str = "") -> str:
+    """The file stem of a (domain, namespace) claim: `5`, or `5@lab.rig_a` under /lab/rig_a."""
+    return f"{domain}@{namespace.strip('/').replace('/', '.')}" if namespace else str(domain)
+
+
+def key_file_for(domain: int, namespace: str = "") -> Path:
+    """Where the pbn run of (domain, namespace) on this machine leaves its key (DomainLock.write_key)
+    for `pbn resume` (same user): $TMPDIR/pbn-domains/<domain>[@<namespace>].key."""
+    return DOMAIN_DIR / f"{lock_name(domain, namespace)}.key"
+
+
 class DomainLock:
-    """This machine's claim on a ROS domain for one pbn run: an exclusive flock on
-    $TMPDIR/pbn-domains/<N>.lock, held while the run lives (the kernel drops it when the process
-    dies, kill -9 included), so that two pbn runs here never share a domain."""
+    """This machine's claim on a ROS domain and namespace for one pbn run: an exclusive flock on
+    $TMPDIR/pbn-domains/<N>[@<namespace>].lock, held while the run lives (the kernel drops it when
+    the process dies, kill -9 included), so that two pbn runs here never share a domain unless
+    they run under different namespaces (pbn_interfaces_py.namespace: their names never meet)."""
 
-    DIR = Path(tempfile.gettempdir()) / "pbn-domains"
+    DIR = DOMAIN_DIR
 
-    def __init__(self, domain: int):
-        self.domain = domain
+    def __init__(self, domain: int, namespace: str = ""):
+        self.domain, self.namespace = domain, namespace
+        self.source = "given"  # (claim_domain: --domain, graph.domain_id, ROS_DOMAIN_ID or picked)
         self.DIR.mkdir(exist_ok=True)
-        self.f = open(self.DIR / f"{domain}.lock", "a+")  # noqa: SIM115 - held until release()
+        self.f = open(self.DIR / f"{lock_name(domain, namespace)}.lock", "a+")  # noqa: SIM115 - held until release()
         try:
             fcntl.flock(self.f, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             self.f.seek(0)
             holder = self.f.read().strip() or "?"
             self.f.close()
-            raise DomainBusy(domain, holder) from None
+            raise DomainBusy(domain, holder, namespace) from None
         self.f.truncate(0)
         self.f.write(str(os.getpid()))
         self.f.flush()
 
     def key_file(self) -> Path:
-        return self.DIR / f"{self.domain}.key"
+        return key_file_for(self.domain, self.namespace)
 
     def write_key(self, key_hex: str) -> bool:
-        """Leave the run's key where `pbn resume --domain N` (same user) finds it: mode 0600, never
-        following a link; removed by release(). False if it could not be written."""
+        """Leave the run's key where `pbn resume --domain N` (same user) finds it (key_file_for):
+        mode 0600, never following a link; removed by release(). False if it could not be written."""
         f = self.key_file()
         try:
             f.unlink(missing_ok=True)
@@ -185,31 +222,39 @@ class DomainLock:
 
 
 class DomainBusy(GraphError):
-    def __init__(self, domain: int, holder: str):
-        self.domain = domain
-        super().__init__(f"ROS_DOMAIN_ID={domain} is in use by another pbn run on this machine (pid {holder}): "
-                         "set another graph.domain_id (0-101), or leave it at -1 to pick a free one")
+    def __init__(self, domain: int, holder: str, namespace: str = ""):
+        self.domain, self.namespace = domain, namespace
+        where = f"ROS_DOMAIN_ID={domain}" + (f" under namespace {namespace}" if namespace else "")
+        super().__init__(f"{where} is in use by another pbn run on this machine (pid {holder}): choose another "
+                         "domain (--domain, graph.domain_id 0-101 or ROS_DOMAIN_ID; none of them = pick a free one) "
+                         "or another namespace (--namespace, graph.namespace)")
 
 
-def claim_domain(cfg: RunConfig) -> DomainLock:
-    """graph.domain_id if >= 0 (DomainBusy if another pbn run here holds it), else the first free
-    domain from 1 + pid % 100 on (1-100). Domains above 101 collide with Linux's ephemeral ports
-    (ROS 2 docs, "The ROS_DOMAIN_ID")."""
-    if cfg.graph.domain_id >= 0:
-        return DomainLock(cfg.graph.domain_id)
+def claim_domain(cfg: RunConfig, cli_domain: int | None = None, environ=None) -> DomainLock:
+    """The lock of the domain domain_choice gives (DomainBusy if another pbn run here holds it
+    under this namespace), else of the first domain free under the namespace from 1 + pid % 100
+    on (1-100); `lock.source` says where the domain came from (printed at start)."""
+    ns = cfg.graph.namespace
+    domain, source = domain_choice(cli_domain, cfg, environ)
+    if domain is not None:
+        lock = DomainLock(domain, ns)
+        lock.source = source
+        return lock
     start = os.getpid() % 100
     for i in range(100):
         try:
-            return DomainLock(1 + (start + i) % 100)
+            lock = DomainLock(1 + (start + i) % 100, ns)
         except DomainBusy:
             continue
+        lock.source = source
+        return lock
     raise GraphError("no free ROS domain on this machine: 100 pbn runs are running (see $TMPDIR/pbn-domains)")
 
 
-def domain_in_use(domain: int) -> bool:
-    """Whether a pbn run on this machine holds `domain` now (for tests choosing one)."""
+def domain_in_use(domain: int, namespace: str = "") -> bool:
+    """Whether a pbn run on this machine holds `domain` (under `namespace`) now (for tests choosing one)."""
     try:
-        DomainLock(domain).release()
+        DomainLock(domain, namespace).release()
     except DomainBusy:
         return True
     return False
@@ -217,13 +262,14 @@ def domain_in_use(domain: int) -> bool:
 
 def environment(cfg: RunConfig, domain: int | None = None) -> dict:
     """The graph's process environment: discovery range, static peers, domain id (`domain`, e.g.
-    from claim_domain, else graph.domain_id or 1 + pid % 100), unbuffered output, the run's key."""
+    from claim_domain, else domain_choice's or 1 + pid % 100), unbuffered output, the run's key."""
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = cfg.graph.discovery.upper()  # (only the config opts into a network)
     if cfg.graph.static_peers:
         env["ROS_STATIC_PEERS"] = ";".join(cfg.graph.static_peers)
     if domain is None:
-        domain = cfg.graph.domain_id if cfg.graph.domain_id >= 0 else 1 + os.getpid() % 100
+        domain = domain_choice(None, cfg)[0]
+        domain = 1 + os.getpid() % 100 if domain is None else domain
     env["ROS_DOMAIN_ID"] = str(domain)
     env["PYTHONUNBUFFERED"] = "1"
     if not env.get(KEY_ENV) and not env.get(KEY_FILE_ENV):

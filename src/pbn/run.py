@@ -25,13 +25,14 @@ from pathlib import Path
 
 from pbn_interfaces_py.authority import load_key
 from pbn_interfaces_py.errors import ConfigError, PbnError
+from pbn_interfaces_py.namespace import validate_namespace
 from pbn_interfaces_py.schema import build, to_dict
 from pbn_interfaces_py.topics import NODE_NAMES
 from pbn_sim.config import SimConfig
 
 from .analysis import count_steps
 from .config import RunConfig, build_path
-from .graph import NodeSpec, node_specs, pbn_statuses, write_params
+from .graph import NodeSpec, namespace_args, node_specs, pbn_statuses, write_params
 from .loop import ESTIMATOR_KEYS, RunResult
 from .metrics import compute_metrics
 from .outputs import show, write_outputs
@@ -116,8 +117,9 @@ def recorder_spec(cfg: RunConfig, bag: Path, param_dir: Path, clock: str, argv: 
     params = recorder_params(str(bag), clock, [f"{t.name}:{t.type}" for t in RECORDED],
                              metadata_json=json.dumps(provenance(cfg, clock=clock, argv=argv)))
     f = write_params(param_dir, RECORDER, params)
-    return NodeSpec(RECORDER, (sys.executable, "-u", "-m", "pbn_record.node", "--ros-args", "--params-file", str(f)),
-                    params)
+    return NodeSpec(RECORDER, (sys.executable, "-u", "-m", "pbn_record.node", "--ros-args", "--params-file", str(f),
+                               *namespace_args(cfg.graph.namespace)), params)
+
 
 
 @dataclass
@@ -130,13 +132,18 @@ class GraphResult:
 
 class GraphRun:
     """One `pbn run`. The metrics are written to out/metrics.json. With `record`, a recorder
-    process writes every topic to that MCAP bag; it starts first and stops last."""
+    process writes every topic to that MCAP bag; it starts first and stops last. `domain`
+    (`--domain`) wins over graph.domain_id and ROS_DOMAIN_ID (pbn.processes.domain_choice);
+    `namespace` (`--namespace`) over graph.namespace: the whole graph runs under it."""
 
     def __init__(self, cfg: RunConfig, *, out: Path, duration: float | None = None, quiet: bool = False,
                  figures: bool = True, clock: str = "sim", record: Path | None = None,
-                 argv: list[str] | None = None):
+                 argv: list[str] | None = None, domain: int | None = None, namespace: str | None = None):
         if duration is not None:
             cfg = replace(cfg, sim=build(SimConfig, {**to_dict(cfg.sim), "duration": duration}, "sim"))
+        if namespace is not None:
+            cfg = replace(cfg, graph=replace(cfg.graph, namespace=validate_namespace(namespace, "--namespace")))
+        self.domain_arg = domain
         self.cfg, self.out, self.quiet, self.figures, self.clock = cfg, out, quiet, figures, clock
         self.record, self.argv = record, argv
         self.path = build_path(cfg)
@@ -180,11 +187,11 @@ class GraphRun:
     def prepare(self) -> None:
         """The environment (also exported here), the processes' specs and params files, rclpy,
         the signal handlers and the monitor node; nothing is started."""
-        self.domain = claim_domain(self.cfg)  # (released in stop(), or by the kernel if we die)
+        self.domain = claim_domain(self.cfg, self.domain_arg)  # (released in stop(), or by the kernel if we die)
         self.env = environment(self.cfg, self.domain.domain)
         key = load_key(self.env)
         if key is not None:
-            self.domain.write_key(key.hex())  # for `pbn resume --domain N`
+            self.domain.write_key(key.hex())  # for `pbn resume --domain N` (pbn.processes.key_file_for)
         os.environ.update({k: self.env[k] for k in ROS_ENV if k in self.env})
         self.tmp = tempfile.TemporaryDirectory(prefix="pbn-run-")
         self.specs = node_specs(self.cfg, Path(self.tmp.name), self.clock, self.path)
@@ -294,8 +301,12 @@ class GraphRun:
         env, g = self.env, self.cfg.graph
         clock = "sim (lockstep)" if self.clock == "sim" else "wall (real time)"
         fifo = f", SCHED_FIFO {g.realtime_priority} on the control chain" if self.clock == "wall" and g.realtime_priority else ""
-        return (f"[pbn] {self.cfg.name}: {len(self.specs)} processes, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, "
-                f"discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}, clock {clock}{fifo}")
+        source = {"picked": "picked for this run", "ROS_DOMAIN_ID": "from the environment's ROS_DOMAIN_ID"}.get(
+            self.domain.source, f"from {self.domain.source}")
+        ns = f"namespace {g.namespace}" if g.namespace else "no namespace"
+        return (f"[pbn] {self.cfg.name}: {len(self.specs)} processes, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} ({source}), "
+                f"{ns}, discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}, clock {clock}{fifo}")
+
 
     def _init_ros(self) -> None:
         import rclpy
@@ -337,24 +348,35 @@ class GraphRun:
             if time.monotonic() >= end:
                 return
 
+    def _where(self) -> str:
+        ns = self.cfg.graph.namespace
+        return f"ROS_DOMAIN_ID={self.env['ROS_DOMAIN_ID']}" + (f" under namespace {ns}" if ns else "")
+
+    def _names_here(self) -> list[str]:
+        """The node names on the domain in our namespace (another namespace's graph is no concern:
+        its names never meet ours, pbn_interfaces_py.namespace)."""
+        ns = self.cfg.graph.namespace or "/"
+        return [n for n, n_ns in self.mon.get_node_names_and_namespaces() if n_ns == ns]
+
     def _check_domain_empty(self, seconds: float = 0.3) -> None:
-        """GraphError if nodes of a pbn graph are already on our domain (another machine's, or one
-        not started by pbn run): two graphs on one domain would drive each other."""
+        """GraphError if nodes of a pbn graph are already on our domain and namespace (another
+        machine's, or one not started by pbn run): two graphs there would drive each other."""
         self._spin_for(seconds)
         ours = set(NODE_NAMES.values()) - {NODE_NAMES[r] for r in self.cfg.graph.external}
-        there = sorted({n for n, _ns in self.mon.get_node_names_and_namespaces()} & ours)
+        there = sorted(set(self._names_here()) & ours)
         if there:
-            raise GraphError(f"ROS_DOMAIN_ID={self.env['ROS_DOMAIN_ID']} already has pbn nodes ({', '.join(there)}): "
-                             "another graph runs on this domain; stop it or set another graph.domain_id")
+            raise GraphError(f"{self._where()} already has pbn nodes ({', '.join(there)}): another graph runs there; "
+                             "stop it, or choose another domain (--domain, graph.domain_id) or namespace (--namespace)")
 
     def _check_no_twins(self) -> None:
-        """GraphError if a node name of our graph appears twice (discovery is complete by now): a
-        second graph, or an impostor, on this domain."""
-        names = [n for n, _ns in self.mon.get_node_names_and_namespaces()]
+        """GraphError if a node name of our graph appears twice in our namespace (discovery is
+        complete by now): a second graph, or an impostor, on this domain."""
+        names = self._names_here()
         twins = sorted({n for n in NODE_NAMES.values() if names.count(n) > 1})
         if twins:
-            raise GraphError(f"ROS_DOMAIN_ID={self.env['ROS_DOMAIN_ID']} has two nodes named {', '.join(twins)}: "
-                             "another graph (or an impostor) runs on this domain; stop it or set another graph.domain_id")
+            raise GraphError(f"{self._where()} has two nodes named {', '.join(twins)}: another graph (or an "
+                             "impostor) runs there; stop it, or choose another domain (--domain, graph.domain_id) "
+                             "or namespace (--namespace)")
 
     def _dead(self) -> Proc | None:
         return next((p for p in self.procs if p.p.poll() is not None), None)
@@ -444,7 +466,7 @@ class GraphRun:
 
 def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet: bool = False,
               figures: bool = True, clock: str = "sim", record: Path | None = None,
-              argv: list[str] | None = None) -> GraphResult:
+              argv: list[str] | None = None, domain: int | None = None, namespace: str | None = None) -> GraphResult:
     """Run the graph (GraphRun(...).run()); the metrics are also written to out/metrics.json."""
     return GraphRun(cfg, out=out, duration=duration, quiet=quiet, figures=figures, clock=clock, record=record,
-                    argv=argv).run()
+                    argv=argv, domain=domain, namespace=namespace).run()
