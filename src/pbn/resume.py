@@ -1,91 +1,103 @@
-"""`pbn resume`: ask the safety supervisor of a running graph to leave a halt, and report its answer."""
+"""`pbn resume`: ask the safety supervisor of a running graph to leave a halt, and report its verdict.
+
+The domain is unauthenticated, so what resumes is a request signed with the run's key, published
+on /pbn/resume (std_msgs/String); a call of the resume service carries nothing that could be
+signed. The verdict comes back from the resume service (/pbn/safety/resume), which answers what
+the latest signed requests got, each named `<sender>/<seq>` (pbn_safety.verdicts): this command
+signs as a sender of its own, so it never takes an older verdict, or another user's, for its own.
+The answer is itself signed by the supervisor (pbn_safety.answers), so an impostor serving the
+same name cannot make it report a resume.
+"""
 
 from __future__ import annotations
 
-import os
+import secrets
 import sys
 import time
 
+from pbn_interfaces_py import topics as tp
+from pbn_interfaces_py.errors import ConfigError
 
-def answer_of(m, sent_at: float) -> tuple[int, str] | None:
-    """(exit code, text) if the /rosout line `m` is the supervisor's answer to a request first
-    sent at `sent_at` (system time, s); None for any other line (latched: old lines come too)."""
-    if m.name != "safety" or m.stamp.sec + m.stamp.nanosec * 1e-9 < sent_at - 1.0:
-        return None
-    if m.msg.startswith("RESUME:"):
-        return 0, "[pbn] resumed: the insertion goes on"
-    if m.msg.startswith("resume request: not halted"):
-        return 0, "[pbn] not halted: nothing to resume"
-    if m.msg.startswith("resume request:"):
-        return 1, "pbn: error: not resumed: " + m.msg[len("resume request:"):].strip()
-    return None
+from . import safety_client as sc
+from .safety_client import request_key
+
+RESEND_S = 0.3  # a request is repeated this often until a verdict on one of them comes back
 
 
-def _supervisor_listens(node, pub, deadline: float) -> bool:
-    """Until the supervisor subscribes /pbn/resume (then 0.2 s for the writer to match it)."""
+def _listening(node, pub, client, deadline: float) -> bool:
+    """Until the supervisor subscribes /pbn/resume and serves its resume service (then 0.2 s for
+    our writer to match its reader: DDS drops what a writer sends before that)."""
     import rclpy
+
+    from pbn_ros.services import wait_ready
 
     while pub.get_subscription_count() == 0:
         if time.monotonic() > deadline:
             return False
         rclpy.spin_once(node, timeout_sec=0.05)
+    if not wait_ready(node, client, deadline):
+        return False
     settle = time.monotonic() + 0.2
     while time.monotonic() < settle:
         rclpy.spin_once(node, timeout_sec=0.02)
     return True
 
 
-def request_key(domain: int | None, key_file: str | None) -> bytes | None:
-    """The key that signs the request: --key-file, else $PBN_HALT_KEY / $PBN_HALT_KEY_FILE, else
-    the one pbn run left for its domain on this machine (pbn.processes.DomainLock)."""
-    from pbn_interfaces_py.authority import KEY_FILE_ENV, load_key
+def report(verdict: dict | None) -> tuple[int, str]:
+    """(exit code, text) of the verdict this command's requests got (pbn_safety.answers.conclusion)."""
+    from pbn_safety.verdicts import GRANTED, NOT_HALTED
 
-    from .processes import DomainLock
-
-    if key_file:
-        return load_key({KEY_FILE_ENV: key_file})
-    key = load_key()
-    if key is None and domain is not None and DomainLock.DIR.joinpath(f"{domain}.key").exists():
-        key = load_key({KEY_FILE_ENV: str(DomainLock.DIR / f"{domain}.key")})
-    return key
+    outcome = verdict.get("outcome")
+    if outcome == GRANTED:
+        return 0, f"[pbn] resumed: the insertion goes on (request {verdict['request']})"
+    if outcome == NOT_HALTED:
+        return 0, "[pbn] not halted: nothing to resume"
+    return 1, f"pbn: error: not resumed: {verdict.get('reason', '?')} (request {verdict.get('request')})"
 
 
-def _ask(node, pub, state: dict, deadline: float, signer) -> tuple[int, str] | None:
-    """Publish the signed request every 0.3 s until the supervisor answers (or `deadline`)."""
-    import rclpy
-
+def _exchange(node, pub, client, signer, verifier, deadline: float):
+    """Publish a signed request every RESEND_S and read the resume service between them, until a
+    verified verdict on one of ours: (that conclusion or None, the last unverified answer's
+    reason or None, how many answers failed the signature check)."""
     from pbn_interfaces_py.authority import REQUEST
-
-    from pbn_interfaces_py import topics as tp
     from pbn_ros import msgs
+    from pbn_ros.services import call
+    from pbn_safety.answers import conclusion, unseal, verdicts_of
 
-    next_send = 0.0
+    String = msgs.msg_class(tp.RESUME)
+    unverified, forged, next_send = None, 0, 0.0
     while time.monotonic() < deadline:
-        if "answer" in state:
-            return state["answer"]
         if time.monotonic() >= next_send:
-            state.setdefault("sent_at", time.time())  # (ROS time of the log stamps: the system clock)
-            pub.publish(msgs.msg_class(tp.RESUME)(data=signer.sign(REQUEST, time.time_ns())))
-            next_send = time.monotonic() + 0.3
-        rclpy.spin_once(node, timeout_sec=0.02)
-    return None
+            pub.publish(String(data=signer.sign(REQUEST, time.time_ns())))
+            next_send = time.monotonic() + RESEND_S
+        resp = call(node, client, min(deadline, next_send))
+        if resp is None:
+            continue
+        read = unseal(resp.message, verifier, time.time_ns())
+        if not read.verified:
+            forged += 1
+            unverified = (read.body or {}).get("reason", unverified)
+            continue
+        got = conclusion(verdicts_of(read.body, signer.sender))
+        if got is not None:
+            return got, unverified, forged
+        time.sleep(max(0.0, min(0.05, deadline - time.monotonic())))
+    return None, unverified, forged
 
 
-def request_resume(domain: int | None, timeout: float, key_file: str | None = None) -> int:
-    """Ask the safety supervisor of a running graph to leave a halt (/pbn/resume), and say whether
-    it did. The request is repeated every 0.3 s until the supervisor answers in its log (/rosout):
-    "RESUME: ..." (granted) or "resume request: ..." (refused, or not halted). A writer that has
-    just joined may lose its first samples before the reader has matched it (docs/design.md), so
-    a single request could vanish; and the latched /pbn/halt history cannot be the answer, since
-    its old samples may arrive late. Returns the exit code: 0 when resumed (or not halted), 1 when refused or
-    unanswered within `timeout` s."""
-    import secrets
-
-    from pbn_interfaces_py.authority import Signer
-    from pbn_interfaces_py.errors import ConfigError
+def request_resume(domain: int | None, timeout: float, key_file: str | None = None,
+                   namespace: str | None = None) -> int:
+    """Ask the safety supervisor of a running graph (on `domain`, under `namespace`) to leave a
+    halt, and say what it decided. Returns the exit code: 0 resumed (or not halted), 1 refused or
+    no verdict within `timeout` s, 2 no usable key or a bad namespace."""
+    from pbn_interfaces_py.authority import Signer, Verifier
+    from pbn_interfaces_py.namespace import endpoint_name
+    from pbn_ros import msgs
+    from pbn_ros.services import create_client
 
     try:
-        key = request_key(domain, key_file)
+        ns = sc.namespace_of(namespace)
+        key = request_key(domain, key_file, ns)
     except ConfigError as exc:
         print(f"pbn: error: {exc}", file=sys.stderr)
         return 2
@@ -93,38 +105,22 @@ def request_resume(domain: int | None, timeout: float, key_file: str | None = No
         print(f"pbn: error: no key to sign the request for domain {domain}: run `pbn resume` as the user of "
               "pbn run on its machine, or pass --key-file (the PBN_HALT_KEY_FILE both sides use)", file=sys.stderr)
         return 2
-    signer = Signer(key, "pbn_resume-" + secrets.token_hex(4))  # (one sender per request: its own sequence)
-    if domain is not None:
-        os.environ["ROS_DOMAIN_ID"] = str(domain)
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # as pbn run's graph
-    import rclpy
-
-    from pbn_interfaces_py import topics as tp
-    from pbn_ros import msgs
-
-    rclpy.init()
-    try:
-        node = rclpy.create_node("pbn_resume")
-        pub = node.create_publisher(msgs.msg_class(tp.RESUME), tp.RESUME.name, msgs.qos(tp.RESUME))
-        state: dict = {}
-
-        def on_log(m) -> None:  # the supervisor's answer: a line logged after our first request
-            if "sent_at" in state and "answer" not in state and (a := answer_of(m, state["sent_at"])):
-                state["answer"] = a
-
-        node.create_subscription(msgs.msg_class(tp.ROSOUT), tp.ROSOUT.name, on_log, msgs.qos(tp.ROSOUT))
+    signer = Signer(key, "pbn_resume-" + secrets.token_hex(4))  # (one sender per invocation: its own sequence)
+    with sc.session(domain, ns, "pbn_resume") as node:
+        pub = node.create_publisher(msgs.msg_class(tp.RESUME), endpoint_name(tp.RESUME.name), msgs.qos(tp.RESUME))
+        client = create_client(node, tp.RESUME_SRV)
         deadline = time.monotonic() + timeout
-        where = f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}"
-        if not _supervisor_listens(node, pub, deadline):
-            print(f"pbn: error: no safety supervisor subscribes {tp.RESUME.name} on {where} "
-                  "(is the graph running? pass --domain)", file=sys.stderr)
+        if not _listening(node, pub, client, deadline):
+            print(f"pbn: error: no safety supervisor subscribes {tp.RESUME.name} and serves {tp.RESUME_SRV.name} on "
+                  f"{sc.where(ns)} (is the graph running? pass --domain, and --namespace for a graph under one)",
+                  file=sys.stderr)
             return 1
-        got = _ask(node, pub, state, deadline, signer)
-        if got is not None:
-            print(got[1], file=sys.stderr if got[0] else sys.stdout)
-            return got[0]
-        print(f"pbn: error: no answer from the safety supervisor within {timeout:g} s on {where} "
-              "(see its /diagnostics and log)", file=sys.stderr)
-        return 1
-    finally:
-        rclpy.try_shutdown()
+        got, unverified, forged = _exchange(node, pub, client, signer, Verifier(key), deadline)
+    if got is not None:
+        code, text = report(got)
+        print(text + sc.forged_note(forged), file=sys.stderr if code else sys.stdout)
+        return code
+    said = f": an unverified answer said: {unverified}" if unverified else ""
+    print(f"pbn: error: no verdict on this request from the safety supervisor within {timeout:g} s on "
+          f"{sc.where(ns)}{said}{sc.forged_note(forged)} (see its /diagnostics and log)", file=sys.stderr)
+    return 1

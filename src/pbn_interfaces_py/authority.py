@@ -10,7 +10,9 @@ the wire:
   /pbn/authority (std_msgs/String);
 - a user's resume request (`pbn resume`), on /pbn/resume (std_msgs/String): the supervisor
   grants only signed requests;
-- every pbn node's /diagnostics status (its heartbeat), as the `auth` value.
+- every pbn node's /diagnostics status (its heartbeat), as the `auth` value;
+- the safety supervisor's answers on its services (/pbn/safety/*), as their `auth` value, so that
+  `pbn resume` never reports a resume an impostor's server made up.
 
 A token is `pbn1 <kind> <sender> <seq> <t_ns> <mac>`: HMAC-SHA256 over the rest, truncated to
 128 bits; t_ns is the signer's wall clock (time.time_ns). `seq` increases per (kind, sender) and
@@ -37,7 +39,8 @@ KEY_ENV = "PBN_HALT_KEY"
 KEY_FILE_ENV = "PBN_HALT_KEY_FILE"
 VERSION = "pbn1"
 RESUME, HEARTBEAT, DIAGNOSTICS, REQUEST = "resume", "heartbeat", "diagnostics", "request"
-KINDS = (RESUME, HEARTBEAT, DIAGNOSTICS, REQUEST)
+VERDICT = "verdict"  # the supervisor's signed service answers (pbn_safety.answers), checked by pbn halt|status|resume
+KINDS = (RESUME, HEARTBEAT, DIAGNOSTICS, REQUEST, VERDICT)
 MAC_HEX = 32  # 128 bits
 MAX_AGE_S = 2.0  # a token older (or newer) than this by the verifier's clock is refused
 

@@ -6,6 +6,7 @@ A plain object, stepped with the time (s) by its node; it never reads a clock. S
     HALTED  --(poses fresh again, resume = auto)--> RUNNING
     HALTED  --(resume request while poses are fresh)--> RUNNING
     RUNNING --(a halt announced on /pbn/halt by another node)--> HALTED(reason)
+    RUNNING --(a halt requested through the halt service)--> HALTED(reason)
     any     --(halt(reason), e.g. a failed node)--> HALTED(reason), final (no resume)
 
 Only this supervisor's signed resume token clears the other nodes' halts (pbn_interfaces_py.halt);
@@ -98,9 +99,15 @@ class SafetySupervisor:
     def announced(self) -> Decision:
         """Another node announced a halt on /pbn/halt (the actuator's own deadline, pbn run, a user):
         adopted, so that the graph's state is one; it may be resumed like a tracker loss."""
+        return self.requested("halt announced on /pbn/halt by another node (see its log and /diagnostics)")
+
+    def requested(self, reason: str) -> Decision:
+        """A halt asked for by someone (the halt service, `pbn halt`; stopping is always allowed):
+        resumable by a signed request, never by `resume: auto`. A halt already in force keeps its
+        own reason."""
         if self.state == HALTED:
             return self._same()
-        return self._go(HALTED, "halt announced on /pbn/halt by another node (see its log and /diagnostics)")
+        return self._go(HALTED, reason)
 
     def _go(self, state: str, reason: str) -> Decision:
         changed = state != self.state

@@ -1,0 +1,127 @@
+"""The supervisor's services on a real graph: `pbn halt` halts mid-run, `pbn status` says so (exit
+3), a bare call of the resume service is refused, `pbn resume` resumes and the run completes; all
+read from the services' answers and the bag."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+import time
+
+import pytest
+
+from graph_helpers import read_until, start_pbn_run
+from pbn_interfaces_py import topics as tp
+from pbn_record.reader import open_bag
+from pbn_ros.bag import decoded
+
+pytestmark = pytest.mark.graph
+
+BARE_RESUME_CALL = """
+import json, sys, time
+from pbn.safety_client import session
+from pbn_interfaces_py import topics as tp
+from pbn_ros.services import call, create_client, wait_ready
+with session(None, "", "bare_caller") as node:
+    client = create_client(node, tp.RESUME_SRV)
+    assert wait_ready(node, client, time.monotonic() + 30), "no resume service"
+    resp = call(node, client, time.monotonic() + 10)
+    print(json.dumps({"success": resp.success, "message": resp.message}))
+"""
+
+
+def pbn(*args: str, domain: int, wait: float = 30.0) -> subprocess.CompletedProcess:
+    """`pbn ARGS --domain D`, waiting up to `wait` s for the supervisor (discovery is slow on a loaded machine)."""
+    return subprocess.run([sys.executable, "-m", "pbn.cli", *args, "--domain", str(domain), "--timeout", str(wait)],
+                          capture_output=True, text=True, timeout=wait + 60)
+
+
+def status(domain: int) -> tuple[int, dict]:
+    r = pbn("status", "--json", domain=domain)
+    assert r.returncode in (0, 3), r.stdout + r.stderr
+    return r.returncode, json.loads(r.stdout)
+
+
+def bare_resume_call(domain: int) -> dict:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    r = subprocess.run([sys.executable, "-c", BARE_RESUME_CALL], env=env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return json.loads(r.stdout)
+
+
+def halts(b) -> list[tuple[int, bool]]:
+    return [(t, m.data) for t, m in decoded(b, tp.HALT.name)]
+
+
+# This test is about the services, not the deadlines: on a loaded 2-core machine (and a CLI process
+# joining the domain stalls every process for a moment, pbn_safety.config) real time misses the
+# default deadlines now and then, and a halt of the graph's own would stand in for ours.
+ROOMY = {"pose_timeout": 1.0, "targets_timeout": 1.0, "orchestrator_timeout": 2.0, "max_late_periods": 0,
+         "stamp_max_age": 2.0, "stamp_reanchor": 2.0}
+
+
+def test_halt_status_and_resume_through_the_services(tmp_path):
+    bag = tmp_path / "s.mcap"
+    p = start_pbn_run(tmp_path, "--clock", "wall", "--record", str(bag), duration=45.0, sections={"safety": ROOMY})  # (time passes while halted: room for five CLI calls)
+    d = p.domain_id
+    try:
+        head = read_until(p, "insertion starts")
+        assert "insertion starts" in head, head
+        time.sleep(1.0)  # mid-run
+        code, st = status(d)
+        assert code == 0 and st["state"] == "running" and st["started"] and st["verified"] is True, st
+
+        h = pbn("halt", domain=d)
+        assert h.returncode == 0 and "[pbn] halted: halt requested through the halt service" in h.stdout, \
+            h.stdout + h.stderr
+        code, st = status(d)
+        assert code == 3 and st["state"] == "halted" and "halt service" in st["reason"], st
+        assert st["counters"]["halts"] == 1 and st["verified"] is True, st
+
+        bare = bare_resume_call(d)
+        body = json.loads(bare["message"])
+        assert bare["success"] is False and body["request"] is None and body["outcome"] == "no request", body
+        assert f"pbn resume --domain {d}" in body["reason"] and body["halted"] is True, body
+        assert body["auth"], "the answer is signed"
+        assert status(d)[0] == 3, "a bare call never resumes"
+
+        r = pbn("resume", domain=d)
+        assert r.returncode == 0 and "[pbn] resumed: the insertion goes on" in r.stdout, r.stdout + r.stderr
+        request = re.search(r"request (pbn_resume-[0-9a-f]+/\d+)", r.stdout).group(1)
+        code, st = status(d)
+        assert st["counters"]["resumes"] == 1 and st["counters"]["resume_requests"] >= 1, st
+        out, _ = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
+    assert f"RESUME: resumed by the user (request {request})" in out, out
+    assert p.returncode == 0, out  # the run completed, not halted
+
+    b = open_bag(bag)
+    seq = halts(b)
+    t_halt = next(t for t, on in seq if on)
+    t_resume = next(t for t, on in seq if not on and t > t_halt)
+    assert [on for t, on in seq if t_halt < t < t_resume] == [True] * sum(1 for t, _ in seq if t_halt < t < t_resume)
+    assert t_resume - t_halt > 1e9, "held while status, the bare call and pbn resume ran"
+    logs = [m.msg for _t, m in decoded(b, tp.ROSOUT.name) if m.name.endswith("safety")]
+    assert any(m.startswith("HALT: halt requested through the halt service") for m in logs), logs
+    assert any(m == f"RESUME: resumed by the user (request {request})" for m in logs), logs
+    targets = [t for t, _m in decoded(b, tp.SEGMENT_TARGETS.name)]
+    assert not [t for t in targets if t_halt + 50_000_000 < t < t_resume], "no targets while halted"
+    assert len([t for t in targets if t > t_resume]) > 100, "the insertion went on after the resume"
+
+
+def test_halt_and_status_without_a_graph_say_so(ros_domain):
+    for cmd in ("status", "halt"):
+        r = pbn(cmd, domain=ros_domain, wait=0.5)
+        assert r.returncode == 1, r.stdout + r.stderr
+        assert f"no safety supervisor serves /pbn/safety/{cmd}" in r.stderr and "--domain" in r.stderr, r.stderr
+
+
+def test_a_bad_namespace_is_refused_naming_the_option(ros_domain):
+    r = pbn("status", "--namespace", "9rig", domain=ros_domain)
+    assert r.returncode == 2 and "--namespace" in r.stderr, r.stderr
