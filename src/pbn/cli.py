@@ -1,4 +1,4 @@
-"""Command line: `pbn simulate|run|record|resume|bag|report|replay|sweep|tune ...` (`pbn --help`).
+"""Command line: `pbn simulate|run|record|resume|halt|status|bag|report|replay|sweep|tune ...` (`pbn --help`).
 
 One function adds each subcommand's arguments and one runs it (the COMMANDS table).
 Exit codes: 0 success, 2 invalid configuration or input (message names the key), 1 other errors.
@@ -159,22 +159,54 @@ def _record(args: argparse.Namespace) -> int:
     return 0
 
 
+def _graph_options(p, what: str) -> None:
+    """The options of the commands that talk to a running graph's safety supervisor."""
+    p.add_argument("--domain", type=int, help="ROS_DOMAIN_ID of the graph (pbn run prints it)")
+    p.add_argument("--namespace", metavar="NS", help="the graph's namespace (pbn run --namespace), if it has one")
+    p.add_argument("--timeout", type=float, default=5.0, help=f"wait this long for the supervisor {what} [s]")
+    p.add_argument("--key-file", help="the run's key (default: the one pbn run left for the domain on this "
+                                      "machine, or $PBN_HALT_KEY_FILE)")
+
+
 def _add_resume(sub) -> None:
     rs = sub.add_parser("resume", help="ask the safety supervisor of a running graph to leave a halt")
-    rs.add_argument("--domain", type=int, help="ROS_DOMAIN_ID of the graph (pbn run prints it)")
-    rs.add_argument("--timeout", type=float, default=5.0, help="wait this long for the supervisor [s]")
-    rs.add_argument("--key-file", help="the run's key (default: the one pbn run left for the domain on this "
-                                       "machine, or $PBN_HALT_KEY_FILE)")
+    _graph_options(rs, "and its verdict")
+
+
+def _add_halt(sub) -> None:
+    hs = sub.add_parser("halt", help="halt a running graph now (the safety supervisor's halt service)")
+    _graph_options(hs, "to answer")
+
+
+def _add_status(sub) -> None:
+    st = sub.add_parser("status", help="is a running graph halted? exit 0 running, 3 halted, 1 no graph found")
+    _graph_options(st, "to answer")
+    st.add_argument("--json", action="store_true", help="print the supervisor's answer as JSON")
+
+
+def _domain_of(args: argparse.Namespace) -> int | None:
+    import os
+
+    return args.domain if args.domain is not None else (
+        int(os.environ["ROS_DOMAIN_ID"]) if os.environ.get("ROS_DOMAIN_ID", "").isdigit() else None)
 
 
 def _resume(args: argparse.Namespace) -> int:
     from .resume import request_resume
 
-    import os
+    return request_resume(_domain_of(args), args.timeout, args.key_file, args.namespace)
 
-    domain = args.domain if args.domain is not None else (
-        int(os.environ["ROS_DOMAIN_ID"]) if os.environ.get("ROS_DOMAIN_ID", "").isdigit() else None)
-    return request_resume(domain, args.timeout, args.key_file)
+
+def _halt(args: argparse.Namespace) -> int:
+    from .halt_cli import halt
+
+    return halt(_domain_of(args), args.timeout, args.namespace, args.key_file)
+
+
+def _status(args: argparse.Namespace) -> int:
+    from .halt_cli import status
+
+    return status(_domain_of(args), args.timeout, args.namespace, args.key_file, args.json)
 
 
 def _add_bag(sub) -> None:
@@ -323,7 +355,8 @@ def _tune(args: argparse.Namespace) -> int:
 
 # ------------------------------------------------------------------ main
 COMMANDS = {"simulate": (_add_simulate, _simulate), "run": (_add_run, _run), "record": (_add_record, _record),
-            "resume": (_add_resume, _resume), "bag": (_add_bag, _bag), "report": (_add_report, _report),
+            "resume": (_add_resume, _resume), "halt": (_add_halt, _halt), "status": (_add_status, _status),
+            "bag": (_add_bag, _bag), "report": (_add_report, _report),
             "replay": (_add_replay, _replay), "sweep": (_add_sweep, _sweep), "tune": (_add_tune, _tune)}
 
 
