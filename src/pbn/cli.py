@@ -89,6 +89,9 @@ def _add_run(sub) -> None:
     rp.add_argument("--duration", type=float, help="override sim.duration [s]")
     rp.add_argument("--llc", choices=("adaptive", "pd"), help="override llc.mode")
     rp.add_argument("--record", metavar="PATH.mcap", help="record every topic to this MCAP bag (rosbag2 layout)")
+    rp.add_argument("--foxglove", nargs="?", const="", metavar="HOST:PORT",
+                    help="live view: serve every topic on a Foxglove WebSocket server (default localhost:8765; "
+                         "unauthenticated, keep it on localhost)")
     rp.add_argument("--out", help="output directory (default runs/<config>-graph-<llc>, never replaced without --force)")
     rp.add_argument("--force", action="store_true",
                     help="replace a previous run in the default output directory, and an existing --record bag")
@@ -103,6 +106,8 @@ def _add_run(sub) -> None:
 def _run(args: argparse.Namespace) -> int:
     from .config import load_config
     from .outputs import check_dir, default_out, refuse_existing_bag, refuse_overwrite
+    from pbn_foxglove.endpoint import parse_endpoint
+
     from .run import run_graph
 
     cfg = load_config(args.config).with_overrides(llc_mode=args.llc)
@@ -112,8 +117,9 @@ def _run(args: argparse.Namespace) -> int:
     if args.record and not args.force:
         refuse_existing_bag(Path(args.record), "--record")
     check_dir(out)
+    foxglove = None if args.foxglove is None else parse_endpoint(args.foxglove)
     run_graph(cfg, out=out, duration=args.duration, quiet=args.quiet, figures=not args.no_figures, clock=args.clock,
-              record=Path(args.record) if args.record else None, argv=["pbn"] + args.argv_used, domain=args.domain,
+              record=Path(args.record) if args.record else None, foxglove=foxglove, argv=["pbn"] + args.argv_used, domain=args.domain,
               namespace=args.namespace)
     return 0
 

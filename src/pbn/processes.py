@@ -29,6 +29,8 @@ CHAIN_ROLES = ("sim", "tracker", "estimator", "hlc", "llc", "allocator")  # the 
 # the normal scheduler a loaded machine starved it into false halts of a healthy FIFO chain)
 REALTIME_ROLES = (*CHAIN_ROLES, "safety")
 RECORDER = "recorder"
+FOXGLOVE = "foxglove"  # pbn run --foxglove's live view
+SINKS = (RECORDER, FOXGLOVE)  # the processes that only read the graph: stopped last
 
 
 class GraphError(PbnError):
@@ -118,11 +120,11 @@ def stop_all(procs: list[Proc], grace: float = 1.0) -> None:
 
 def stop_in_order(procs: list[Proc]) -> None:
     """The sim/driver first (no more actuation), then the others in reverse start order; the
-    recorder last, once nothing else publishes."""
-    graph = [p for p in procs if p.spec.role != RECORDER]
+    recorder and the live view (SINKS) last, once nothing else publishes."""
+    graph = [p for p in procs if p.spec.role not in SINKS]
     sim_first = [p for p in graph if p.spec.plays("sim")] + [p for p in reversed(graph) if not p.spec.plays("sim")]
     stop_all(sim_first)
-    stop_all([p for p in procs if p.spec.role == RECORDER], grace=3.0)
+    stop_all([p for p in procs if p.spec.role in SINKS], grace=3.0)
 
 
 def check_realtime(priority: int) -> None:

@@ -22,6 +22,7 @@ import tempfile
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from pbn_interfaces_py.authority import load_key
 from pbn_interfaces_py.errors import ConfigError, PbnError
@@ -39,6 +40,9 @@ from .outputs import show, write_outputs
 from .processes import (RECORDER, GraphError, Proc, check_realtime, claim_domain, environment,  # noqa: F401
                         start_processes, stop_all, stop_in_order)
 from .progress import insertion_bar
+
+if TYPE_CHECKING:
+    from pbn_foxglove.endpoint import Endpoint
 
 ROLE_OF_STATUS = {**{v: k for k, v in NODE_NAMES.items()}, "pbn_recorder": RECORDER}
 ROS_ENV = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_STATIC_PEERS")
@@ -121,6 +125,15 @@ def recorder_spec(cfg: RunConfig, bag: Path, param_dir: Path, clock: str, argv: 
                                *namespace_args(cfg.graph.namespace)), params)
 
 
+def foxglove_spec(endpoint: Endpoint, namespace: str = "") -> NodeSpec:
+    """The live-view process of `pbn run --foxglove`: every recorded topic on a Foxglove WebSocket
+    server (pbn_foxglove), under the graph's namespace; like the recorder it starts with the graph
+    and stops last."""
+    from .processes import FOXGLOVE
+
+    ros = ("--ros-args", *namespace_args(namespace)) if namespace else ()
+    return NodeSpec(FOXGLOVE, (sys.executable, "-u", "-m", "pbn_foxglove", "--listen", str(endpoint), *ros), {})
+
 
 @dataclass
 class GraphResult:
@@ -137,7 +150,7 @@ class GraphRun:
     `namespace` (`--namespace`) over graph.namespace: the whole graph runs under it."""
 
     def __init__(self, cfg: RunConfig, *, out: Path, duration: float | None = None, quiet: bool = False,
-                 figures: bool = True, clock: str = "sim", record: Path | None = None,
+                 figures: bool = True, clock: str = "sim", record: Path | None = None, foxglove: Endpoint | None = None,
                  argv: list[str] | None = None, domain: int | None = None, namespace: str | None = None):
         if duration is not None:
             cfg = replace(cfg, sim=build(SimConfig, {**to_dict(cfg.sim), "duration": duration}, "sim"))
@@ -146,6 +159,14 @@ class GraphRun:
         self.domain_arg = domain
         self.cfg, self.out, self.quiet, self.figures, self.clock = cfg, out, quiet, figures, clock
         self.record, self.argv = record, argv
+        self.foxglove = foxglove
+        if foxglove is not None:  # no foxglove-sdk, or a port in use, is refused here, before any node starts
+            from pbn_foxglove.endpoint import check_port_free
+
+            from ._optional import require
+
+            require("foxglove", "foxglove", "pbn run --foxglove")
+            check_port_free(foxglove)
         self.path = build_path(cfg)
         check_options(cfg, clock, record)
         self.procs: list[Proc] = []
@@ -198,6 +219,8 @@ class GraphRun:
         if self.record is not None:
             self.record.parent.mkdir(parents=True, exist_ok=True)
             self.specs.append(recorder_spec(self.cfg, self.record, Path(self.tmp.name), self.clock, self.argv))
+        if self.foxglove is not None:
+            self._add_foxglove()
         print(self._banner(), flush=True)
         self._init_ros()
 
@@ -307,6 +330,13 @@ class GraphRun:
         return (f"[pbn] {self.cfg.name}: {len(self.specs)} processes, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} ({source}), "
                 f"{ns}, discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}, clock {clock}{fifo}")
 
+    def _add_foxglove(self) -> None:
+        from pbn_foxglove.endpoint import exposure_warning
+
+        self.specs.append(foxglove_spec(self.foxglove, self.cfg.graph.namespace))
+        print(f"[pbn] live view: {self.foxglove.url} (Foxglove: Open connection -> Foxglove WebSocket)", flush=True)
+        if exposure_warning(self.foxglove):
+            print(f"[pbn] {exposure_warning(self.foxglove)}", file=sys.stderr, flush=True)
 
     def _init_ros(self) -> None:
         import rclpy
@@ -465,8 +495,9 @@ class GraphRun:
 
 
 def run_graph(cfg: RunConfig, *, out: Path, duration: float | None = None, quiet: bool = False,
-              figures: bool = True, clock: str = "sim", record: Path | None = None,
+              figures: bool = True, clock: str = "sim", record: Path | None = None, foxglove: Endpoint | None = None,
               argv: list[str] | None = None, domain: int | None = None, namespace: str | None = None) -> GraphResult:
     """Run the graph (GraphRun(...).run()); the metrics are also written to out/metrics.json."""
     return GraphRun(cfg, out=out, duration=duration, quiet=quiet, figures=figures, clock=clock, record=record,
+                    foxglove=foxglove,
                     argv=argv, domain=domain, namespace=namespace).run()
