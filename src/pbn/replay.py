@@ -20,6 +20,15 @@ same operations in the same order give the same doubles. Wall-clock bags pair jo
 the newest one received (`joints_pairing: latest`), which depends on arrival order; the replay
 uses the bag's log (reception) order, so agreement there is close but not guaranteed.
 
+Live parameter changes (`ros2 param set /hlc hlc.kb 2.0` during the run, README "Changing gains
+while it runs") are replayed at the step they took effect at: each node logs the change it took,
+with the step's stamp, as a record on /rosout (pbn_interfaces_py.live.applied_line), and the
+replay hands the same config to the same stepper before that step's inputs, so a lockstep bag
+with live changes still replays bit for bit. With `--config` (other parameters by choice) the
+bag's changes are not applied, and a bag whose /parameter_events show changes without those
+records (e.g. recorded without /rosout) replays with the initial parameters: both say so in the
+notes.
+
 The per-message logic is the nodes' own: `HLCStepper`, `LLCStepper` and `AllocatorStepper`
 (rclpy-free, on plain values), composed by `pbn.chain.StepChain` as the in-process loop uses
 them. Messages are converted with the nodes' own functions (pbn_ros.msgs: m -> mm here).
@@ -35,6 +44,8 @@ import numpy as np
 
 from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.errors import PbnError
+from pbn_interfaces_py.live import parse_applied
+from pbn_interfaces_py.schema import build, to_dict
 from pbn_interfaces_py.units import MM_PER_M
 from pbn_ros.bag import decoded
 from pbn_ros import msgs
@@ -86,14 +97,58 @@ def events(bag, pairing: str) -> list[tuple[str, int, object]]:
     return [(e[4], e[5], e[6]) for e in ev]
 
 
-def recompute(bag, cfg: RunConfig, pairing: str) -> tuple[dict[str, dict[int, tuple]], dict]:
+LIVE_SECTIONS = ("hlc", "llc", "allocator")  # the config sections whose nodes take live changes
+
+
+def live_changes(bag) -> list[dict]:
+    """The live parameter changes the nodes took, in step order: the records {"section", "ns",
+    "values"} of their /rosout lines (pbn_interfaces_py.live.applied_line)."""
+    recs = []
+    for _, msg in decoded(bag, tp.ROSOUT.name):
+        rec = parse_applied(msg.msg)
+        if rec is not None and rec["section"] in LIVE_SECTIONS:
+            recs.append(rec)
+    return sorted(recs, key=lambda r: r["ns"])
+
+
+def parameter_changes(bag) -> int:
+    """How many config parameters of the live sections /parameter_events shows changed (accepted
+    sets; the declarations at start are new_parameters, not changes)."""
+    return sum(1 for _, ev in decoded(bag, tp.PARAMETER_EVENTS.name) for p in ev.changed_parameters
+               if p.name.split(".", 1)[0] in LIVE_SECTIONS)
+
+
+class LiveReplay:
+    """Hands each recorded live change to its stepper before the first input of the step it took
+    effect at (the stepper takes it at that step, as the node did)."""
+
+    def __init__(self, chain: StepChain, cfg: RunConfig, changes: list[dict]):
+        self.steppers = {"hlc": chain.hlc, "llc": chain.llc, "allocator": chain.alloc}
+        self.current = {s: getattr(cfg, s) for s in LIVE_SECTIONS}
+        self.todo = list(changes)
+        self.applied: list[dict] = []
+
+    def before(self, ns: int) -> None:
+        while self.todo and self.todo[0]["ns"] <= ns:
+            rec = self.todo.pop(0)
+            s = rec["section"]
+            self.current[s] = build(type(self.current[s]), {**to_dict(self.current[s]), **rec["values"]}, s)
+            self.steppers[s].set_config(self.current[s])
+            self.applied.append(rec)
+
+
+def recompute(bag, cfg: RunConfig, pairing: str, changes: list[dict] | None = None
+              ) -> tuple[dict[str, dict[int, tuple]], dict]:
     """Run the nodes' steppers (`StepChain`) on the bag's inputs; ({topic: {stamp: values}}, counters).
 
     Messages become plain values with the nodes' own conversions (pbn_ros.msgs), so the cores
-    see the same doubles the nodes saw."""
+    see the same doubles the nodes saw. `changes` (live_changes) are applied at their steps."""
     chain = StepChain(cfg, build_path(cfg), pairing)
+    live = LiveReplay(chain, cfg, changes or [])
     out: dict[str, dict[int, tuple]] = {t.name: {} for t in COMPARED}
     for key, ns, msg in events(bag, pairing):
+        if key != "halt":
+            live.before(ns)
         if key == "halt":
             chain.on_halt(msg.data)
             continue
@@ -111,7 +166,7 @@ def recompute(bag, cfg: RunConfig, pairing: str) -> tuple[dict[str, dict[int, tu
     counters = {"hlc_steps": hlc.steps, "hlc_held": hlc.held, "hlc_rejected": hlc.gate.rejected_total,
                 "llc_steps": llc.steps, "llc_held": llc.held, "llc_limited": llc.limited_steps,
                 "allocator_steps": alloc.steps, "allocator_blocked": alloc.blocked,
-                "allocator_limited": alloc.limited_steps}
+                "allocator_limited": alloc.limited_steps, "live_changes_applied": len(live.applied)}
     return out, counters
 
 
@@ -195,7 +250,18 @@ def replay_bag(bag_path: Path, cfg: RunConfig | None = None, llc_mode: str | Non
     if pairing == "latest":
         notes.append("wall-clock bag (joints_pairing latest): joint states are paired in the bag's reception "
                      "order, which may differ from the live arrival order; agreement is not guaranteed exact")
-    replayed, counters = recompute(bag, cfg, pairing)
+    changes = live_changes(bag)
+    accepted = parameter_changes(bag)
+    if source == "--config" and (changes or accepted):
+        notes.append(f"the bag has {len(changes) or accepted} live parameter change(s); with --config the replay "
+                     "runs the given parameters throughout and does not apply them")
+        changes = []
+    elif accepted and not changes:
+        notes.append(f"/parameter_events shows {accepted} live parameter change(s) but the bag has no /rosout "
+                     "record of the step they took effect at: replayed with the initial parameters")
+    elif changes:
+        notes.append(f"replayed {len(changes)} live parameter change(s) at the step each took effect at")
+    replayed, counters = recompute(bag, cfg, pairing, changes)
     recorded, inconsistent = recorded_series(bag)
     per_topic = compare(recorded, replayed)
     summary = {
@@ -204,7 +270,7 @@ def replay_bag(bag_path: Path, cfg: RunConfig | None = None, llc_mode: str | Non
         "open_loop": True, "note": OPEN_LOOP_NOTE,
         "steps_compared": min(v["steps_compared"] for v in per_topic.values()),
         "topics": per_topic, "recorded_inconsistent_resends": inconsistent,
-        "counters": counters, "notes": notes,
+        "counters": counters, "notes": notes, "live_changes": changes,
     }
     return ReplayResult(cfg, pairing, recorded, replayed, summary)
 
