@@ -5,7 +5,9 @@ It takes raw CDR samples without an executor (pbn_ros.take.RawTaker, like the re
 keeps its subscriptions in step with `Bridge.wanted()`: the latched topics always (reliable,
 transient-local, so it holds their last message from the start), a stream only while a viewer
 subscribes to it, and then best effort, last 10: a slow viewer or bridge can never hold back a
-publisher of the control loop. Names are relative (a graph namespace applies), but /rosout.
+publisher of the control loop. It subscribes under the wire names (pbn_interfaces_py.namespace:
+relative, so `-r __ns:=/rig_a` applies; /rosout global) and serves the contract names, so one
+Foxglove layout fits every graph.
 
 Exit: 0 on SIGINT/SIGTERM, 2 on a configuration error (a port in use: the message names it and
 the fix), 1 on any other failure.
@@ -24,6 +26,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.errors import ConfigError, PbnError
+from pbn_interfaces_py.namespace import endpoint_name
 from pbn_ros import msgs
 from pbn_ros.take import RawTaker
 
@@ -38,19 +41,13 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=R
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT,
                         durability=DurabilityPolicy.VOLATILE)
-GLOBAL = (tp.ROSOUT.name,)  # rclpy's log topic is absolute whatever the namespace
-
-
-def ros_name(topic: str) -> str:
-    """The name the bridge subscribes under: relative to the node's namespace, but GLOBAL ones."""
-    return topic if topic in GLOBAL else topic.lstrip("/")
 
 
 class FoxgloveNode(rclpy.node.Node):
     def __init__(self, endpoint: Endpoint):
         super().__init__(NODE_NAME)
         self.contract = {t.name: t for t in tp.RECORDED}
-        self.topic_of = {ros_name(t): t for t in self.contract}
+        self.topic_of = {endpoint_name(t): t for t in self.contract}
         self.bridge = Bridge(channel_specs(tp.RECORDED), endpoint)
         self.taker = RawTaker(self)
         self._next_sync = 0.0
@@ -63,7 +60,7 @@ class FoxgloveNode(rclpy.node.Node):
 
     def sync(self) -> None:
         """Subscribe to what is wanted now, and drop the streams no viewer watches any more."""
-        want = {ros_name(t) for t in self.bridge.wanted()}
+        want = {endpoint_name(t) for t in self.bridge.wanted()}
         for name in want - self.taker.subs.keys():
             topic = self.contract[self.topic_of[name]]
             self.taker.add(name, msgs.msg_class(topic), LATCHED_QOS if self.bridge.specs[topic.name].latched
@@ -126,8 +123,8 @@ def main(args=None) -> None:
     signal.signal(signal.SIGTERM, on_signal)
     try:
         endpoint = parse_endpoint(parse_args(remove_ros_args(argv)[1:]).listen)
-    except ConfigError as exc:
-        print(f"config error: {exc}", file=sys.stderr, flush=True)
+    except ConfigError as exc:  # named as this command's option
+        print(f"config error: {ConfigError('--listen', exc.value, exc.allowed)}", file=sys.stderr, flush=True)
         sys.exit(2)
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     try:

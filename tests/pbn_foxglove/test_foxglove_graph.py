@@ -124,3 +124,20 @@ def test_a_port_in_use_is_refused_before_any_node_starts(tmp_path):
     assert p.returncode == 2, out
     assert f"127.0.0.1:{port}" in out and "--foxglove" in out and "in use" in out
     assert "[pbn] started" not in out and "Traceback" not in out
+
+
+def test_the_bridge_alone_refuses_a_bad_address_or_a_port_in_use_with_a_message(ros_domain):
+    import subprocess
+    import sys
+
+    bad = subprocess.run([sys.executable, "-m", "pbn_foxglove", "--listen", "localhost:http"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "'--listen'" in bad.stderr and "numeric port" in bad.stderr, bad.stderr
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen(1)
+        port = s.getsockname()[1]
+        taken = subprocess.run([sys.executable, "-m", "pbn_foxglove", "--listen", f"127.0.0.1:{port}"],
+                               capture_output=True, text=True, timeout=60)
+    assert taken.returncode == 2, taken.stderr
+    assert f"127.0.0.1:{port}" in taken.stderr and "in use" in taken.stderr and "Traceback" not in taken.stderr
