@@ -23,7 +23,7 @@ from pbn_interfaces_py.schema import to_dict
 from pbn_record.msgdefs import full_text, type_hash
 from pbn_record.reader import open_bag, scan
 
-UNCOUNTED = {tp.ROSOUT.name}  # rclpy's own log publisher: not counted by pbn's publishers
+UNCOUNTED = {tp.ROSOUT.name, tp.PARAMETER_EVENTS.name}  # rclpy's own publishers (log, parameter events): not counted by pbn's
 
 
 @pytest.fixture(scope="module")
