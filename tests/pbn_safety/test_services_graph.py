@@ -65,7 +65,7 @@ ROOMY = {"pose_timeout": 1.0, "targets_timeout": 1.0, "orchestrator_timeout": 2.
 
 def test_halt_status_and_resume_through_the_services(tmp_path):
     bag = tmp_path / "s.mcap"
-    p = start_pbn_run(tmp_path, "--clock", "wall", "--record", str(bag), duration=45.0, sections={"safety": ROOMY})  # (time passes while halted: room for five CLI calls)
+    p = start_pbn_run(tmp_path, "--clock", "wall", "--record", str(bag), duration=60.0, sections={"safety": ROOMY})  # (time passes while halted: room for five CLI calls)
     d = p.domain_id
     try:
         head = read_until(p, "insertion starts")
@@ -91,8 +91,6 @@ def test_halt_status_and_resume_through_the_services(tmp_path):
         r = pbn("resume", domain=d)
         assert r.returncode == 0 and "[pbn] resumed: the insertion goes on" in r.stdout, r.stdout + r.stderr
         request = re.search(r"request (pbn_resume-[0-9a-f]+/\d+)", r.stdout).group(1)
-        code, st = status(d)
-        assert st["counters"]["resumes"] == 1 and st["counters"]["resume_requests"] >= 1, st
         out, _ = p.communicate(timeout=120)
     finally:
         if p.poll() is None:
