@@ -34,9 +34,14 @@ Services (std_srvs, names relative to the graph's namespace like the topics):
 
 | service | type | server | what it does |
 |---|---|---|---|
-| `/pbn/safety/halt` | std_srvs/Trigger | safety supervisor | halt now (anyone may stop the rig); success = halted |
-| `/pbn/safety/status` | std_srvs/Trigger | safety supervisor | success = not halted; message = the supervisor's state as JSON |
-| `/pbn/safety/resume` | std_srvs/Trigger | safety supervisor | the verdict on the latest signed resume request (/pbn/resume): the domain is unauthenticated, so a bare call never resumes |
+| `/pbn/safety/halt` | std_srvs/Trigger | safety supervisor | halt now (anyone may stop the rig; resumable by a signed request); success = halted; message = JSON {state, reason, changed} |
+| `/pbn/safety/status` | std_srvs/Trigger | safety supervisor | success = not halted; message = the supervisor's state as JSON {state, reason, since, since_unix, started, final, counters} |
+| `/pbn/safety/resume` | std_srvs/Trigger | safety supervisor | the verdict on the latest signed resume request (/pbn/resume), named `<sender>/<seq>` of its token, with the earlier ones (`recent`); success = it left the rig running. The domain is unauthenticated, so a bare call never resumes: with no signed request it answers why and the fix (`pbn resume`) |
+
+Every answer's message is one JSON object whose `auth` is a token signed with the run's key over the
+rest (pbn_interfaces_py.authority, kind `verdict`; null without a key): anyone could serve these
+names, so `pbn resume` (and `pbn halt|status` when the key is on their machine) take only signed
+answers as the supervisor's (pbn_safety.answers).
 
 Every stamped message of one control step carries the stamp of the tip pose it was computed
 from, so a node can pair its inputs by stamp (see `StampSync`).
