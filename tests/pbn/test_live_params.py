@@ -85,3 +85,14 @@ def test_a_read_only_change_is_refused_by_every_stepper_and_nothing_is_pending()
         with pytest.raises(ConfigError, match="read-only|read once"):
             stepper.set_config(cfg)
         assert stepper.live.pending is None
+
+
+def test_the_readme_lists_what_the_config_dataclasses_mark_live():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("gen_config_docs", ROOT / "tools" / "gen_config_docs.py")
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    readme = (ROOT / "README.md").read_text()
+    assert gen.readme_with_table(readme) == readme, "README's live-params table is out of date: run tools/gen_config_docs.py"
+    assert "| `hlc` | `/hlc` | `c1`, `c2`, `ka`, `kb`" in readme
