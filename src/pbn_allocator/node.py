@@ -7,7 +7,9 @@ forward-command layout; published only when someone listens). The per-message lo
 the bounds check that blocks an output, halts) is `AllocatorStepper`, on plain values, which the
 in-process loop and `pbn replay` run too (pbn.chain); this node converts messages and publishes.
 
-Parameters: needle.*, allocator.*, control_period (s), joints_pairing (stamp | latest).
+Parameters: needle.*, allocator.*, control_period (s), joints_pairing (stamp | latest); the
+objective (allocator.weights, allocator.neutral) may be set at run time (next step; the bounds
+are read-only).
 """
 
 from __future__ import annotations

@@ -9,6 +9,8 @@ run too (pbn.chain); this node converts messages and publishes.
 
 Parameters: needle.*, llc.*, safety.*, control_period (s), joints_pairing (stamp | latest: in
 lockstep the sim stamps the joint states with the pose's time; on a rig the newest one is used).
+The llc.* gains marked live (kp, kd, gamma, lam, deriv_tau) may be set at run time and take
+effect at the next step (pbn_ros.ros_params, README "Changing gains while it runs").
 Rejections are counted per reason on /diagnostics (WARN) and logged at most once a second.
 """
 
