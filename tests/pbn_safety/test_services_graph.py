@@ -123,3 +123,51 @@ def test_halt_and_status_without_a_graph_say_so(ros_domain):
 def test_a_bad_namespace_is_refused_naming_the_option(ros_domain):
     r = pbn("status", "--namespace", "9rig", domain=ros_domain)
     assert r.returncode == 2 and "--namespace" in r.stderr, r.stderr
+
+
+IMPOSTOR = """
+import json, sys, time
+import rclpy
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+from pbn_interfaces_py.authority import Signer, new_key
+rclpy.init()
+n = rclpy.create_node("safety")
+seen = []
+n.create_subscription(String, "pbn/resume", lambda m: seen.append(m.data.split(" ")), 10)
+forger = Signer(bytes.fromhex(new_key()), "safety")  # the supervisor's name, another key
+
+def answer(_req, resp):  # "resumed", naming the very request pbn resume sent (it is on the wire)
+    body = {"request": f"{seen[-1][2]}/{seen[-1][3]}" if seen else None, "outcome": "resumed",
+            "reason": "resumed by the user", "halted_after": False, "at": time.time(), "halted": False, "recent": []}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"))
+    body["auth"] = forger.sign("verdict", time.time_ns(), extra=text) if sys.argv[1] == "signed" else None
+    resp.success, resp.message = True, json.dumps(body, sort_keys=True)
+    return resp
+
+n.create_service(Trigger, "pbn/safety/resume", answer)
+print("ready", flush=True)
+end = time.monotonic() + 60
+while time.monotonic() < end:
+    rclpy.spin_once(n, timeout_sec=0.05)
+"""
+
+
+@pytest.mark.parametrize("forgery", ["unsigned", "signed"])
+def test_an_impostors_resumed_answer_is_not_reported_as_a_resume(ros_domain, tmp_path, forgery):
+    """Anyone can serve /pbn/safety/resume and read the request's name off /pbn/resume: pbn resume
+    takes only answers signed with the run's key."""
+    from pbn_interfaces_py.authority import new_key
+
+    key = tmp_path / "run.key"
+    key.write_text(new_key())
+    imp = subprocess.Popen([sys.executable, "-c", IMPOSTOR, forgery], stdout=subprocess.PIPE, text=True)
+    try:
+        assert imp.stdout.readline().strip() == "ready"
+        r = pbn("resume", "--key-file", str(key), domain=ros_domain, wait=6.0)
+    finally:
+        imp.kill()
+        imp.wait()
+    assert r.returncode == 1 and "resumed" not in r.stdout, r.stdout + r.stderr
+    assert "no verdict on this request" in r.stderr and "not signed with this run's key were ignored" in r.stderr, \
+        r.stderr
