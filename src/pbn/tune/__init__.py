@@ -25,6 +25,10 @@ in a sweep spec (pbn.sweep):
       aggregate: mean                        # mean | max | quantile (with q: 0.9)
       failure_penalty: 10.0                  # a failed or constraint-breaking run's value (the cap)
       constraints: [{metric: bound_violations, below: 1}]
+    margin:                       # optional: + weight x the worst nominal run with one gain x0.8 / x1.2
+      factor: 0.2                 # (pbn.tune.margin; gains: default the searched ones)
+      weight: 1.0
+      measure: worst              # worst (the metric) | ratio (worst / nominal)
     trials: 200
     sampler: tpe                  # tpe | random | cma (pycma's ask/tell; pbn.tune.sampler)
     seed: 0
@@ -36,9 +40,9 @@ best.yaml (the base config with the best gains, its header recording where they 
 summary.json (pbn.tune.outputs).
 
 Modules: spec (the spec, validated), scenarios (the scenarios and a trial's configs, on
-pbn.sweep.plan), objective (a trial's score), evaluate (the Evaluator: pbn_fast when it supports
-the configs, else pbn.sweep.run_one on worker processes), sampler (TPE, random, CMA-ES), study
-(`tune`, end to end), outputs.
+pbn.sweep.plan), objective (a trial's score), margin (the single-gain term of the score),
+evaluate (the Evaluator: pbn_fast when it supports the configs, else pbn.sweep.run_one on worker
+processes), sampler (TPE, random, CMA-ES), study (`tune`, end to end), outputs.
 """
 
 from .._optional import require
