@@ -26,8 +26,10 @@ the failing step. The vendored definitions live in `interfaces/<pkg>/` with thei
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import importlib.metadata
+import io
 import json
 import os
 import shutil
@@ -169,7 +171,8 @@ def generate(pkg: Package, venv: Venv, build: Path) -> dict[str, Path]:
     for rel in pkg.msgs:
         out_dir = idl_dir / Path(rel).parent
         out_dir.mkdir(parents=True, exist_ok=True)
-        gen["adapter"](pkg.src.resolve(), pkg.name, Path(rel), out_dir)
+        with contextlib.redirect_stdout(io.StringIO()):  # it prints every file it reads and writes
+            gen["adapter"](pkg.src.resolve(), pkg.name, Path(rel), out_dir)
         idl_rel.append(str(Path(rel).with_suffix(".idl")))
     idl_tuples = [f"{idl_dir}:{r}" for r in idl_rel]
     interface_files = [str(pkg.src / rel) for rel in pkg.msgs]
@@ -269,10 +272,17 @@ def install(pkg: Package, venv: Venv, out: dict[str, Path], libs: dict[str, Path
     """Copy the libraries, the Python package, the interface files and the ament index entries."""
     for path in libs.values():
         _replace(path, venv.lib / path.name)
+    # the Python package: copied beside, then swapped in by renames (a process starting meanwhile
+    # sees the old package or the new one, never half of one)
     py_dst = venv.site / pkg.name
+    new, old = py_dst.with_name(pkg.name + ".new"), py_dst.with_name(pkg.name + ".old")
+    for d in (new, old):
+        shutil.rmtree(d, ignore_errors=True)
+    shutil.copytree(out["py"] / pkg.name, new, ignore=shutil.ignore_patterns("*.c", "*.json"))
     if py_dst.exists():
-        shutil.rmtree(py_dst)
-    shutil.copytree(out["py"] / pkg.name, py_dst, ignore=shutil.ignore_patterns("*.c", "*.json"))
+        os.replace(py_dst, old)
+    os.replace(new, py_dst)
+    shutil.rmtree(old, ignore_errors=True)
     share = venv.share / pkg.name
     for rel in pkg.msgs:
         dst = share / rel
