@@ -63,6 +63,13 @@ ROOMY = {"pose_timeout": 1.0, "targets_timeout": 1.0, "orchestrator_timeout": 2.
          "stamp_max_age": 2.0, "stamp_reanchor": 2.0}
 
 
+def later_tracker_loss(out: str) -> bool:
+    """pbn run's output ends halted by a tracker loss: on this shared 2-core machine (load 15-25
+    while other sessions test) a process of the graph was once descheduled for longer than even
+    ROOMY's pose_timeout after the resume; halting then is right (the bag check tells it apart)."""
+    return "ended HALTED" in out and "tracker loss" in out
+
+
 def test_halt_status_and_resume_through_the_services(tmp_path):
     bag = tmp_path / "s.mcap"
     p = start_pbn_run(tmp_path, "--clock", "wall", "--record", str(bag), duration=60.0, sections={"safety": ROOMY})  # (time passes while halted: room for five CLI calls)
@@ -97,12 +104,18 @@ def test_halt_status_and_resume_through_the_services(tmp_path):
             p.kill()
             p.communicate()
     assert f"RESUME: resumed by the user (request {request})" in out, out
-    assert p.returncode == 0, out  # the run completed, not halted
-
     b = open_bag(bag)
     seq = halts(b)
     t_halt = next(t for t, on in seq if on)
     t_resume = next(t for t, on in seq if not on and t > t_halt)
+    if p.returncode != 0:  # the one other correct end: a real tracker loss after the resume (see later_tracker_loss)
+        assert later_tracker_loss(out), out
+        t_loss = next(t for t, on in seq if on and t > t_resume)
+        sent = [(m.publish_time, m.log_time) for m in b.raw(tp.HALT.name)]  # (by the publishers' clocks)
+        pub_loss = next(pt for pt, lt in sent if lt == t_loss)
+        last = max(m.publish_time for m in b.raw(tp.TIP_POSE.name) if m.publish_time < pub_loss)
+        assert pub_loss - last >= ROOMY["pose_timeout"] * 1e9, "a halt after the resume without a tracker loss"
+        seq = [(t, on) for t, on in seq if t < t_loss]
     assert [on for t, on in seq if t_halt < t < t_resume] == [True] * sum(1 for t, _ in seq if t_halt < t < t_resume)
     assert t_resume - t_halt > 1e9, "held while status, the bare call and pbn resume ran"
     logs = [m.msg for _t, m in decoded(b, tp.ROSOUT.name) if m.name.endswith("safety")]
@@ -171,3 +184,29 @@ def test_an_impostors_resumed_answer_is_not_reported_as_a_resume(ros_domain, tmp
     assert r.returncode == 1 and "resumed" not in r.stdout, r.stdout + r.stderr
     assert "no verdict on this request" in r.stderr and "not signed with this run's key were ignored" in r.stderr, \
         r.stderr
+
+
+def test_the_services_follow_the_graphs_namespace(tmp_path):
+    """Under `pbn run --namespace rig_a` the services are /rig_a/pbn/safety/*: found with
+    --namespace (and the key pbn run left for that domain and namespace), not without."""
+    p = start_pbn_run(tmp_path, "--clock", "wall", "--namespace", "rig_a", duration=40.0, sections={"safety": ROOMY})
+    d = p.domain_id
+    try:
+        head = read_until(p, "insertion starts")
+        assert "insertion starts" in head, head
+        r = pbn("status", "--namespace", "rig_a", domain=d)
+        assert r.returncode == 0 and r.stdout.startswith("[pbn] running") and "unverified" not in r.stdout, \
+            r.stdout + r.stderr
+        r = pbn("status", domain=d, wait=3.0)
+        assert r.returncode == 1 and "no safety supervisor serves /pbn/safety/status" in r.stderr, r.stdout + r.stderr
+        h = pbn("halt", "--namespace", "/rig_a", domain=d)
+        assert h.returncode == 0 and "[pbn] halted:" in h.stdout, h.stdout + h.stderr
+        r = pbn("resume", "--namespace", "rig_a", domain=d)
+        assert r.returncode == 0 and "[pbn] resumed" in r.stdout, r.stdout + r.stderr
+        out, _ = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
+    assert "RESUME: resumed by the user" in out, out
+    assert p.returncode == 0 or later_tracker_loss(out), out
