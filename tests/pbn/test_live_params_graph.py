@@ -189,3 +189,22 @@ def test_replay_applies_the_changes_at_the_same_step_bit_for_bit(live_run):
     assert before and all(bare[cmd][ns] == res.recorded[cmd][ns] for ns in before)
     assert np.max([abs(np.subtract(bare[cmd][ns], res.recorded[cmd][ns])).max() for ns in after]) > 1e-6
     assert bare[cmd][first] != res.recorded[cmd][first]  # the change acted at exactly that step
+
+
+def test_replay_says_when_it_runs_the_initial_parameters(live_run, tmp_path):
+    from pbn.config import load_config
+    from pbn.replay import replay_bag
+    from test_replay import _without  # a copy of a bag without some topics
+
+    # with --config: the given parameters throughout, the bag's changes named and not applied
+    res = replay_bag(live_run["bag"], cfg=load_config(live_run["bag"].parent / "cfg.yaml"))
+    s = res.summary
+    assert s["config_source"] == "--config" and s["live_changes"] == [] and s["counters"]["live_changes_applied"] == 0
+    assert any("2 live parameter change(s); with --config" in n and "does not apply them" in n for n in s["notes"])
+    assert s["topics"]["/pbn/command_ref"]["max_abs_diff"] > 0.0  # so it differs from the run after the change
+    # a bag with the changes on /parameter_events but without /rosout cannot place them: it says so
+    thin = _without(live_run["bag"], tmp_path / "no_rosout.mcap", {"/rosout"})
+    s = replay_bag(thin).summary
+    assert any("/parameter_events shows 2 live parameter change(s)" in n and "initial parameters" in n
+               for n in s["notes"]), s["notes"]
+    assert s["topics"]["/pbn/command_ref"]["max_abs_diff"] > 0.0
