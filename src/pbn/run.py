@@ -238,7 +238,7 @@ class GraphRun:
         """Until every expected publisher and subscriber is there and every writer has matched its
         readers (see pbn.monitor); GraphError if a node exits or graph.connect_timeout passes."""
         deadline = time.monotonic() + self.cfg.graph.connect_timeout
-        while self.mon.missing():
+        while self.mon.missing() or self._foxglove_missing():
             self._spin_for(0.0, then=self.stop_request.check)
             dead = self._dead()
             if dead:
@@ -246,7 +246,7 @@ class GraphRun:
                                  "the graph was connected (see its log lines above)")
             if time.monotonic() > deadline:
                 raise GraphError(f"graph not connected after {self.cfg.graph.connect_timeout:g} s; missing: "
-                                 + "; ".join(self.mon.missing()))
+                                 + "; ".join(self.mon.missing() + self._foxglove_missing()))
         self._spin_for(0.2, then=self.stop_request.check)
         self._check_no_twins()
         print("[pbn] graph connected; insertion starts", flush=True)
@@ -329,6 +329,21 @@ class GraphRun:
         ns = f"namespace {g.namespace}" if g.namespace else "no namespace"
         return (f"[pbn] {self.cfg.name}: {len(self.specs)} processes, ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} ({source}), "
                 f"{ns}, discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}, clock {clock}{fifo}")
+
+    def _foxglove_missing(self) -> list[str]:
+        """With --foxglove: the live view's bridge until it reads the latched topics (its server
+        listens by then), so that a viewer that connects at once sees the whole insertion."""
+        if self.foxglove is None:
+            return []
+        from pbn_foxglove.node import NODE_NAME
+        from pbn_interfaces_py.namespace import endpoint_name
+        from pbn_interfaces_py.topics import REFERENCE_PATH
+
+        ns = self.cfg.graph.namespace or "/"
+        subs = self.mon.get_subscriptions_info_by_topic(endpoint_name(REFERENCE_PATH.name))
+        if any(i.node_name == NODE_NAME and i.node_namespace == ns for i in subs):
+            return []
+        return [f"the live view's bridge ({NODE_NAME} not subscribed to {REFERENCE_PATH.name})"]
 
     def _add_foxglove(self) -> None:
         from pbn_foxglove.endpoint import exposure_warning
