@@ -147,11 +147,10 @@ def recompute(bag, cfg: RunConfig, pairing: str, changes: list[dict] | None = No
     live = LiveReplay(chain, cfg, changes or [])
     out: dict[str, dict[int, tuple]] = {t.name: {} for t in COMPARED}
     for key, ns, msg in events(bag, pairing):
-        if key != "halt":
-            live.before(ns)
         if key == "halt":
             chain.on_halt(msg.data)
             continue
+        live.before(ns)
         if key == "pose":
             produced = chain.on_pose(ns, *msgs.read_pose_quaternion(msg))
         else:
