@@ -81,9 +81,13 @@ def declare_config(node, section: str, cls, on_change: Callable | None = None):
             names[name] = (f.name, False)
             continue
         name = f"{section}.{f.name}"
-        if tp is float and md.get("lo") is not None and md.get("hi") is not None:
+        # the numeric range on the descriptor of a read-only parameter; a live one's is checked by
+        # the callback (schema.build), so an out-of-range set is refused with the config's message
+        # (rclpy's own range check runs first and has its own; the range is in the text either way)
+        ranged = not writable and md.get("lo") is not None and md.get("hi") is not None
+        if tp is float and ranged:
             desc.floating_point_range = [FloatingPointRange(from_value=float(md["lo"]), to_value=float(md["hi"]))]
-        if tp is int and md.get("lo") is not None and md.get("hi") is not None:
+        if tp is int and ranged:
             desc.integer_range = [IntegerRange(from_value=int(md["lo"]), to_value=int(md["hi"]))]
         if isinstance(default, tuple):
             default = [float(x) for x in default]

@@ -97,6 +97,16 @@ def test_a_read_only_field_is_refused_saying_why(node):
     assert node.handed == []
 
 
+def test_a_live_parameters_range_is_checked_by_the_schema_with_its_message():
+    n = FakeNode()
+    declare_config(n, "llc", LLCConfig, on_change=lambda c: None)
+    assert not n.descriptors["llc.deriv_tau"].floating_point_range  # (rclpy would refuse first, in its words)
+    assert "0 <= value <= 10 s" in n.descriptors["llc.deriv_tau"].additional_constraints
+    res = n.set("llc.deriv_tau", 20.0)
+    assert not res.successful and res.reason == "config key 'llc.deriv_tau': got 20.0; allowed: 0 <= value <= 10 s"
+    assert n.descriptors["llc.n_rbf"].integer_range[0].to_value == 1000  # read-only ones keep theirs
+
+
 def test_cross_field_checks_hold_at_run_time_too():
     n = FakeNode()
     handed = []
