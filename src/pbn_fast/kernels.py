@@ -23,6 +23,7 @@ tests/pbn_fast: the core is the source of truth, this is its fast copy.
     gate_reason        pbn_safety.gate.PoseGate._reason                   the pose gate
     rotation, euler_zyx, rotation_to_quaternion, quaternion_to_rotation   pbn_interfaces_py.rotations
     uniform, gauss     random.Random.random, gauss                        the tracker model's draws
+    roll_frame         pbn_tracking.five_dof.RollTransport.frame          a 5-DOF sensor's roll (dot3: numpy's dot)
     dist3              math.dist (CPython 3.11, bit for bit)              est_err
     coefficients, so3_exp, so3_log, ..., eskf_step, eskf_on_pose, eskf_on_joints, eskf_summary
                        pbn_estimator (so3, model, measurement, eskf, stepper): the tip-state filter in
@@ -40,7 +41,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from llvmlite import ir as llvm_ir
 from numba import njit, prange
+from numba.core import types as nb_types
+from numba.extending import intrinsic
 
 from pbn_allocator.allocator import LIMIT_TOL_MM
 from pbn_estimator.history import EPS_T
@@ -57,7 +61,8 @@ from .layout import (
     MODE_IDEAL, N_DELAY, N_DRIFTS, N_EVERY, N_NOISY, N_PERFECT, N_STEPS, P_DS, P_N, P_S0, P_SMAX, P_SMIN,
     S_DT, S_DTC, S_NCTRL, S_S0, S_X0, T_NOISE_MM, T_NOISE_RAD, T_WALK_MM, T_WALK_RAD, U_ALPHA, U_DELAY,
     U_HALF, U_IDEAL, V_KMAX, V_OFF, V_PISO, V_PKMAX, V_PKMEAN, V_PKMIN, V_POFF, V_V1, Y_FROM, Y_SCALE,
-    ST_BLOCKED, ST_ESTIMATOR, ST_GATE, ST_OK, ST_PITCH, RNG_LEN, S_EST, T_DROPOUT,
+    ST_BLOCKED, ST_ESTIMATOR, ST_FRAME, ST_GATE, ST_OK, ST_PITCH, RNG_LEN, S_EST, T_DROPOUT, T_FIVE, T_ROLL_REF,
+    ROLL_LEN, SAMPLE_BAD_FRAME, SAMPLE_MISSING, SAMPLE_OK,
 )
 
 from .layout import (  # the tip-state estimator
@@ -800,6 +805,75 @@ def tracker_perturb(tp, u, state, bias, p, R):
     return p, rotation(ang[0], ang[1], ang[2])
 
 
+# ===================================================================== 5-DOF sensor: the roll transported
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """a b + c rounded once (LLVM's llvm.fma.f64: the CPU's fused multiply-add, else libm's fma)."""
+    if not all(isinstance(v, nb_types.Float) for v in (a, b, c)):
+        return None
+    sig = nb_types.float64(nb_types.float64, nb_types.float64, nb_types.float64)
+
+    def codegen(context, builder, signature, args):
+        dbl = llvm_ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [dbl], llvm_ir.FunctionType(dbl, [dbl, dbl, dbl]))
+        return builder.call(fn, args)
+
+    return sig, codegen
+
+
+@njit(cache=True)
+def dot3(a, b):
+    """numpy's dot of two 3-vectors (a @ b, a.dot(b), np.linalg.norm's square), as OpenBLAS's
+    ddot computes three terms on an FMA machine: its scalar tail, a fused multiply-add chain
+    from 0 in index order (tested against numpy on random vectors)."""
+    return _fma(a[2], b[2], _fma(a[1], b[1], _fma(a[0], b[0], 0.0)))
+
+
+@njit(cache=True)
+def cross3(a, b):
+    """np.cross of two 3-vectors (each component a product minus a product, as numpy's)."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+_NAN9 = (math.nan,) * 9
+
+
+@njit(cache=True)
+def roll_frame(rt, ref, x):
+    """RollTransport.frame (pbn_tracking.five_dof): the rotation (row-major) whose first column
+    is the axis x normalised and whose roll is transported with omega_x = 0 (the minimal rotation
+    from the previous axis, Rodrigues) from the previous frame, or at the first sample taken from
+    `ref` (the reference projected orthogonal to the axis). rt: [has a frame, x (3), y (3)], in
+    place. Returns (code, R): 0, or 1 where RollTransport raises BadFrame (the reference along the
+    axis; the axis turned more than 120 deg between samples), R then NaN and rt unchanged."""
+    n = math.sqrt(dot3(x, x))
+    x = (x[0] / n, x[1] / n, x[2] / n)
+    if rt[0] == 0.0:
+        d = dot3(ref, x)
+        y = (ref[0] - d * x[0], ref[1] - d * x[1], ref[2] - d * x[2])
+        if math.sqrt(dot3(y, y)) < 1e-3:
+            return 1, _NAN9
+    else:
+        a, y = (rt[1], rt[2], rt[3]), (rt[4], rt[5], rt[6])
+        v = cross3(a, x)
+        c = dot3(a, x)
+        if c < -0.5:
+            return 1, _NAN9
+        cv = cross3(v, y)
+        cvv = cross3(v, cv)
+        h = 1.0 + c
+        y = (y[0] + cv[0] + cvv[0] / h, y[1] + cv[1] + cvv[1] / h, y[2] + cv[2] + cvv[2] / h)
+        d = dot3(y, x)
+        y = (y[0] - d * x[0], y[1] - d * x[1], y[2] - d * x[2])
+    n = math.sqrt(dot3(y, y))
+    y = (y[0] / n, y[1] / n, y[2] / n)
+    rt[0] = 1.0
+    rt[1], rt[2], rt[3] = x
+    rt[4], rt[5], rt[6] = y
+    z = cross3(x, y)
+    return 0, (x[0], y[0], z[0], x[1], y[1], z[1], x[2], y[2], z[2])
+
+
 @njit(cache=True)
 def rotation_angle(q1, q2):
     """Angle (rad) of the rotation between unit quaternions (pbn_safety.gate.rotation_angle)."""
@@ -1475,14 +1549,16 @@ def eskf_summary(st):
 
 # ===================================================================== the whole run
 @njit(cache=True)
-def _sample(tp, u, state, hist, bias, kc, x):
+def _sample(tp, u, state, hist, bias, rt, kc, x):
     """The pose (p mm, q) the chain gets at control step kc for the true state x, and whether
-    there is one (pbn.loop._tracker_sample with pbn_sim.tracker.TrackerModel.measure: latency,
-    dropout, bias walk, white noise). u: the tracker's uniforms, state: where its draws are (`gauss`)."""
+    there is one: SAMPLE_OK, SAMPLE_MISSING, or SAMPLE_BAD_FRAME where RollTransport raises
+    (pbn.loop._tracker_sample with pbn_sim.tracker.TrackerModel.measure: latency, dropout, bias
+    walk, white noise, the 5-DOF roll). u: the tracker's uniforms, state: where its draws are
+    (`gauss`); rt: the roll transport's frame (`roll_frame`)."""
     q_true = rotation_to_quaternion(rotation(x[3], x[4], x[5]))
     p = (through_metres(x[0]), through_metres(x[1]), through_metres(x[2]))
     if tp[N_PERFECT] != 0.0:
-        return p, q_true, True
+        return p, q_true, SAMPLE_OK
     R = quaternion_to_rotation(q_true)
     nh = hist.shape[0]
     row = hist[kc % nh]
@@ -1493,10 +1569,14 @@ def _sample(tp, u, state, hist, bias, kc, x):
     p = (d[0], d[1], d[2])
     R = (d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10], d[11])
     if tp[T_DROPOUT] > 0.0 and uniform(u, state) < tp[T_DROPOUT]:
-        return p, q_true, False
+        return p, q_true, SAMPLE_MISSING
     if tp[N_DRIFTS] != 0.0 or tp[N_NOISY] != 0.0:
         p, R = tracker_perturb(tp, u, state, bias, p, R)
-    return (through_metres(p[0]), through_metres(p[1]), through_metres(p[2])), rotation_to_quaternion(R), True
+    if tp[T_FIVE] != 0.0:
+        code, R = roll_frame(rt, (tp[T_ROLL_REF], tp[T_ROLL_REF + 1], tp[T_ROLL_REF + 2]), (R[0], R[3], R[6]))
+        if code != 0:
+            return p, q_true, SAMPLE_BAD_FRAME
+    return (through_metres(p[0]), through_metres(p[1]), through_metres(p[2])), rotation_to_quaternion(R), SAMPLE_OK
 
 
 @njit(cache=True)
@@ -1575,7 +1655,8 @@ def run_one(sp, hp, lp, ap, gp, pp, P, R, K, terms, lay, mu, u, ep, est_st, est_
     pbn.loop.COLUMNS). ep, est_st, est_hist, nisr: the estimator's arrays (pack.eskf_pack; est_st
     holds its counters at the end) when sp[S_EST]. Returns (status, control step): ST_OK, or where
     and why the run left what this kernel mirrors (ST_PITCH: the pitch limit, pbn_sim raises;
-    ST_GATE: a pose gate rejected or nearly rejected a pose; ST_BLOCKED; ST_ESTIMATOR)."""
+    ST_GATE: a pose gate rejected or nearly rejected a pose; ST_BLOCKED; ST_ESTIMATOR; ST_FRAME:
+    the 5-DOF roll transport refused a frame, RollTransport raises)."""
     dt, every, n_steps, n_ctrl = sp[S_DT], int(sp[N_EVERY]), int(sp[N_STEPS]), int(sp[S_NCTRL])
     v1, off, B = sp[V_V1], sp[V_OFF], sp[B0:B0 + 8]
     ideal = lp[L_MODE] == MODE_IDEAL
@@ -1590,14 +1671,17 @@ def run_one(sp, hp, lp, ap, gp, pp, P, R, K, terms, lay, mu, u, ep, est_st, est_
     llc_st, est, R_prev, ctl = np.zeros(LLC_ST_LEN), np.zeros(5), np.zeros(9), np.zeros(8)
     ref, bias, state = np.zeros(8), np.zeros(6), np.zeros(RNG_LEN)
     ref_e, wk = np.zeros(8), np.zeros(WK_LEN if with_est else 1)
-    hist = np.zeros((int(sp[N_DELAY]) + 1, 12))
+    hist, rt = np.zeros((int(sp[N_DELAY]) + 1, 12)), np.zeros(ROLL_LEN)
     s, vy_est, vz_est, lim = 0.0, 0.0, 0.0, False
     v_est = (False, 0.0, 0.0)
     for kc in range(n_ctrl):
         k = kc * every
         t = k * dt
         ns = np.rint(t * 1e9)
-        p, q, present = _sample(sp, u, state, hist, bias, kc, x)
+        p, q, got = _sample(sp, u, state, hist, bias, rt, kc, x)
+        if got == SAMPLE_BAD_FRAME:
+            return ST_FRAME, kc
+        present = got == SAMPLE_OK
         err, sd, made = math.nan, math.nan, True
         if with_est:  # StepChain.on_pose, on_joints: the estimator first, its estimate to the controllers
             code = POSE_MISSING

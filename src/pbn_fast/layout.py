@@ -20,9 +20,14 @@ T_NOISE_MM, T_NOISE_RAD, T_WALK_MM, T_WALK_RAD = 31, 32, 33, 34
 V_PKMIN, V_PKMAX, V_POFF, V_PISO, V_PKMEAN = 35, 36, 37, 38, 39   # 1/mm, 1/mm, mm, flag, 1/mm
 U_IDEAL, U_ALPHA, U_HALF, U_DELAY = 40, 41, 42, 43   # SegmentActuator: ideal, alpha, half play (mm), delay steps
 T_DROPOUT, S_EST = 44, 45   # the tracker's dropout probability; the tip-state estimator enabled
-SP_LEN = 46
+T_FIVE, T_ROLL_REF = 46, 47  # a 5-DOF sensor (flag); 3: RollTransport's roll reference (unit)
+SP_LEN = 50
 # the tracker's draws (kernels.uniform, gauss): [next uniform, the pair's second normal cached, its value]
 RNG_LEN = 3
+# the 5-DOF roll transport's frame (kernels.roll_frame): has a frame, x (3), y (3)
+ROLL_LEN = 7
+# what kernels._sample gives: a sample, none (a dropout), or a frame RollTransport refuses
+SAMPLE_MISSING, SAMPLE_OK, SAMPLE_BAD_FRAME = 0, 1, 2
 
 # ---- hp: HLC, eqs. (3)-(5)
 H_KA, H_KB, H_KC, H_D1, H_D2, H_G, H_SY, H_PRINTED, H_SATURATE = range(9)
@@ -64,11 +69,12 @@ TERM_LEN = 6
 KINDS = ("sin", "cos", "const", "ramp")  # kind index = position here (the kernel's branches)
 
 # ---- run_one's status
-ST_OK, ST_PITCH, ST_GATE, ST_BLOCKED, ST_ESTIMATOR = 0, 1, 2, 3, 4
+ST_OK, ST_PITCH, ST_GATE, ST_BLOCKED, ST_ESTIMATOR, ST_FRAME = 0, 1, 2, 3, 4, 5
 STATUS = {ST_OK: "ok", ST_PITCH: "tip pitch left the model's domain (pbn_sim raises StateError)",
           ST_GATE: "the pose gate rejected (or nearly rejected) a pose",
           ST_BLOCKED: "the allocator blocked an out-of-bounds allocation",
-          ST_ESTIMATOR: "the tip-state estimator's history ring overflowed or its lockstep order broke"}
+          ST_ESTIMATOR: "the tip-state estimator's history ring overflowed or its lockstep order broke",
+          ST_FRAME: "the 5-DOF sensor's roll transport refused a frame (RollTransport raises BadFrame)"}
 
 N_COLUMNS = 26  # pbn.loop.COLUMNS
 

@@ -20,6 +20,7 @@ from pbn_hlc import ReferencePath
 from pbn_interfaces_py.needle import B as B_MATRIX
 from pbn_llc.rbf import GaussianRBF, GaussianRBFGrid
 from pbn_sim.tracker import TrackerModel
+from pbn_tracking.five_dof import RollTransport
 
 from . import layout as L
 from .kernels import eskf_clear
@@ -137,6 +138,8 @@ def _sim(cfg: RunConfig, path: ReferencePath) -> np.ndarray:
     sp[L.V_PKMIN], sp[L.V_PKMAX], sp[L.V_POFF] = true.kmin, true.kmax, true.offset_ref
     sp[L.V_PISO], sp[L.V_PKMEAN] = pc.efm_shape == "isotropic", true.efm.mean
     sp[L.T_DROPOUT], sp[L.S_EST] = sc.tracker_dropout, cfg.estimator.enabled
+    sp[L.T_FIVE] = sc.tracker_five_dof
+    sp[L.T_ROLL_REF:L.T_ROLL_REF + 3] = (tm.roll or RollTransport()).reference  # the model's own reference
     act = pc.actuator(sc.dt, sc.initial_offsets)
     sp[L.U_IDEAL], sp[L.U_ALPHA], sp[L.U_HALF], sp[L.U_DELAY] = act.ideal, act.alpha, act.half_play, act.delay_steps
     return sp

@@ -88,7 +88,7 @@ FIELDS: dict[str, dict[str, object]] = {
                   "solver": ANY},  # (qpsolvers only)
     "sim": {"dt": ANY, "duration": ANY, "tracker_rate": ANY, "tracker_noise_mm": ANY, "tracker_noise_rad": ANY,
             "tracker_latency": ANY, "tracker_bias_walk_mm": ANY, "tracker_bias_walk_rad": ANY,
-            "tracker_five_dof": In((False,)), "tracker_dropout": ANY, "seed": ANY,  # (dropout: with the estimator, _consistency)
+            "tracker_five_dof": ANY, "tracker_dropout": ANY, "seed": ANY,  # (dropout: with the estimator, _consistency)
             "initial_error": ANY, "initial_offsets": ANY, "metrics_after": ANY},
     # the pose gate is checked in the kernel (a rejection hands the run to pbn.loop.run); the
     # stamp check passes every lockstep stamp while the control period is within stamp_max_gap

@@ -84,7 +84,7 @@ def test_shipped_case(name, duration):
 @pytest.mark.parametrize("name", ["case1_aurora", "case2_aurora"])
 def test_aurora_6dof_sensor(name):
     """The Aurora-like tracker (40 Hz, noise, 25 ms late) and the 5-DOF filter, on a 6-DOF sensor
-    (sim.tracker_five_dof false: the kernel does not rebuild the roll yet)."""
+    (sim.tracker_five_dof false; the 5-DOF sensor as shipped: test_fast_five_dof.py)."""
     assert_same_run(load(name, 30.0, tracker_five_dof=False))
 
 

@@ -273,7 +273,10 @@ TRACKERS = [{"tracker_noise_mm": 0.02, "tracker_noise_rad": 0.001, "seed": 3},
             {"tracker_latency": 0.02}, {},
             {"tracker_dropout": 0.3, "seed": 6}, {"tracker_dropout": 0.2, "tracker_noise_mm": 0.02, "seed": 7},
             {"tracker_dropout": 0.25, "tracker_noise_rad": 0.002, "tracker_bias_walk_mm": 0.01,
-             "tracker_latency": 0.02, "seed": 8}]
+             "tracker_latency": 0.02, "seed": 8},
+            {"tracker_five_dof": True}, {"tracker_five_dof": True, "tracker_noise_rad": 0.002, "seed": 9},
+            {"tracker_five_dof": True, "tracker_dropout": 0.2, "tracker_noise_mm": 0.02, "tracker_noise_rad": 0.002,
+             "tracker_bias_walk_rad": 0.001, "tracker_latency": 0.03, "seed": 10}]
 
 
 @pytest.mark.parametrize("kw", TRACKERS, ids=lambda kw: ",".join(kw) or "perfect")
@@ -283,13 +286,15 @@ def test_tracker_sample_sequence(kw):
     tm, sp = TrackerModel(cfg.sim), _sim(cfg, PATH)
     u = tracker_uniforms(cfg, 60)
     state, hist, bias = np.zeros(L.RNG_LEN), np.zeros((int(sp[L.N_DELAY]) + 1, 12)), np.zeros(6)
+    rt = np.zeros(L.ROLL_LEN)
     rng = random.Random(1)
     missing = 0
     for kc in range(60):
         x = (kc * 0.01, rng.uniform(-1, 1), rng.uniform(-1, 1), *(rng.uniform(-0.2, 0.2) for _ in range(3)))
-        p, q, present = K._sample(sp, u, state, hist, bias, kc, x)
+        p, q, got = K._sample(sp, u, state, hist, bias, rt, kc, x)
         want = _tracker_sample(tm, x)
-        assert present == (want is not None), kc
+        present = got == L.SAMPLE_OK
+        assert got != L.SAMPLE_BAD_FRAME and present == (want is not None), kc
         missing += want is None
         if present:
             assert close(p, want[0], 1e-12) and close(q, want[1], 1e-12)
