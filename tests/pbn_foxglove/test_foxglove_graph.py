@@ -1,6 +1,7 @@
 """`pbn run --foxglove` end to end: the real graph, the bridge process, and a real WebSocket viewer
 (foxglove_client.Viewer) that subscribes, receives messageData frames and decodes their CDR with the
-contract's message classes; a viewer that connects late still gets the reference path. With no
+contract's message classes, the same bytes and schemas as the run's bag; a viewer that connects
+late still gets the reference path. With no
 viewer the live view costs the lockstep graph nothing: its metrics are those of a run without it.
 A port in use is refused before any node starts."""
 
@@ -12,6 +13,7 @@ import time
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 from foxglove_client import Viewer
 from graph_helpers import ROOT, free_port, read_until, start_pbn_run
 from rclpy.serialization import deserialize_message
@@ -57,7 +59,9 @@ def test_a_viewer_sees_the_path_and_the_tip_and_a_late_one_still_gets_the_path(t
     cfg = load_config(ROOT / "config/case1.yaml")
     ref = build_path(cfg)
     port = free_port()
-    p = start_pbn_run(tmp_path, "--foxglove", f"127.0.0.1:{port}", "--namespace", "rig_a", duration=20.0)
+    bag = tmp_path / "run.mcap"
+    p = start_pbn_run(tmp_path, "--foxglove", f"127.0.0.1:{port}", "--namespace", "rig_a", "--record", str(bag),
+                      duration=20.0)
     try:
         head = read_until(p, "[pbn] started")
         assert f"live view: ws://127.0.0.1:{port}" in head, head
@@ -67,6 +71,7 @@ def test_a_viewer_sees_the_path_and_the_tip_and_a_late_one_still_gets_the_path(t
             v.subscribe(TIP, PATH)
             assert v.wait_for({TIP: 200, PATH: 1}, 120.0), (len(v.received(TIP)), len(v.received(PATH)))
             first_path = v.received(PATH)[0].data
+            advertised = {t: v.channels[t]["schema"] for t in (TIP, PATH)}
             tips = [(m.log_time, deserialize_message(m.data, msg_class(tp.TIP_POSE))) for m in v.received(TIP)]
             # a viewer that connects late, long after the HLC published the path once
             with Viewer(f"ws://127.0.0.1:{port}") as late:
@@ -95,6 +100,14 @@ def test_a_viewer_sees_the_path_and_the_tip_and_a_late_one_still_gets_the_path(t
     speed = float((xyz[-1] - xyz[0]) @ tangent) * MM / (stamps[-1] - stamps[0])
     assert speed == pytest.approx(cfg.needle.v1, rel=0.2), speed
     assert "[foxglove]" in out and "Foxglove WebSocket server on ws://127.0.0.1" in out
+    # what the viewer got is what the bag of the same run holds: the same schema text, the same bytes
+    in_bag: dict[str, set[bytes]] = {TIP: set(), PATH: set()}
+    with open(bag, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages(topics=["/rig_a" + TIP, "/rig_a" + PATH]):
+            topic = channel.topic.removeprefix("/rig_a")
+            assert schema.data.decode() == advertised[topic]
+            in_bag[topic].add(message.data)
+    assert {m.data for m in v.received(TIP)} <= in_bag[TIP] and in_bag[PATH] == {first_path}
 
 
 def _metrics(tmp_path, *extra: str) -> tuple[dict, str]:
