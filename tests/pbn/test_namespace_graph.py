@@ -2,7 +2,8 @@
 namespaces, run side by side without crosstalk. Each gives the metrics a solo run of the same
 config gives, and each bag holds only its own graph's topics and messages.
 
-The two graphs differ (Case 1 with the adaptive LLC, Case 2 with PD and its controllers composed
+pbn.load and pbn replay read each namespaced bag as they read its solo's (pbn run's own metrics
+come from the bag, as `pbn report`'s do). The two graphs differ (Case 1 with the adaptive LLC, Case 2 with PD and its controllers composed
 in one process), so a message of one reaching the other changes its metrics and shows in its
 bag; the test checks first that the two solo runs' messages do differ. The
 domain of the pair comes from an exported ROS_DOMAIN_ID (what the banner must say), the solos'
@@ -135,6 +136,25 @@ def test_two_graphs_in_one_domain_under_two_namespaces_run_side_by_side_without_
         _only_own_global_messages(bag_path, ns)
         # the step messages are exactly the solo run's (a message of the other graph would add its own)
         assert _step_messages(bag_path) == _step_messages(tmp_path / f"{solo}.mcap"), ns
+        _readers_agree(bag_path, tmp_path / f"{solo}.mcap")
+
+
+def _readers_agree(bag: Path, solo: Path) -> None:
+    """pbn.load (a DataFrame) and pbn replay read a namespaced bag as they read its solo run's."""
+    import pandas as pd
+
+    import pbn
+    from pbn.replay import replay_bag
+
+    got, want = pbn.load(bag), pbn.load(solo)
+    assert len(want) >= 100 and list(got.columns) == list(want.columns)
+    pd.testing.assert_frame_equal(got.select_dtypes("number"), want.select_dtypes("number"))
+    assert got.attrs["missing"] == want.attrs["missing"] and got.attrs["metrics"]["steps"] == want.attrs["metrics"]["steps"]
+    r_got, r_want = replay_bag(bag), replay_bag(solo)
+    assert r_want.recorded and r_got.recorded == r_want.recorded and r_got.replayed == r_want.replayed
+    same = {k: v for k, v in r_want.summary.items() if k != "bag"}  # (the bag's own path)
+    assert json.dumps({k: r_got.summary[k] for k in same}, sort_keys=True, default=str) == json.dumps(
+        same, sort_keys=True, default=str) and r_got.summary.keys() == r_want.summary.keys()
 
 
 def _only_own_global_messages(path: Path, ns: str) -> None:
