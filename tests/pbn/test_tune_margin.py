@@ -45,6 +45,8 @@ def test_margin_section_defaults_to_the_searched_gains_and_is_part_of_the_study(
     assert parse_spec(_spec()).margin is None
     sp = parse_spec(_spec(margin={}))
     assert sp.margin == Margin(0.2, 1.0, "worst", ("hlc.kb", "llc.kp"))
+    own = parse_spec(_spec(margin={"constraints": [{"metric": "bound_violations", "below": 1}]})).margin
+    assert own.constraints == (Success(metric="bound_violations", below=1),)
     assert changes(sp.margin) == [("hlc.kb", 0.8), ("hlc.kb", 1.2), ("llc.kp", 0.8), ("llc.kp", 1.2)]
     assert sp.describe_objective() == "mean of position_error_mm.rms + 1 x worst single-gain x0.8/x1.2"
     # a gain the spec does not search can be in the check; a changed margin is another study
@@ -56,7 +58,8 @@ def test_margin_section_defaults_to_the_searched_gains_and_is_part_of_the_study(
 @pytest.mark.parametrize("margin, key", [
     ({"factor": 0.0}, "margin.factor"), ({"factor": 1.0}, "margin.factor"), ({"weight": -1}, "margin.weight"),
     ({"measure": "mean"}, "margin.measure"), ({"gains": "hlc.kb"}, "margin.gains"), ({"gains": []}, "margin.gains"),
-    ({"typo": 1}, "margin"), ("worst", "margin"),
+    ({"typo": 1}, "margin"), ("worst", "margin"), ({"constraints": {"metric": "x"}}, "margin.constraints"),
+    ({"constraints": [{"metric": "bound_violations"}]}, "margin.constraints[0]"),
 ])
 def test_a_bad_margin_section_is_refused_naming_the_key(margin, key):
     e = _err(_spec(margin=margin))
@@ -109,6 +112,15 @@ def test_margin_summary_is_the_worst_change_and_counts_failures_as_the_penalty()
     for bad in (None, _row(0.1, violations=3), _row(0.1, status="failed"), _row(math.nan)):
         s = margin_summary([_row(0.2), _row(0.2), bad, _row(0.2), _row(0.2)], m, obj)
         assert s["worst"] == 10.0 and s["worst_change"] == "a x1.2", bad
+    # its own constraints replace the objective's: a bound on the metric itself constrains the
+    # nominal scenario, not the changes (they may be worse: that is what the term measures)
+    strict = Objective(failure_penalty=10.0, constraints=(Success(metric="position_error_mm.rms", below=0.21),))
+    rows = [_row(0.2), _row(0.25), _row(0.5), _row(0.21), _row(0.19, violations=1)]
+    assert margin_summary(rows, m, strict)["worst"] == 10.0
+    own = Margin(0.2, 1.0, "worst", ("a", "b"), (Success(metric="bound_violations", below=1),))
+    s = margin_summary(rows[:4] + [_row(0.19)], own, strict)
+    assert (s["worst"], s["nominal"]) == (0.5, 0.2)
+    assert margin_summary(rows, own, strict)["worst_change"] == "b x1.2"
 
 
 @pytest.mark.slow  # ~10 runs of 5 s at dt = 0.01 (a few seconds)

@@ -11,6 +11,8 @@ jittered together, averaged) does not see.
       measure: worst       # term: the worst change's metric (worst), or worst / nominal (ratio)
       gains: [hlc.c1, ...] # default: the searched gains (a key the spec does not search is scaled
                            # from the base config's value)
+      constraints: [...]   # default: the objective's; e.g. only bound_violations when the objective
+                           # also bounds the metric itself (the changes are allowed to be worse)
 
 A change that makes an invalid config (e.g. eq. (6) fails for c2 x1.2) or a run that fails or
 breaks a constraint counts as the objective's failure_penalty, as a scenario would.
@@ -20,13 +22,14 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.schema import spec
 
 from ..sweep.checks import build_at
 from ..sweep.plan import apply, get_key, validate_config
+from ..sweep.spec import Success
 from .objective import Objective, _value
 
 MEASURES = ("worst", "ratio")
@@ -34,13 +37,15 @@ MEASURES = ("worst", "ratio")
 
 @dataclass(frozen=True)
 class Margin:
-    """The margin term's settings (validated); `gains` empty = the searched gains."""
+    """The margin term's settings (validated); `gains` empty = the searched gains; `constraints`
+    None = the objective's."""
 
     factor: float = field(default=0.2, metadata=spec(0.0, 1.0, lo_open=True, hi_open=True,
                                                       doc="each gain x (1 - factor) and x (1 + factor)"))
     weight: float = field(default=1.0, metadata=spec(lo=0.0, doc="objective = aggregate + weight * term"))
     measure: str = field(default="worst", metadata=spec(choices=MEASURES))
     gains: tuple[str, ...] = ()
+    constraints: tuple[Success, ...] | None = None
 
     def describe(self) -> str:
         what = "worst" if self.measure == "worst" else "worst / nominal"
@@ -53,14 +58,20 @@ def parse_margin(data, searched: tuple[str, ...]) -> Margin | None:
         return None
     if not isinstance(data, dict):
         raise ConfigError("margin", data, "a mapping {factor: 0.2, weight: 1.0, measure: worst|ratio, "
-                          "gains: [dotted keys]}")
+                          "gains: [dotted keys], constraints: [{metric: M, below: X}]}")
     gains = data.get("gains")
     if gains is not None and (not isinstance(gains, list) or not gains
                               or not all(isinstance(g, str) and g for g in gains)):
         raise ConfigError("margin.gains", gains, "a non-empty list of dotted config keys (default: the searched gains)")
-    m = build_at(Margin, {k: v for k, v in data.items() if k != "gains"}, "margin")
+    cons = data.get("constraints")
+    if cons is not None:
+        if not isinstance(cons, list):
+            raise ConfigError("margin.constraints", cons, "a list of {metric: M, below: X and/or above: X} "
+                              "(default: the objective's constraints)")
+        cons = tuple(build_at(Success, c, f"margin.constraints[{i}]") for i, c in enumerate(cons))
+    m = build_at(Margin, {k: v for k, v in data.items() if k not in ("gains", "constraints")}, "margin")
     keys = tuple(dict.fromkeys(gains or searched))
-    return Margin(m.factor, m.weight, m.measure, keys)
+    return Margin(m.factor, m.weight, m.measure, keys, cons)
 
 
 def changes(m: Margin) -> list[tuple[str, float]]:
@@ -101,6 +112,8 @@ def margin_configs(base: dict, base_cfg, m: Margin, gains, values: dict) -> list
 def margin_summary(rows: list[dict | None], m: Margin, obj: Objective) -> dict:
     """{term, nominal, worst, worst_change, ratio, within_1.3} from the rows of margin_configs'
     configs (None: an invalid change: the failure penalty)."""
+    if m.constraints is not None:
+        obj = replace(obj, constraints=m.constraints)
     vals = [obj.failure_penalty if r is None else _value(r, obj)[0] for r in rows]
     nominal, rest = vals[0], vals[1:]
     labels = [label(k, f) for k, f in changes(m)]

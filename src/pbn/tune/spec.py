@@ -106,7 +106,8 @@ class TuneSpec:
                                          for p in self.scenarios}},
                 "objective": to_dict(self.objective), "sampler": self.sampler, "seed": self.seed,
                 "baseline": self.baseline, **({"gain_jitter": self.gain_jitter} if self.gain_jitter else {}),
-                **({"margin": to_dict(self.margin)} if self.margin is not None else {})}
+                **({"margin": {k: v for k, v in to_dict(self.margin).items() if v is not None}}
+                   if self.margin is not None else {})}
 
 
 def digest(data: Any) -> str:
