@@ -179,3 +179,15 @@ def test_the_cdr_of_a_tf_message_decodes_with_the_installed_schema():
     t0 = out.transforms[0]
     assert (t0.header.stamp.sec, t0.header.stamp.nanosec) == divmod(STAMP_NS, 1_000_000_000)
     assert t0.transform.translation.x == pytest.approx(P_MM[0] / 1000.0, abs=1e-15)
+
+
+def test_tf_qos_never_lets_a_frozen_viewer_block_the_control_step():
+    """Keep-last on every side (a keep-all writer blocks once a stopped reader's history is full),
+    reliable, and /tf_static transient-local so a late viewer or recorder still gets the tracker."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
+
+    for topic, durability in ((tp.TF, DurabilityPolicy.VOLATILE), (tp.TF_STATIC, DurabilityPolicy.TRANSIENT_LOCAL)):
+        for q in (msgs.qos(topic), msgs.qos(topic, subscription=True)):
+            assert (q.history, q.depth, q.reliability, q.durability) == (
+                HistoryPolicy.KEEP_LAST, tp.TF_DEPTH, ReliabilityPolicy.RELIABLE, durability), topic.name
+    assert tp.TF_DEPTH >= 100  # tf2_ros's own listener depth: a viewer's reader is no shallower than ours
