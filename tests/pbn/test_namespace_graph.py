@@ -167,3 +167,43 @@ def _only_own_global_messages(path: Path, ns: str) -> None:
     assert logs and all(n.startswith(ns[1:] + ".") for n in logs), sorted(set(logs))
     events = [deserialize_message(m.data, ParameterEvent).node for m in bag.raw("/parameter_events")]
     assert all(n.startswith(ns + "/") for n in events), sorted(set(events))
+
+
+def test_pbn_record_under_a_namespace_records_that_graph_only(tmp_path):
+    """`pbn record --namespace rig_c` (every topic) records rig_c's graph, under its wire names with
+    the namespace in the metadata, and pbn.load reads it; a recorder under rig_d, on the same
+    domain, records nothing of rig_c's (not even its /rosout lines)."""
+    import signal
+    import time
+
+    import pbn
+
+    d = next(d for d in (next_domain() for _ in range(90)) if not domain_in_use(d, "/rig_c"))
+    env = _env(ROS_DOMAIN_ID=str(d))
+    recs = {ns: subprocess.Popen([sys.executable, "-m", "pbn.cli", "record", "--namespace", ns, "-o",
+                                  str(tmp_path / f"{ns}.mcap")], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                 text=True, env=env, start_new_session=True) for ns in ("rig_c", "rig_d")}
+    try:
+        time.sleep(3.0)  # (both recorders discovering before the graph starts)
+        run = _start(tmp_path, "run", "case1", {}, "--namespace", "rig_c", env=env)
+        # (the run records its own bag too: compared below)
+        _finish(run)
+    finally:
+        for p in recs.values():
+            p.send_signal(signal.SIGINT)
+        out = {ns: p.communicate(timeout=30)[0] for ns, p in recs.items()}
+    assert all(p.returncode == 0 for p in recs.values()), out
+
+    c = scan(tmp_path / "rig_c.mcap")
+    assert c.metadata["pbn"]["namespace"] == "/rig_c"
+    assert {"/rig_c" + t.name for t in STEP_TOPICS} <= set(c.topic_types())
+    assert all(t.startswith("/rig_c/") or t in GLOBAL for t in c.topic_types()), sorted(c.topic_types())
+    _only_own_global_messages(tmp_path / "rig_c.mcap", "/rig_c")
+    assert _step_messages(tmp_path / "rig_c.mcap") == _step_messages(tmp_path / "run.mcap")  # every step, as pbn run's
+    assert len(pbn.load(tmp_path / "rig_c.mcap")) == len(pbn.load(tmp_path / "run.mcap")) >= 100
+
+    dd = scan(tmp_path / "rig_d.mcap")
+    assert dd.metadata["pbn"]["namespace"] == "/rig_d"
+    assert not any(t.startswith("/rig_c") for t in dd.topic_types()), sorted(dd.topic_types())
+    assert not any(m.topic.startswith("/rig_c") for m in dd.messages)
+    _only_own_global_messages(tmp_path / "rig_d.mcap", "/rig_d")
