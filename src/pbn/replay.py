@@ -45,6 +45,7 @@ import numpy as np
 from pbn_interfaces_py import topics as tp
 from pbn_interfaces_py.errors import PbnError
 from pbn_interfaces_py.live import parse_applied
+from pbn_interfaces_py.namespace import logger_prefix
 from pbn_interfaces_py.schema import build, to_dict
 from pbn_interfaces_py.units import MM_PER_M
 from pbn_ros.bag import decoded
@@ -97,25 +98,30 @@ def events(bag, pairing: str) -> list[tuple[str, int, object]]:
     return [(e[4], e[5], e[6]) for e in ev]
 
 
-LIVE_SECTIONS = ("hlc", "llc", "allocator")  # the config sections whose nodes take live changes
+LIVE_SECTIONS = {"hlc": "hlc", "llc": "llc", "allocator": "allocator"}  # section -> role whose node takes its live changes
 
 
 def live_changes(bag) -> list[dict]:
-    """The live parameter changes the nodes took, in step order: the records {"section", "ns",
-    "values"} of their /rosout lines (pbn_interfaces_py.live.applied_line)."""
+    """The live parameter changes the bag's graph's nodes took, in step order: the records
+    {"section", "ns", "values"} of their /rosout lines (pbn_interfaces_py.live.applied_line).
+    /rosout is global under a namespace: only the lines of this graph's own node are taken."""
+    prefix = logger_prefix(getattr(bag, "namespace", ""))
     recs = []
     for _, msg in decoded(bag, tp.ROSOUT.name):
         rec = parse_applied(msg.msg)
-        if rec is not None and rec["section"] in LIVE_SECTIONS:
+        if rec is not None and rec["section"] in LIVE_SECTIONS \
+                and msg.name == prefix + tp.NODE_NAMES[LIVE_SECTIONS[rec["section"]]]:
             recs.append(rec)
     return sorted(recs, key=lambda r: r["ns"])
 
 
 def parameter_changes(bag) -> int:
-    """How many config parameters of the live sections /parameter_events shows changed (accepted
-    sets; the declarations at start are new_parameters, not changes)."""
-    return sum(1 for _, ev in decoded(bag, tp.PARAMETER_EVENTS.name) for p in ev.changed_parameters
-               if p.name.split(".", 1)[0] in LIVE_SECTIONS)
+    """How many config parameters of the live sections /parameter_events shows changed on this
+    graph's nodes (accepted sets; the declarations at start are new_parameters, not changes)."""
+    ns = getattr(bag, "namespace", "")
+    nodes = {f"{ns}/{tp.NODE_NAMES[role]}" for role in LIVE_SECTIONS.values()}
+    return sum(1 for _, ev in decoded(bag, tp.PARAMETER_EVENTS.name) if ev.node in nodes
+               for p in ev.changed_parameters if p.name.split(".", 1)[0] in LIVE_SECTIONS)
 
 
 class LiveReplay:
