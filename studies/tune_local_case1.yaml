@@ -1,11 +1,13 @@
 # Case 1: a LOCAL search for margin at no nominal cost (issue 14's ship rule: no worse on every check).
 #   NUMBA_NUM_THREADS=1 nice -n 10 pbn tune --config config/case1.yaml --spec studies/tune_local_case1.yaml --out runs/tune_local_case1
-# One scenario, the nominal run itself (config/case1.yaml as shipped, perfect 100 Hz tracker), whose RMS and
-# final error must stay at or below the shipped gains' (else the run counts as the penalty), plus the worst
-# nominal RMS over every single gain x0.8 / x1.2 (margin:). So the objective is the nominal RMS plus the
-# worst single-gain change's, over gains within -25 %..+33 % of the shipped ones; studies/tune_margin_case1.yaml
-# is the global search with an Aurora-like tracker.
-description: "Case 1, local: nominal RMS <= the shipped 0.1835 mm, minimise the worst single-gain +-20 % RMS"
+# One scenario, the nominal run itself (config/case1.yaml as shipped, perfect 100 Hz tracker), plus the worst
+# nominal RMS over every single gain x0.8 / x1.2 (margin:): the objective is the nominal RMS plus the worst
+# single-gain change's, over gains within -25 %..+33 % of the shipped ones. Its trials show how much margin
+# can be had near the shipped point at how much nominal RMS (benchmarks/study_tune_margin.py --record:
+# the best ratio among the trials no worse than the shipped gains). (A first version that counted every
+# trial worse than the shipped nominal RMS as failed found none in 17 trials: a cliff TPE cannot climb.)
+# studies/tune_margin_case1.yaml is the global search with an Aurora-like tracker.
+description: "Case 1, local: nominal RMS + the worst single-gain +-20 % RMS, gains near the shipped ones"
 gains:
   hlc.c1: {low: 0.825, high: 1.4667, log: true}     # shipped 1.1
   hlc.c2: {low: 0.0495, high: 0.088, log: true}     # shipped 0.066
@@ -29,15 +31,11 @@ objective:
   failure_penalty: 10.0
   constraints:
     - {metric: bound_violations, below: 1}
-    - {metric: position_error_mm.rms, below: 0.1836}     # the shipped 0.18346 mm (dt = 0.01 s), no worse
-    - {metric: position_error_mm.final, below: 0.0045}   # the shipped 0.00439 mm
 margin:
   factor: 0.2
   weight: 1.0
   measure: worst
   gains: [hlc.c1, hlc.c2, hlc.ka, hlc.kb, hlc.kc, hlc.d1, hlc.d2, llc.kp, llc.kd]
-  constraints:                                          # the changes may be worse than the shipped RMS
-    - {metric: bound_violations, below: 1}
 trials: 400
 sampler: tpe
 seed: 11
