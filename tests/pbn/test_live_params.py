@@ -96,3 +96,28 @@ def test_the_readme_lists_what_the_config_dataclasses_mark_live():
     readme = (ROOT / "README.md").read_text()
     assert gen.readme_with_table(readme) == readme, "README's live-params table is out of date: run tools/gen_config_docs.py"
     assert "| `hlc` | `/hlc` | `c1`, `c2`, `ka`, `kb`" in readme
+
+
+def test_replay_takes_the_live_changes_of_its_own_graphs_nodes_only(monkeypatch):
+    """/rosout and /parameter_events stay global under a namespace: a bag of /rig_a may hold
+    /rig_b's lines and events too, which must not be replayed."""
+    from types import SimpleNamespace as NS
+
+    from pbn import replay
+    from pbn_hlc.config import HLCConfig
+    from pbn_interfaces_py.live import applied_line
+
+    def line(name, kb, ns):
+        return NS(name=name, msg=applied_line("hlc", ns, HLCConfig(), HLCConfig(kb=kb)))
+
+    def event(node, name):
+        return NS(node=node, changed_parameters=[NS(name=name)])
+
+    topics = {"/rosout": [line("rig_b.hlc", 9.0, 20), line("rig_a.hlc", 2.0, 30), line("rig_a.llc", 3.0, 10),
+                          NS(name="rig_a.hlc", msg="an ordinary log line")],
+              "/parameter_events": [event("/rig_a/hlc", "hlc.kb"), event("/rig_b/hlc", "hlc.kb"),
+                                    event("/rig_a/hlc", "use_sim_time")]}
+    monkeypatch.setattr(replay, "decoded", lambda bag, topic: [(0, m) for m in topics.get(topic, [])])
+    bag = NS(namespace="/rig_a")
+    assert replay.live_changes(bag) == [{"section": "hlc", "ns": 30, "values": {"kb": 2.0}}]
+    assert replay.parameter_changes(bag) == 1
