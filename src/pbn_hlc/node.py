@@ -6,7 +6,9 @@ pbn_safety pose gate first (NaN/Inf, non-unit quaternion, outside the workspace,
 last accepted pose; `safety.*` params): a rejected one is dropped and counted per reason on
 /diagnostics (WARN), never passed to the controller. The per-message logic (gate, zero-order
 hold, re-sent steps, halts) is `HLCStepper`, on plain values, which the in-process loop and
-`pbn replay` run too (pbn.chain); this node converts messages and publishes.
+`pbn replay` run too (pbn.chain); this node converts messages and publishes. The hlc.* gains
+marked live (c1, c2, ka, kb, kc, d1, d2) may be set at run time and take effect at the next step
+(pbn_ros.ros_params, README "Changing gains while it runs").
 """
 
 from __future__ import annotations
