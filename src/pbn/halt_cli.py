@@ -49,7 +49,7 @@ def halt(domain: int | None, timeout: float = 5.0, namespace: str | None = None,
     """Ask the supervisor to halt (/pbn/safety/halt); 0 once it says it is halted."""
     answer, note, code = _call(tp.HALT_SRV, domain, timeout, namespace, key_file, "pbn_halt")
     if answer is None:
-        print(f"pbn: error: not halted: {note}", file=sys.stderr)
+        print(f"pbn: error: halt not confirmed: {note}", file=sys.stderr)
         return code
     reason = answer.body.get("reason", "?")
     if not answer.success:
