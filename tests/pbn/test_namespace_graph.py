@@ -116,6 +116,9 @@ def test_two_graphs_in_one_domain_under_two_namespaces_run_side_by_side_without_
 
     # each run's metrics and per-step log are its solo's (rig_b composed: the same results, README)
     for name, solo in (("rig_a", "solo_a"), ("rig_b", "solo_b")):
+        g = json.loads((tmp_path / name / "out" / "metrics.json").read_text())["graph"]
+        assert g["forged_statuses"] == {} and "not signed with this run's key" not in pair[name]  # (no other
+        # graph's status on its /diagnostics: each has its own key, so the other's would be counted as forged)
         assert json.dumps(_metrics(tmp_path, name), sort_keys=True) == json.dumps(_metrics(tmp_path, solo),
                                                                                   sort_keys=True), name
         got, want = _log(tmp_path, name), _log(tmp_path, solo)
