@@ -65,6 +65,9 @@ class FakeNode:
         self.declared[name] = desc
         return type("P", (), {"value": self.params.get(name, default)})()
 
+    def add_on_set_parameters_callback(self, callback):  # (live parameters: pbn_ros.ros_params)
+        self.on_set = callback
+
 
 @pytest.mark.parametrize("role, section", [("hlc", "safety"), ("llc", "safety"), ("tracker", "faults")])
 def test_nodes_receive_their_section_as_ros_params(role, section):

@@ -106,6 +106,9 @@ class FakeNode:
     def declare_parameter(self, name, default, desc):
         return type("P", (), {"value": self.params.get(name, default)})()
 
+    def add_on_set_parameters_callback(self, callback):  # (live parameters: pbn_ros.ros_params)
+        self.on_set = callback
+
 
 def test_the_sim_node_gets_the_same_plant_as_ros_parameters():
     cfg = parse_config({"plant": {"kmax_scale": 1.15, "efm_shape": "isotropic", "actuator_tau": 0.05,
