@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import math
+import sys
 import time
 from collections.abc import Iterable, Iterator
 
@@ -28,7 +29,7 @@ from .support import supports
 
 log = logging.getLogger("pbn_fast")
 
-BATCH_LOG_BYTES = 256 << 20  # the logs of one batch chunk in memory at most (more needles: more chunks)
+BATCH_LOG_BYTES = 64 << 20  # the logs of one batch chunk in memory at most (more needles: more chunks)
 
 
 class Unsupported(ValueError):
@@ -97,12 +98,41 @@ class _Paths:
         return path
 
 
+class _LogBuffer:
+    """The batch's log memory, handed to a later chunk again once nothing refers to it.
+
+    Memory a process has never written costs a page fault and the kernel's zeroing on its first
+    write: measured here, a fresh log costs the batch kernel about a quarter of its CPU time
+    (1.65 against 1.21-1.37 CPU-us per needle-step into a log already written; the floor, 0.78).
+    A study reduces each run to its metrics and drops it, so an earlier chunk's memory is free
+    again: every RunResult's log is a view of its chunk's buffer, and a view holds its owner, so
+    the owner's reference count (CPython's) says whether any result is still alive. Two buffers
+    take turns: while chunk k+1 starts, the caller still holds chunk k's last result. A result
+    still held (run_batch keeps them all) leaves its buffer alone: the chunk gets a new one."""
+
+    KEEP = 2
+
+    def __init__(self):
+        self.bufs: list[np.ndarray] = []
+
+    def rows(self, n: int) -> np.ndarray:
+        """An (n, N_COLUMNS) log no live result refers to."""
+        for buf in self.bufs:
+            # the references when nothing else holds it: the list's, `buf`, getrefcount's argument
+            if buf.shape[0] >= n and sys.getrefcount(buf) == 3:
+                return buf[:n]
+        buf = np.empty((max(n, 1), L.N_COLUMNS))
+        self.bufs = [*self.bufs[1 - self.KEEP:], buf]
+        return buf[:n]
+
+
 class _Chunk:
     """Needles packed for one call of kernels.run_many."""
 
-    def __init__(self):
+    def __init__(self, logs: _LogBuffer | None = None):
         self.items: list[tuple[int, RunConfig, ReferencePath, Packed]] = []
         self.rows = 0
+        self.logs = logs or _LogBuffer()
 
     def add(self, i: int, cfg: RunConfig, path: ReferencePath, pk: Packed) -> None:
         self.items.append((i, cfg, path, pk))
@@ -110,7 +140,7 @@ class _Chunk:
 
     def run(self, threads: int) -> Iterator[tuple[int, RunResult | Exception]]:
         args, log_rng = self._arrays()
-        log = np.empty((int(log_rng[-1, 1]) if len(log_rng) else 0, L.N_COLUMNS))
+        log = self.logs.rows(int(log_rng[-1, 1]) if len(log_rng) else 0)
         status = np.zeros((len(self.items), 2), dtype=np.int64)
         numba.set_num_threads(threads)
         t0 = time.perf_counter()
@@ -173,7 +203,8 @@ def iter_batch(cfgs: Iterable[RunConfig], *, threads: int | None = None, fallbac
     Unsupported, or runs in pbn.loop.run with fallback=True. Results are yielded per chunk (a
     study can reduce each to its metrics and drop the log)."""
     threads = threads or numba.config.NUMBA_NUM_THREADS
-    paths, chunk = _Paths(), _Chunk()
+    logs = _LogBuffer()
+    paths, chunk = _Paths(), _Chunk(logs)
     for i, cfg in enumerate(cfgs):
         if not _check(cfg, fallback):
             yield i, _guarded(lambda: loop.run(cfg))
@@ -186,7 +217,7 @@ def iter_batch(cfgs: Iterable[RunConfig], *, threads: int | None = None, fallbac
             continue
         if chunk.items and (chunk.rows + pk.n_ctrl) * L.N_COLUMNS * 8 > chunk_bytes:
             yield from chunk.run(threads)
-            chunk = _Chunk()
+            chunk = _Chunk(logs)
         chunk.add(i, cfg, path, pk)
     if chunk.items:
         yield from chunk.run(threads)

@@ -85,3 +85,27 @@ def test_errors_and_fallbacks_in_a_batch():
     ref = loop_run(unsupported)
     for c in COLUMNS[:24]:
         assert np.array_equal(res[2].log[c], ref.log[c])
+
+
+def test_a_chunks_log_memory_is_reused_only_once_its_results_are_dropped():
+    """iter_batch hands an earlier chunk's log memory to a later chunk once the caller has dropped
+    that chunk's results (a study keeps only metrics), never while one is held: the results kept
+    here are unchanged after every later chunk ran, and equal run()'s."""
+    import weakref
+
+    cfgs = [replace(c, sim=replace(c.sim, duration=1.0)) for c in variants(10, seed=4)]
+    kept, owners = {}, []
+    for i, res in pbn_fast.iter_batch(cfgs, threads=2, chunk_bytes=1):  # one needle per chunk
+        owners.append(weakref.ref(res.log["t"].base))
+        if i % 3 == 0:
+            kept[i] = (res, {c: res.log[c].copy() for c in COLUMNS})
+        del res
+    for i, (res, copy) in kept.items():
+        for c in COLUMNS:
+            assert np.array_equal(res.log[c], copy[c], equal_nan=True), (i, c)
+        same(res, pbn_fast.run(cfgs[i]))
+    alive = [r() for r in owners]
+    assert any(b is not None and any(b is a for a in alive[:j]) for j, b in enumerate(alive)), \
+        "no chunk reused a dropped chunk's memory"
+    for i in kept:
+        assert not any(alive[j] is alive[i] for j in range(i + 1, len(alive))), f"result {i}'s memory was handed on"
