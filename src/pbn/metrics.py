@@ -19,18 +19,22 @@ TOL = 1e-9
 
 
 def tracking_errors(path: ReferencePath, log: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """(position error |r| in mm, angle between tip and path tangents in rad) for every row."""
-    pos = np.empty(len(log["t"]))
-    ang = np.empty(len(log["t"]))
-    for i, (x, y, z, ph, th, ps, s) in enumerate(zip(log["x"], log["y"], log["z"], log["phi"],
-                                                     log["theta"], log["psi"], log["s"])):
-        p, R, _, _ = path.lookup(s)
-        pos[i] = math.sqrt((x - p[0]) ** 2 + (y - p[1]) ** 2 + (z - p[2]) ** 2)
+    """(position error |r| in mm, angle between tip and path tangents in rad) for every row.
+
+    One path.lookup per row (the table's one source, pbn_hlc.path); the columns are read as
+    Python floats first: the same doubles and operations as on numpy's scalars (x ** 2 is libm's
+    pow either way), at a fraction of their cost (a study computes this for every run)."""
+    lookup, sqrt, cos, sin, acos = path.lookup, math.sqrt, math.cos, math.sin, math.acos
+    pos, ang = [], []
+    for x, y, z, th, ps, s in zip(*(log[c].tolist() for c in ("x", "y", "z", "theta", "psi", "s"))):
+        p, R, _, _ = lookup(s)
+        pos.append(sqrt((x - p[0]) ** 2 + (y - p[1]) ** 2 + (z - p[2]) ** 2))
         # tip tangent = column 0 of Rz Ry Rx (independent of phi)
-        tx, ty, tz = math.cos(th) * math.cos(ps), math.cos(th) * math.sin(ps), -math.sin(th)
+        ct = cos(th)
+        tx, ty, tz = ct * cos(ps), ct * sin(ps), -sin(th)
         c = tx * R[0] + ty * R[3] + tz * R[6]
-        ang[i] = math.acos(max(-1.0, min(1.0, c)))
-    return pos, ang
+        ang.append(acos(max(-1.0, min(1.0, c))))
+    return np.array(pos, dtype=float), np.array(ang, dtype=float)
 
 
 def flatten(d: dict, prefix: str = "", skip: tuple[str, ...] = ()) -> dict[str, object]:
