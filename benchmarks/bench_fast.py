@@ -18,7 +18,9 @@ as well: work the floor does not do.
   scale, Kmin/Kmax, initial error, seed) on --threads threads, each run's log dropped once read
   as a study reduces each run to its metrics; with a perfect tracker (the floor's step) and with
   tracker noise of 0-20 um (the tracker model's draws and rotations: work the floor does not do).
-  Each batch is beside the floor's batch of the same needles and steps.
+  Each batch is beside the floor's batch of the same needles and steps, in wall time and in
+  CPU time (the process's, all threads): on a machine other jobs load, the CPU time is what
+  the work cost, the wall time also counts the cores taken away.
 * compile: the first call's cost in a fresh process, with an empty numba cache (cold) and with
   the cache it left (warm).
 
@@ -123,6 +125,14 @@ def timed(fn) -> float:
     return time.perf_counter() - t0
 
 
+def timed_cpu(fn) -> tuple[float, float]:
+    """(wall s, this process's CPU s over all its threads): on a machine other jobs load, the CPU
+    time is what the work itself cost (the wall time also counts the cores taken away)."""
+    c0, t0 = time.process_time(), time.perf_counter()
+    fn()
+    return time.perf_counter() - t0, time.process_time() - c0
+
+
 # ======================================================================= measurements
 # The floor and pbn's path alternate, `repeat` times, and each figure is the best of its repeats:
 # on a shared machine other load only ever adds time, so the minima are the comparable ones.
@@ -170,17 +180,26 @@ def bench_batch(cfg, path, needles: int, threads: int, repeat: int, noise: bool)
     floor_many(sps[:threads], *args, 10)
     list(pbn_fast.iter_batch(cfgs[:threads], threads=threads))  # compiled
     steps = sum(c.sim.steps for c in cfgs)
-    floor, fast, failed = [], [], 0
+    floor, fast, floor_cpu, fast_cpu, failed = [], [], [], [], 0
     for _ in range(repeat):
-        floor.append(timed(lambda: floor_many(sps, *args, cfg.sim.steps)))
-        t0 = time.perf_counter()
-        failed = sum(isinstance(res, Exception) for _, res in pbn_fast.iter_batch(cfgs, threads=threads))
-        fast.append(time.perf_counter() - t0)
+        w, c = timed_cpu(lambda: floor_many(sps, *args, cfg.sim.steps))
+        floor.append(w)
+        floor_cpu.append(c)
+        box = []
+        w, c = timed_cpu(lambda: box.append(sum(isinstance(res, Exception)
+                                                for _, res in pbn_fast.iter_batch(cfgs, threads=threads))))
+        failed = box[0]
+        fast.append(w)
+        fast_cpu.append(c)
     # each repeat's pair ran back to back: their ratio is the least exposed to the load changing
     ratios = sorted(f / fl for f, fl in zip(fast, floor))
+    cpu_ratios = sorted(f / fl for f, fl in zip(fast_cpu, floor_cpu))
     return {"floor_us_per_needle_step": min(floor) / steps * 1e6, "us_per_needle_step": min(fast) / steps * 1e6,
             "needle_steps_per_s": steps / min(fast), "floor_needle_steps_per_s": steps / min(floor),
             "ratio_median": ratios[len(ratios) // 2], "ratio_pairs": ratios,
+            "floor_cpu_us_per_needle_step": min(floor_cpu) / steps * 1e6,
+            "cpu_us_per_needle_step": min(fast_cpu) / steps * 1e6,
+            "cpu_ratio_median": cpu_ratios[len(cpu_ratios) // 2], "cpu_ratio_pairs": cpu_ratios,
             "runs": needles, "failed": failed, "wall_s": min(fast)}
 
 
@@ -239,6 +258,10 @@ def table(r: dict) -> str:
                      f"{b['needle_steps_per_s'] / b['floor_needle_steps_per_s']:.2f} x the floor's best "
                      f"({b['floor_needle_steps_per_s']:.3g}); {1 / b['ratio_median']:.2f} x the floor run just "
                      f"before it (median of {len(b['ratio_pairs'])}); {b['failed']} runs failed")
+        if "cpu_ratio_median" in b:
+            lines.append(f"  in CPU time (all threads; what the load on the machine does not change): "
+                         f"{b['cpu_us_per_needle_step']:.3f} against the floor's {b['floor_cpu_us_per_needle_step']:.3f} "
+                         f"us per needle-step = {1 / b['cpu_ratio_median']:.2f} x its throughput (median of pairs)")
     for k, v in r.get("compile", {}).items():
         lines.append(f"compile {k}: import {v['import_s']:.2f} s, first run {v['first_run_s']:.2f} s, "
                      f"first batch {v['first_batch_s']:.2f} s")
