@@ -85,6 +85,10 @@ class GraphConfig:
     namespace: str = field(default="", metadata=spec(doc=(
         "ROS namespace of the whole graph (e.g. rig_a): every node, topic and service of the run under it, so "
         "two rigs can share a domain; '' = none; `pbn run --namespace` wins (README 'Domains and namespaces')")))
+    live_gains: bool = field(default=True, metadata=spec(doc=(
+        "the controllers' gains (spec live=True) may be changed while the run goes on (ros2 param set); "
+        "false: every parameter is read-only, e.g. on a rig whose domain others can reach (README "
+        "'Changing gains while it runs')")))
     discovery: str = field(default="localhost", metadata=spec(choices=("localhost", "subnet"),
                            doc="ROS_AUTOMATIC_DISCOVERY_RANGE: localhost (default, nothing leaves the machine) "
                                "or subnet (controller PC + rig PC; see README 'Across machines')"))

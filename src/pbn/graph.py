@@ -80,6 +80,7 @@ def node_params(cfg: RunConfig, role: str, clock: str = "sim", path: ReferencePa
     p.update(params_for("step", StepParams(
         control_period=cfg.sim.control_period, clock_mode=clock, joints_pairing="stamp" if clock == "sim" else "latest",
         duration=cfg.sim.duration, base_dir=cfg.base_dir, use_estimate=cfg.estimator.enabled,
+        live_gains=cfg.graph.live_gains,
         initial_state=tuple(float(v) for v in start))))
     if role == "sim":  # the driver node's last-line limits: the allocator's bounds
         p.update(params_for("limits", cfg.limits))

@@ -22,7 +22,7 @@ from pbn_interfaces_py.step_params import StepParams
 from pbn_ros import msgs
 from pbn_ros.halt import HaltFollower
 from pbn_ros.node import publisher, run_node, subscription
-from pbn_ros.ros_params import applied_logger, declare_config
+from pbn_ros.ros_params import applied_logger, declare_config, live_if
 from pbn_safety.config import SafetyConfig
 from pbn_safety.stamps import node_clock
 
@@ -34,8 +34,8 @@ class AllocatorNode(rclpy.node.Node):
     def __init__(self, **kwargs):
         super().__init__("allocator", **kwargs)
         needle = declare_config(self, "needle", NeedleParams)
-        cfg = declare_config(self, "allocator", AllocatorConfig, on_change=lambda c: self.core.set_config(c))  # live objective
         step = declare_config(self, "step", StepParams)
+        cfg = declare_config(self, "allocator", AllocatorConfig, on_change=live_if(self, step, lambda c: self.core.set_config(c)))  # live objective
         dt, pairing = step.control_period, step.joints_pairing
         self.core = AllocatorStepper(needle, cfg, dt, pairing, error=self.get_logger().error,
                                      clock=node_clock(step.clock_mode),

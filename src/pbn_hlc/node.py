@@ -21,7 +21,7 @@ from pbn_interfaces_py.step_params import StepParams
 from pbn_ros import msgs, tf
 from pbn_ros.halt import HaltFollower
 from pbn_ros.node import publisher, run_node, subscription
-from pbn_ros.ros_params import applied_logger, declare_config
+from pbn_ros.ros_params import applied_logger, declare_config, live_if
 from pbn_safety.config import SafetyConfig
 from pbn_safety.stamps import node_clock
 
@@ -38,8 +38,8 @@ class HLCNode(rclpy.node.Node):
         step = declare_config(self, "step", StepParams)
         dt = step.control_period
         self.path = make_path(path_cfg, needle.kmax, step.base_dir)
-        # hlc.* gains are live (set at run time, applied at the next step; pbn_ros.ros_params)
-        hlc_cfg = declare_config(self, "hlc", HLCConfig, on_change=lambda c: self.core.set_config(c))
+        # hlc.* gains are live unless graph.live_gains is false (applied at the next step; pbn_ros.ros_params)
+        hlc_cfg = declare_config(self, "hlc", HLCConfig, on_change=live_if(self, step, lambda c: self.core.set_config(c)))
         self.core = HLCStepper(hlc_cfg, self.path, needle.v1, needle.kmax,
                                declare_config(self, "safety", SafetyConfig), dt, warn=self.get_logger().warning,
                                clock=node_clock(step.clock_mode), applied=applied_logger(self, "hlc"))

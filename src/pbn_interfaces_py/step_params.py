@@ -29,6 +29,8 @@ class StepParams:
     base_dir: str = field(default=".", metadata=spec(doc="the config's directory (relative path files)"))
     use_estimate: bool = field(default=False, metadata=spec(doc=(
         "the HLC and the LLC read the estimator's /pbn/tip_state instead of the tracker's /pbn/tip_pose")))
+    live_gains: bool = field(default=True, metadata=spec(doc=(
+        "the controllers accept live changes of their gains (graph.live_gains)")))
     initial_state: tuple[float, ...] = field(default=(0.0,) * 6, metadata=spec(
         -1e4, 1e4, length=6, unit="mm, mm, mm, rad, rad, rad", doc="the sim's start: x, y, z, phi, theta, psi"))
 

@@ -24,7 +24,7 @@ from pbn_interfaces_py.step_params import StepParams
 from pbn_ros import msgs
 from pbn_ros.halt import HaltFollower
 from pbn_ros.node import publisher, run_node, subscription
-from pbn_ros.ros_params import applied_logger, declare_config
+from pbn_ros.ros_params import applied_logger, declare_config, live_if
 from pbn_safety.config import SafetyConfig
 from pbn_safety.stamps import node_clock
 
@@ -39,9 +39,9 @@ class LLCNode(rclpy.node.Node):
     def __init__(self, **kwargs):
         super().__init__("llc", **kwargs)
         needle = declare_config(self, "needle", NeedleParams)
-        cfg = declare_config(self, "llc", LLCConfig, on_change=lambda c: self.core.set_config(c))  # live gains
-        safety = declare_config(self, "safety", SafetyConfig)
         step = declare_config(self, "step", StepParams)
+        cfg = declare_config(self, "llc", LLCConfig, on_change=live_if(self, step, lambda c: self.core.set_config(c)))  # live gains
+        safety = declare_config(self, "safety", SafetyConfig)
         dt, pairing = step.control_period, step.joints_pairing
         self.core = LLCStepper(needle, cfg, safety, dt, pairing, warn=self.get_logger().warning,
                                clock=node_clock(step.clock_mode), applied=applied_logger(self, "llc"))

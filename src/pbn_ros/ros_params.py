@@ -98,6 +98,20 @@ def declare_config(node, section: str, cls, on_change: Callable | None = None):
     return cfg
 
 
+LOCKED_WHY = ("this run locks its gains (graph.live_gains: false, e.g. a rig whose domain others can "
+              "reach): set them in the config and start the run again")
+
+
+def live_if(node, step, on_change: Callable) -> Callable | None:
+    """`on_change` when the run lets gains change at run time (step.live_gains, from
+    graph.live_gains), else None: the section is then read-only like every other, and a set
+    is refused saying that the run locks its gains."""
+    if step.live_gains:
+        return on_change
+    LiveSections.of(node).locked = LOCKED_WHY
+    return None
+
+
 def _plain(v):
     """A parameter value as build takes it (rclpy gives double arrays as array.array)."""
     return list(v) if isinstance(v, (array.array, tuple)) else v
@@ -118,6 +132,7 @@ class LiveSections:
         self.node = node
         self.sections: dict[str, dict] = {}
         self.owner: dict[str, str] = {}  # parameter name -> section
+        self.locked = ""  # why live fields are read-only in this run (live_if), "" if they are not
         node.add_on_set_parameters_callback(self.on_set)
 
     @classmethod
@@ -177,6 +192,8 @@ class LiveSections:
 
     def _why(self, entry: dict, field: str) -> str:
         live_field = any(f.name == field and f.metadata.get("live") for f in dataclasses.fields(entry["cls"]))
+        if live_field and entry["on_change"] is None and self.locked:
+            return self.locked
         if live_field and entry["on_change"] is None:
             return (f"node {self.node.get_name()} reads this section once and does not apply changes to it "
                     "(set it on the node that runs the controller)")

@@ -11,7 +11,8 @@ from rclpy.parameter import Parameter
 from pbn_allocator.config import AllocatorConfig
 from pbn_hlc.config import HLCConfig
 from pbn_llc.config import LLCConfig
-from pbn_ros.ros_params import LiveSections, declare_config
+from pbn_interfaces_py.step_params import StepParams
+from pbn_ros.ros_params import LOCKED_WHY, LiveSections, declare_config, live_if
 
 
 class _Logger:
@@ -122,3 +123,21 @@ def test_cross_field_checks_hold_at_run_time_too():
 def test_unknown_names_pass_untouched(node):
     (cb,) = node.callbacks
     assert cb([Parameter("use_sim_time", value=True)]).successful
+
+
+def test_a_run_that_locks_its_gains_refuses_a_live_gain_saying_why():
+    n = FakeNode()
+    handed = []
+    for live_gains in (False,):
+        cb = live_if(n, StepParams(live_gains=live_gains), handed.append)
+        assert cb is None
+    declare_config(n, "hlc", HLCConfig, on_change=cb)
+    res = n.set("hlc.kb", 2.0)
+    assert not res.successful and "graph.live_gains: false" in res.reason and LOCKED_WHY in res.reason
+    assert handed == [] and n.params["hlc.kb"] == HLCConfig().kb
+
+
+def test_a_run_with_live_gains_hands_the_callback_through():
+    n = FakeNode()
+    cb = live_if(n, StepParams(), print)
+    assert cb is print and LiveSections.of(n).locked == ""
