@@ -216,6 +216,27 @@ def load_result(path: Path = RESULT) -> dict:
     return yaml.safe_load(path.read_text())
 
 
+def tradeoff(out_dir: Path) -> dict:
+    """What a tune's finished trials say about nominal RMS against margin (the margin term's runs,
+    dt = 0.01 s): how many trials, how many keep every single-gain change within 1.3x, the lowest
+    nominal RMS among those, and the lowest worst ratio among the trials whose nominal RMS is at most
+    the base gains' (trial 0's) + 1e-4 mm."""
+    rows = [r for r in csv.DictReader((out_dir / "trials.csv").open()) if r["state"] == "complete" and r.get("margin.nominal")]
+    base = next(r for r in rows if r["baseline"] == "True")
+    nom0 = float(base["margin.nominal"])
+    within = [r for r in rows if float(r["margin.ratio"]) <= TARGETS["margin"]]
+    as_good = [r for r in rows if float(r["margin.nominal"]) <= nom0 + 1e-4]
+    low = min(within, key=lambda r: float(r["margin.nominal"])) if within else None
+    best = min(as_good, key=lambda r: float(r["margin.ratio"]))
+    return {"trials": len(rows), "base_nominal_rms": nom0, "base_ratio": float(base["margin.ratio"]),
+            "within_1.3": len(within),
+            "lowest_nominal_within_1.3": float(low["margin.nominal"]) if low else None,
+            "lowest_nominal_within_1.3_trial": int(low["trial"]) if low else None,
+            "as_good_nominal": len(as_good), "best_ratio_as_good_nominal": float(best["margin.ratio"]),
+            "best_ratio_as_good_nominal_trial": int(best["trial"]),
+            "best_ratio_as_good_nominal_change": best["margin.worst_change"]}
+
+
 def record(trials: dict[str, int | None], runs_dir: Path, path: Path = RESULT) -> Path:
     """Write studies/tune_margin_result.yaml from the tunes in runs_dir/tune_margin_CASE: each case's
     trial (None: the study's best) with its gains, objective and the study's provenance, beside the
@@ -228,20 +249,39 @@ def record(trials: dict[str, int | None], runs_dir: Path, path: Path = RESULT) -
     out = {"previous": {}, "candidate": {}}
     for case, trial in trials.items():
         d = runs_dir / f"tune_margin_{case}"
-        summ = json.loads((d / "summary.json").read_text())
+        study = json.loads((d / "tune.json").read_text())["study"]
+        try:
+            val = json.loads((d / "summary.json").read_text()).get("validation")
+        except OSError:
+            val = None
         rows = {int(r["trial"]): r for r in csv.DictReader((d / "trials.csv").open()) if r["state"] == "complete"}
-        t = summ["best"]["trial"] if trial is None else trial
+        best = min(rows.values(), key=lambda r: (float(r["objective"]), int(r["trial"])))
+        base = next((r for r in rows.values() if r["baseline"] == "True"), None)
+        t = int(best["trial"]) if trial is None else trial
         sp = load_spec(ROOT / "studies" / f"tune_margin_{case}.yaml")
         cfg = load_config(ROOT / "config" / f"{case}.yaml")
         keys = list(dict.fromkeys([g.key for g in sp.gains] + list(sp.margin.gains)))
         out["previous"][case] = {k: getattr(getattr(cfg, k.split(".")[0]), k.split(".")[1]) for k in keys}
         out["candidate"][case] = {
-            "study": summ["study"], "spec": f"studies/tune_margin_{case}.yaml", "trial": t,
-            "trials": summ["trials"], "objective": float(rows[t]["objective"]),
-            "baseline_objective": summ["baseline"]["objective"] if summ.get("baseline") else None,
-            "best_trial": summ["best"]["trial"], "best_objective": summ["best"]["objective"],
-            "validation": summ.get("validation") and {k: summ["validation"][k] for k in ("trial", "n", "best", "base")},
+            "study": study, "spec": f"studies/tune_margin_{case}.yaml", "trial": t, "trials": len(rows),
+            "objective": float(rows[t]["objective"]),
+            "baseline_objective": float(base["objective"]) if base else None,
+            "best_trial": int(best["trial"]), "best_objective": float(best["objective"]),
+            "validation": ({k: val[k] for k in ("trial", "n", "best", "base")} if val and val.get("trial") == t
+                           else None),
             "gains": {g.key: float(rows[t][g.key]) for g in sp.gains}}
+    loc = runs_dir / "tune_local_case1"
+    if (loc / "trials.csv").exists():
+        rows = [r for r in csv.DictReader((loc / "trials.csv").open()) if r["state"] == "complete"]
+        best = min(rows, key=lambda r: (float(r["objective"]), int(r["trial"])))
+        sp = load_spec(ROOT / "studies" / "tune_local_case1.yaml")
+        out["local"] = {"study": json.loads((loc / "tune.json").read_text())["study"],
+                        "spec": "studies/tune_local_case1.yaml", "trial": int(best["trial"]), "trials": len(rows),
+                        "objective": float(best["objective"]),
+                        "baseline_objective": float(next(r for r in rows if r["baseline"] == "True")["objective"]),
+                        "gains": {g.key: float(best[g.key]) for g in sp.gains}}  # for both cases (same gains shipped)
+    out["tradeoff"] = {name: tradeoff(runs_dir / name) for name in
+                       [f"tune_margin_{c}" for c in trials] + ["tune_local_case1"] if (runs_dir / name / "trials.csv").exists()}
     head = ("# The margin tune's candidate gains (benchmarks/study_tune_margin.py --record, from runs/tune_margin_CASE/:\n"
             "# summary.json and trials.csv of `pbn tune --spec studies/tune_margin_CASE.yaml`), and `previous`: the\n"
             "# gains config/CASE.yaml held when they were recorded. tools/gen_tuning_docs.py (tuning.candidate) runs\n"
@@ -302,6 +342,16 @@ def tradeoff_figure(runs_dir: Path, dest: Path, result: dict | None = None) -> P
         y = [float(r["margin.ratio"]) for r in rows]
         sc = ax.scatter(x, y, c=[float(r["objective"]) for r in rows], cmap="viridis_r", s=16,
                         vmax=sorted(float(r["objective"]) for r in rows)[len(rows) * 3 // 4])
+        loc = runs_dir / "tune_local_case1" / "trials.csv"
+        if case == "case1" and loc.exists():
+            lr = [r for r in csv.DictReader(loc.open()) if r["state"] == "complete" and r.get("margin.nominal")]
+            ax.plot([float(r["margin.nominal"]) for r in lr], [float(r["margin.ratio"]) for r in lr], "x", ms=4,
+                    color="0.5", label="the local study's trials (tune_local_case1)")
+            if result and result.get("local"):
+                t = str(result["local"]["trial"])
+                r = next(r for r in lr if r["trial"] == t)
+                ax.plot(float(r["margin.nominal"]), float(r["margin.ratio"]), "P", ms=11, color="C2",
+                        label=f"the local candidate (trial {t})")
         base = next(r for r in rows if r["baseline"] == "True")
         ax.plot(float(base["margin.nominal"]), float(base["margin.ratio"]), "s", ms=10, mfc="none", mec="C3", mew=2,
                 label="the gains before the tune (trial 0)")
@@ -309,7 +359,7 @@ def tradeoff_figure(runs_dir: Path, dest: Path, result: dict | None = None) -> P
             t = str(result["candidate"][case]["trial"])
             r = next(r for r in rows if r["trial"] == t)
             ax.plot(float(r["margin.nominal"]), float(r["margin.ratio"]), "*", ms=14, color="C1",
-                    label=f"the candidate (trial {t}, best objective)")
+                    label=f"the tune's candidate (trial {t}, best objective)")
         ax.axhline(TARGETS["margin"], color="0.3", ls="--", lw=1, label="margin target 1.3x")
         ax.axvline(float(base["margin.nominal"]), color="C3", ls=":", lw=1, label="nominal RMS before the tune")
         ax.set_xscale("log")

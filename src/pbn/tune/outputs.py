@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import textwrap
 from pathlib import Path
 
 import yaml
@@ -94,7 +95,7 @@ def write_history(out: Path, rows: list[dict], sp: TuneSpec, validation: dict | 
     if fin and max(fin) / min(fin) > 20:
         ax.set_yscale("log")
     ax.set_xlabel("trial")
-    ax.set_ylabel(f"objective: {sp.describe_objective()}")
+    ax.set_ylabel(textwrap.fill(f"objective: {sp.describe_objective()}", 48), fontsize=9 if sp.margin else None)
     ax.set_title(f"pbn tune: {sp.sampler}, {len(done)} trials, {sp.n} scenarios each")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
