@@ -12,10 +12,13 @@ component and over whole runs (tests/pbn_fast). A config the kernel does not cov
 
 Compilation is cached on disk (numba cache=True): next to the source in __pycache__ when that is
 writable, else in $XDG_CACHE_HOME/pbn/numba (~/.cache/pbn/numba); NUMBA_CACHE_DIR overrides both.
-The first call with an empty cache compiles for ~65 s (run: the chain with the tip-state filter)
-and ~26 s more (run_batch) on this shared 2-core machine (~7-12 s and ~2-3 s before the filter
-joined the run kernel); from the cache, ~0.7 s and ~0.2 s. `warm_up()` does it ahead (e.g. at
-install).
+The first call with an empty cache compiles for ~47-100 s (run: the chain with the tip-state
+filter, the 5-DOF roll) and ~11-35 s more (run_batch) on this shared 2-core machine, depending on
+its load (benchmarks/bench_fast.py; ~7-12 s and ~2-3 s before the filter joined the run kernel);
+from the cache, ~0.4-0.8 s and ~0.1-0.3 s. `warm_up()` does it ahead (e.g. at install). Most of
+it is numba's own typing and lowering of the ~100 kernels, not LLVM's optimiser: NUMBA_OPT=1
+compiled in 38 + 6 s against 47 + 11 s at the default 3 (same load), the kernel as fast but the
+filter 12 % slower; NUMBA_OPT=0 still took 31 + 8 s and ran 9x slower.
 """
 
 from __future__ import annotations
