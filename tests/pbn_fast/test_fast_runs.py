@@ -1,7 +1,7 @@
 """Whole runs: pbn_fast.run against pbn.loop.run, every log column to <= 1e-9 (mm, rad, rad/s).
 
-The shipped Case 1 and Case 2 configs enable the tip-state estimator, which the kernel does not
-compile (supports() refuses it); these runs switch it off, on both sides.
+The shipped Case 1 and Case 2 configs enable the tip-state estimator; these runs switch it off, on
+both sides (the runs with it: test_fast_estimator.py; the 5-DOF sensor: test_fast_five_dof.py).
 """
 
 from __future__ import annotations
