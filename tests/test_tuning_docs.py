@@ -96,3 +96,52 @@ def test_the_ci_subset_of_the_docs_is_what_the_code_gives(capsys):
     rc = gen.main(["--check", "--ci", "--jobs", "1", "--quiet"])
     out = capsys.readouterr()
     assert rc == 0, out.out + out.err
+
+
+# ------------------------------------------------------------------ the margin tune (docs/tuning.md §3.2)
+def _block(name: str) -> str:
+    return "\n".join(next(b for b in gen.all_blocks() if b.name == name).body)
+
+
+def test_the_shipped_configs_hold_the_gains_the_candidate_block_says():
+    """tuning.candidate ends with the ship rule's verdict for each candidate; the configs hold a
+    shipped candidate's gains, or, when none ships, the gains the candidates were compared with
+    (studies/tune_margin_result.yaml's previous)."""
+    tm = gen._tm()
+    res = tm.load_result()
+    text = _block("tuning.candidate")
+    assert "**not shipped**" in text or "**ship**" in text
+    options = [res["previous"]]
+    if "**ship**" in text:  # then it must be one of the candidates, not the previous gains
+        options = [{c: v["gains"] for c, v in res["candidate"].items()}]
+        if res.get("local"):
+            options.append({c: res["local"]["gains"] for c in tm.CASES})
+
+    def holds(gains) -> bool:
+        for case in tm.CASES:
+            cfg = gen.build_config(case)
+            got = {k: getattr(getattr(cfg, k.split(".")[0]), k.split(".")[1]) for k in gains[case]}
+            if got != pytest.approx(gains[case], rel=1e-12):
+                return False
+        return True
+    assert any(holds(g) for g in options)
+
+
+def _check(final=0.004, rms=0.18, ratio=3.4, arf=0.02, arms=0.2, viol=0):
+    return {"final": final, "rms": rms, "violations": viol, "aurora_final": arf, "aurora_rms": arms,
+            "aurora_violations": viol, "margin_worst_ratio": ratio, "margin_violations": viol}
+
+
+def test_the_ship_rule_needs_no_worse_everywhere_and_better_margin_or_robustness():
+    v = gen._tm().verdict
+    prev = {"case1": _check(), "case2": _check(), "robustness": {"rate_of_feasible": 0.58}}
+    better_margin = {"case1": _check(ratio=2.0), "case2": _check(), "robustness": {"rate_of_feasible": 0.58}}
+    assert v(prev, better_margin)["ship"]
+    assert not v(prev, prev)["ship"] and v(prev, prev)["worse_on"] == []  # no better: not shipped
+    worse_rms = {**better_margin, "case2": _check(rms=0.19)}
+    out = v(prev, worse_rms)
+    assert not out["ship"] and out["worse_on"] == ["case2.rms"]
+    more_robust = {**prev, "robustness": {"rate_of_feasible": 0.9}}
+    assert v(prev, more_robust)["ship"]
+    less_robust = {**better_margin, "robustness": {"rate_of_feasible": 0.5}}
+    assert v(prev, less_robust)["worse_on"] == ["robustness"]

@@ -659,6 +659,178 @@ def tuning_readings(R: Runs) -> list[str]:
             "control steps the allocator limited."]
 
 
+# the margin tune (issue 14): benchmarks/study_tune_margin.py's checks on the gains before the tune and the tune's
+# candidate (studies/tune_margin_result.yaml), the same (config, overrides) runs it makes
+def _tm():
+    return _load_benchmark("study_tune_margin")
+
+
+def _tm_runs(tm, gains_by_case: dict, robustness: bool) -> tuple[dict, list]:
+    """{case: {check: [Run]}} and the robustness Runs (None: a sample the validation refuses)."""
+    def run(pair):
+        return Run(pair[0], json.dumps(pair[1], sort_keys=True))
+    checks = {c: {k: [run(r) for _, r in rs] for k, rs in tm.check_runs(c, gains_by_case.get(c, {})).items()}
+              for c in tm.CASES}
+    rob = [None if r is None else run(r) for r in tm.robustness_runs(gains_by_case.get("case1", {}))] if robustness else []
+    return checks, rob
+
+
+def _tm_eval(R: Runs, tm, gains_by_case: dict, robustness: bool = True) -> tuple[dict, list[Run]]:
+    checks, rob = _tm_runs(tm, gains_by_case, robustness)
+    allruns = [r for c in checks.values() for rs in c.values() for r in rs] + [r for r in rob if r is not None]
+    R.metrics(allruns)  # submitted together
+    out = {}
+    for c, ch in checks.items():
+        got = {k: R.metrics(rs) for k, rs in ch.items()}
+        out[c] = tm.summarise(c, got)
+        out[c]["margin_worst"] = tm.check_runs(c, gains_by_case.get(c, {}))["margin"][out[c]["margin_worst_index"]][0]
+    if robustness:
+        ms = iter(R.metrics([r for r in rob if r is not None]))
+        out["robustness"] = tm.robustness_summary([None if r is None else next(ms) for r in rob])
+    return out, allruns
+
+
+def _met(ok: bool) -> str:
+    return "met" if ok else "**not met**"
+
+
+@table("tuning.candidate")
+def tuning_candidate(R: Runs) -> list[str]:
+    """§3.2: the margin tunes' candidates against the gains before them, on issue 14's checks (nominal, Aurora-like
+    seeds 1, 2, 3, 7, every single gain x0.8/x1.2, the robustness study)."""
+    tm = _tm()
+    res = tm.load_result()
+    sets = [("previous", res["previous"], True),
+            ("tune (Aurora-like)", {c: v["gains"] for c, v in res["candidate"].items()}, False)]
+    if res.get("local"):
+        sets.append(("local", {c: res["local"]["gains"] for c in tm.CASES}, True))
+    got, allruns = [], []
+    for _, gains, rob in sets:
+        r, runs = _tm_eval(R, tm, gains, rob)
+        got.append(r)
+        allruns += runs
+    T = tm.TARGETS
+
+    def row(label, cell, ok=None, target=""):
+        return [label, *[cell(g) for g in got], target,
+                " / ".join(("met" if ok(g) else "**not met**") if ok(g) is not None else "n/a" for g in got) if ok else ""]
+    body = []
+    for c in tm.CASES:
+        body += [row(f"{c} nominal final [mm]", lambda g: f4(g[c]["final"]), lambda g: g[c]["final"] <= T[c]["final"],
+                     f"<= {_num(T[c]['final'])}"),
+                 row(f"{c} nominal RMS [mm]", lambda g: f4(g[c]["rms"]), lambda g: g[c]["rms"] <= T[c]["rms"],
+                     f"<= {_num(T[c]['rms'])}"),
+                 row(f"{c} nominal violations", lambda g: str(g[c]["violations"]), lambda g: g[c]["violations"] == 0, "0"),
+                 row(f"{c} Aurora-like worst final / RMS [mm]",
+                     lambda g: f"{f4(g[c]['aurora_final'])} / {f4(g[c]['aurora_rms'])}", None, "(no worse)"),
+                 row(f"{c} Aurora-like violations (most)", lambda g: str(g[c]["aurora_violations"]),
+                     lambda g: g[c]["aurora_violations"] == 0, "0"),
+                 row(f"{c} margin: worst RMS / nominal RMS",
+                     lambda g: f"{f2(g[c]['margin_worst_ratio'])} ({g[c]['margin_worst']})",
+                     lambda g: g[c]["margin_worst_ratio"] <= T["margin"], f"<= {_num(T['margin'])}"),
+                 row(f"{c} margin: changes within {_num(T['margin'])}x",
+                     lambda g: f"{g[c]['margin_within']} of {g[c]['margin_changes']}", None, "all")]
+
+    def rob(g):
+        if "robustness" not in g:
+            return "not run"
+        x = g["robustness"]
+        return f"{pct(x['rate_of_feasible'])} ({x['success_of_feasible']} of {x['feasible']})"
+    body.append(row("robustness (case1): success of the feasible", rob,
+                    lambda g: g["robustness"]["rate_of_feasible"] >= T["robustness"] if "robustness" in g else None,
+                    f">= {pct(T['robustness'])}"))
+    prov = []
+    for c in tm.CASES:
+        cd = res["candidate"][c]
+        prov.append(f"tune, {c}: trial {cd['trial']} of {cd['trials']} ({cd['study']}, `{cd['spec']}`; objective "
+                    f"{cd['objective']:.4g} against the base gains' {cd['baseline_objective']:.4g})")
+    if res.get("local"):
+        lc = res["local"]
+        prov.append(f"local: trial {lc['trial']} of {lc['trials']} ({lc['study']}, `{lc['spec']}`, tuned on case1, "
+                    f"run on both; objective {lc['objective']:.4g} against the base gains' {lc['baseline_objective']:.4g})")
+    gains_lines = []
+    for (name, gains, _) in sets[1:]:
+        for c in (tm.CASES if name.startswith("tune") else tm.CASES[:1]):
+            gains_lines.append(f"{name}{'' if not name.startswith('tune') else ', ' + c}: "
+                               + ", ".join(f"{k} = {_num(round(x, 4))}" for k, x in gains[c].items()))
+    verdicts = []
+    for (name, _, _), g in zip(sets[1:], got[1:]):
+        v = tm.verdict(got[0], g)
+        verdicts.append(f"{name}: **{'ship' if v['ship'] else 'not shipped'}**"
+                        + (f" (worse on {', '.join(v['worse_on'])}" if v["worse_on"] else " (no worse on any check")
+                        + ("; better on margin or robustness)" if v["better"] else "; not better on margin or robustness)"))
+    return [caption(R, allruns, "benchmarks/study_tune_margin.py's checks on config/case1.yaml and case2.yaml with the "
+                    "gains before the tunes (previous) and the tunes' candidates (studies/tune_margin_result.yaml); "
+                    "Aurora-like: dt = 0.01 s, 40 Hz, 0.05 mm / 0.002 rad, seeds 1, 2, 3, 7; robustness: "
+                    "studies/robustness.yaml's 500 adaptive samples at dt = 0.01 s"), "",
+            *md_table(["check", *[n for n, _, _ in sets], "target", "met (" + " / ".join(n for n, _, _ in sets) + ")"],
+                      body), "",
+            "The candidates: " + "; ".join(prov) + ". Their gains: " + "; ".join(gains_lines) + ".", "",
+            "Ship rule (no worse than previous on every check, to 1e-4 mm, and better on margin or robustness): "
+            + "; ".join(verdicts) + "."]
+
+
+@table("tuning.tradeoff", ci=True)
+def tuning_tradeoff(R: Runs) -> list[str]:
+    """§3.2: what the margin tunes' trials say about nominal RMS against margin (recorded, no runs)."""
+    tm = _tm()
+    res = tm.load_result()
+    body = []
+    for name, t in res.get("tradeoff", {}).items():
+        low = t["lowest_nominal_within_1.3"]
+        body.append([f"`{name}`", str(t["trials"]), f"{f4(t['base_nominal_rms'])} ({f2(t['base_ratio'])}x)",
+                     str(t["within_1.3"]),
+                     f"{f4(low)} (trial {t['lowest_nominal_within_1.3_trial']})" if low is not None else "none",
+                     str(t["as_good_nominal"]),
+                     f"{f2(t['best_ratio_as_good_nominal'])}x (trial {t['best_ratio_as_good_nominal_trial']}, "
+                     f"{t['best_ratio_as_good_nominal_change']})"])
+    return [f"*Every finished trial of the tunes in studies/tune_margin_result.yaml (`tradeoff`, recorded by "
+            f"benchmarks/study_tune_margin.py --record from their trials.csv): the margin term's nominal run and its 18 "
+            f"single-gain changes at dt = 0.01 s (no runs). Generated by `{TOOL}` (`tuning.tradeoff`, checked in CI).*", "",
+            *md_table(["tune", "trials", "base gains: nominal RMS [mm] (worst ratio)", "trials within 1.3x",
+                       "lowest nominal RMS within 1.3x [mm]", "trials with nominal RMS <= the base's",
+                       "their best worst ratio"], body)]
+
+
+@table("tuning.rms_floor")
+def tuning_rms_floor(R: Runs) -> list[str]:
+    """§3.2: what bounds the RMS over t >= 20 s: the window, the initial error, the disturbance; the
+    minimum time to remove the initial lateral error at full curvature (no runs for that)."""
+    rows = [(label, c, Run.of(c, **over)) for c in CASES for label, over in (
+        ("as shipped (RMS over t >= 20 s)", {}), ("RMS over t >= 40 s", {"sim": {"metrics_after": 40.0}}),
+        ("RMS over t >= 60 s", {"sim": {"metrics_after": 60.0}}),
+        ("no initial error", {"sim": {"initial_error": [0.0] * 6}}), ("no disturbance", {"disturbance": {"scale": 0.0}}))]
+    ms = R.metrics([r for *_, r in rows])
+    body = [[c, label, f4(pos(m, "final")), f4(pos(m, "rms")), f3(pos(m, "max")), f2(m["hlc_saturated_fraction"])]
+            for (label, c, _), m in zip(rows, ms)]
+    import numpy as np
+
+    from pbn.config import build_path
+
+    cfg = build_config("case1")
+    e0, v1, kmax = cfg.sim.initial_error, cfg.needle.v1, cfg.needle.kmax
+    lateral = math.hypot(e0[1], e0[2])
+    v0 = v1 * math.hypot(e0[4], e0[5])  # the pitch and yaw errors' lateral speed, all of it towards the path
+    path = build_path(cfg)
+    window = (path.s >= 0) & (path.s <= 20.0 * v1)
+    k20 = float(np.hypot(path.k1, path.k2)[window].max())
+
+    def t_min(a: float) -> float:
+        """Bang-bang double integrator from (lateral, -v0) to rest at the path: accelerate, then brake at a."""
+        return (-v0 + 2.0 * math.sqrt(v0 * v0 / 2.0 + a * lateral)) / a
+    times = [t_min(a * v1 ** 2) for a in (kmax + k20, kmax, kmax - k20)]  # shortest first
+    return [caption(R, [r for *_, r in rows], "config/case1.yaml and case2.yaml as shipped with one change"), "",
+            *md_table(["config", "run", "final [mm]", "RMS [mm]", "max [mm]", "HLC saturated"], body), "",
+            f"An estimate of the approach's time: the initial error's lateral part is {lateral:.2f} mm (y_e, z_e of "
+            f"sim.initial_error), its pitch and yaw errors a lateral speed of up to {v0:.4f} mm/s. A double "
+            f"integrator that starts with all of that speed towards the path and then accelerates and brakes at a "
+            f"lateral acceleration a reaches the path at rest after (-v0 + 2 sqrt(v0^2/2 + a e)) / a. That is "
+            f"{times[1]:.1f} s at a = Kmax v1^2 = {kmax * v1 ** 2:.4f} mm/s^2, the needle's whole curvature in the "
+            f"error's direction. The path's own curvature over the first {20.0 * v1:g} mm (up to {k20:.4f} 1/mm) "
+            f"leaves Kmax - |k| to Kmax + |k| for the error, depending on its direction: "
+            f"{times[0]:.1f}-{times[2]:.1f} s. That assumes segments that slew instantly; they do not (§2)."]
+
+
 # ------------------------------------------------------------------ docs/derivation.md
 SPLIT_SIGNS = ("printed_rho_psi", "printed_cross_term")  # the switches the HLC needs to flip them apart
 
