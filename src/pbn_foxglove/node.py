@@ -16,7 +16,6 @@ the fix), 1 on any other failure.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import time
 
@@ -25,9 +24,10 @@ import rclpy.node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from pbn_interfaces_py import topics as tp
-from pbn_interfaces_py.errors import ConfigError, PbnError
+from pbn_interfaces_py.errors import ConfigError
 from pbn_interfaces_py.namespace import endpoint_name
 from pbn_ros import msgs
+from pbn_ros.sink import run_sink
 from pbn_ros.take import RawTaker
 
 from .bridge import Bridge
@@ -88,47 +88,20 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     return ap.parse_args(argv)
 
 
-def _serve(endpoint: Endpoint, stop: dict) -> int:
-    node = None
-    try:
-        node = FoxgloveNode(endpoint)
-        while not stop["flag"]:
-            node.spin_once(SYNC_PERIOD)
-        return 0
-    except ConfigError as exc:
-        print(f"config error: {exc}", file=sys.stderr, flush=True)
-        return 2
-    except PbnError as exc:
-        print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
-        return 1
-    finally:
-        if node is not None:
-            try:
-                node.close()
-            finally:
-                node.destroy_node()
+def _serve(node: FoxgloveNode, stopped) -> None:
+    while not stopped():
+        node.spin_once(SYNC_PERIOD)
 
 
 def main(args=None) -> None:
-    from rclpy.signals import SignalHandlerOptions
     from rclpy.utilities import remove_ros_args
 
     argv = sys.argv if args is None else args
-    stop = {"flag": False}
-
-    def on_signal(signum, frame) -> None:
-        stop["flag"] = True
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
     try:
         endpoint = parse_endpoint(parse_args(remove_ros_args(argv)[1:]).listen)
     except ConfigError as exc:  # named as this command's option
         print(f"config error: {ConfigError('--listen', exc.value, exc.allowed)}", file=sys.stderr, flush=True)
         sys.exit(2)
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        code = _serve(endpoint, stop)
-    finally:
-        rclpy.try_shutdown()
-    sys.exit(code)
+    run_sink(lambda: FoxgloveNode(endpoint), _serve, argv)
+
+

@@ -32,8 +32,6 @@ needs); benchmarks/bench_record.py has the figures.
 from __future__ import annotations
 
 import json
-import signal
-import sys
 import time
 
 import rclpy
@@ -46,6 +44,7 @@ from pbn_interfaces_py.namespace import GLOBAL, contract_name, logger_prefix, wi
 from pbn_ros import msgs
 from pbn_ros.node import publisher
 from pbn_ros.ros_params import declare_config
+from pbn_ros.sink import run_sink
 from pbn_ros.take import RawTaker
 
 from .params import SECTION, TOPICS, RecorderParams
@@ -208,49 +207,17 @@ def _drain(node: RecorderNode) -> None:
             quiet_since = time.monotonic()
 
 
-def _record(stop: dict) -> int:
-    """Record until `stop["flag"]`, drain, write the index; the exit code."""
-    node = None
-    try:
-        node = RecorderNode()
-        while not stop["flag"]:
-            if node.take_ready(0.1):
-                time.sleep(BATCH_PERIOD)  # let samples accumulate: one wake-up takes many
-            node.housekeeping()
-        _drain(node)
-        return 0
-    except ConfigError as exc:
-        print(f"config error: {exc}", file=sys.stderr, flush=True)
-        return 2
-    except Exception:  # noqa: BLE001
-        import traceback
-
-        traceback.print_exc()
-        return 1
-    finally:
-        if node is not None:
-            try:
-                node.close()
-            finally:
-                node.destroy_node()
+def _record(node: RecorderNode, stopped) -> None:
+    """Record until stopped, then drain (the index is written by close())."""
+    while not stopped():
+        if node.take_ready(0.1):
+            time.sleep(BATCH_PERIOD)  # let samples accumulate: one wake-up takes many
+        node.housekeeping()
+    _drain(node)
 
 
 def main(args=None) -> None:
-    from rclpy.signals import SignalHandlerOptions
-
-    stop = {"flag": False}
-
-    def on_signal(signum, frame) -> None:
-        stop["flag"] = True
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        code = _record(stop)
-    finally:
-        rclpy.try_shutdown()
-    sys.exit(code)
+    run_sink(RecorderNode, _record, args)
 
 
 if __name__ == "__main__":
