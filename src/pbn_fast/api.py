@@ -102,8 +102,10 @@ class _LogBuffer:
     """The batch's log memory, handed to a later chunk again once nothing refers to it.
 
     Memory a process has never written costs a page fault and the kernel's zeroing on its first
-    write: measured here, a fresh log costs the batch kernel about a quarter of its CPU time
-    (1.65 against 1.21-1.37 CPU-us per needle-step into a log already written; the floor, 0.78).
+    write. How much depends on the machine's state: on this 2-core VM under heavy load (load
+    average ~9) a fresh log cost the batch kernel a quarter of its CPU time (1.49-1.75 against
+    1.21-1.37 CPU-us per needle-step into memory already written; the floor, 0.78), at load ~4
+    nothing measurable (1.28 against 1.25, bench_fast's batch of 1000 needles).
     A study reduces each run to its metrics and drops it, so an earlier chunk's memory is free
     again: every RunResult's log is a view of its chunk's buffer, and a view holds its owner, so
     the owner's reference count (CPython's) says whether any result is still alive. Two buffers
