@@ -440,6 +440,8 @@ class GraphRun:
         if sim is not None and sim.p.poll() is not None and sim.p.returncode == 0:
             return True
         dead = self._dead()
+        if dead is not None and dead is sim and sim.p.returncode == 0:
+            return True  # (it finished between the two looks: not a death)
         if dead is not None:
             raise GraphError(f"node '{dead.spec.role}' died with exit code {dead.p.returncode} "
                              f"at t = {max(self.last_t, 0):.2f} s (see its log lines above)")
