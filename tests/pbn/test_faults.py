@@ -179,12 +179,13 @@ def test_pbn_resume_leaves_a_manual_halt_once_poses_are_back(tmp_path):
     from graph_helpers import read_until, start_pbn_run
 
     bag = tmp_path / "r.mcap"
-    # (the orchestrator's heartbeat deadline is not what this test is about: at 0.5 s a 2-core machine
-    # running the graph, its recorder and pbn resume's start-up could starve pbn run or the sim past it,
-    # seen in CI; test_fault_table's pbn-run-dies cases hold that deadline)
+    # (the orchestrator's heartbeat and the segment targets' deadlines are not what this test is about:
+    # at 0.5 s / 0.2 s a 2-core machine running the graph, its recorder and pbn resume's start-up
+    # starved pbn run or the controllers past them after the resume, seen in CI; test_fault_table's
+    # pbn-run-dies and test_faults' hung-node cases hold those deadlines; the tracker loss's stays)
     p = start_pbn_run(tmp_path, "--clock", "wall", "--record", str(bag), duration=14.0,  # (room for pbn resume)
                       sections={"faults": {"tracker_dropout_at": 2.0, "tracker_dropout_for": 0.3},
-                                "safety": {"orchestrator_timeout": 2.0}})
+                                "safety": {"orchestrator_timeout": 2.0, "targets_timeout": 2.0}})
     head = read_until(p, "HALT: tracker loss")
     assert "HALT: tracker loss" in head, head
     import time
