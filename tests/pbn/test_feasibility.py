@@ -41,3 +41,65 @@ def test_a_soft_layer_counts_only_where_it_lies():
 def test_the_isotropic_shape_has_only_the_mean_gradient():
     f = feasibility(_plant(efm_shape="isotropic"), PATH)
     assert f["curvature_demand"] == pytest.approx(PATH.max_curvature()[0] / CFG.needle.efm.mean)
+
+
+# ---------------------------------------------------------------- the segments' reach, disturbance included
+import math  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from pbn.feasibility import reach  # noqa: E402
+from pbn_interfaces_py.needle import B  # noqa: E402
+from pbn_sim import Disturbance  # noqa: E402
+
+
+def _case1_run():
+    import pbn_fast
+    return pbn_fast.run(CFG)
+
+
+def test_the_offsets_a_follower_needs_are_the_nominal_runs_own():
+    """Once the approach is over (~55 s), the nominal Case 1 run's realised projected offsets are
+    the ones the reach asks at the tip's depth, to 0.02 (of |delta| ~ 0.5-1), up to 110 s (from
+    there the segments reach their bounds and the tip lags the path: 0.04 at 115 s)."""
+    from pbn.feasibility import offsets_needed
+    res = _case1_run()
+    log, plant = res.log, CFG.plant.plant(CFG.needle, CFG.disturbance)
+    S = np.stack([log[f"S{i}"] for i in range(1, 5)])
+    real = B @ S / CFG.needle.offset_ref
+    a = CFG.sim.initial_error[3]
+    for t in np.arange(55.0, 110.1, 5.0):
+        i = int(np.searchsorted(log["t"], t))
+        s = float(log["s"][i])
+        k1, k2 = np.interp(s, PATH.s, PATH.k1), np.interp(s, PATH.s, PATH.k2)
+        dy, dz = offsets_needed(CFG, plant, s, math.cos(a) * k1 + math.sin(a) * k2, -math.sin(a) * k1 + math.cos(a) * k2)
+        assert abs(dy - real[0, i]) <= 0.02 and abs(dz - real[1, i]) <= 0.02, (t, (dy, dz), real[:, i])
+
+
+def test_without_a_disturbance_the_reach_is_the_isotropic_gradients():
+    """Isotropic K, no disturbance, no roll error: delta = k / K, so the demand is
+    max (|k1| + |k2|) offset_ref / (K sqrt(2) (b_upper - b_lower))."""
+    sim = dataclasses.replace(CFG.sim, initial_error=(0.0,) * 6)
+    cfg = dataclasses.replace(_plant(efm_shape="isotropic"), disturbance=Disturbance(), sim=sim)
+    r = reach(cfg, PATH)
+    s = np.arange(0.0, PATH.length + 1e-9, 0.5)
+    k = np.abs(np.interp(s, PATH.s, PATH.k1)) + np.abs(np.interp(s, PATH.s, PATH.k2))
+    span = math.sqrt(2.0) * (CFG.allocator.b_upper - CFG.allocator.b_lower)
+    want = float(np.max(k)) * CFG.needle.offset_ref / (CFG.needle.efm.mean * span)
+    assert r.demand == pytest.approx(want, rel=1e-12) and (r.demand <= 1.0) == (r.shortfall_mm == 0.0)
+
+
+def test_a_larger_disturbance_asks_more_reach_and_leaves_a_larger_shortfall():
+    got = [reach(dataclasses.replace(CFG, disturbance=dataclasses.replace(CFG.disturbance, scale=x)), PATH)
+           for x in (0.5, 1.0, 1.5, 2.0)]
+    assert all(a.demand < b.demand and a.shortfall_mm < b.shortfall_mm for a, b in zip(got, got[1:]))
+    assert got[0].demand <= 1.0 and got[0].shortfall_mm == 0.0 and got[-1].shortfall_mm > 0.1
+
+
+def test_a_gradient_the_disturbance_cancels_is_out_of_reach_without_an_error():
+    """f_y = -K everywhere: the y channel cannot bend at all; the demand is infinite, the shortfall finite."""
+    from pbn_sim.disturbance import DisturbanceTerm
+    cfg = dataclasses.replace(_plant(efm_shape="isotropic"),
+                              disturbance=Disturbance((DisturbanceTerm("y", "const", -CFG.needle.efm.mean),)))
+    r = reach(cfg, PATH)
+    assert math.isinf(r.demand) and math.isfinite(r.shortfall_mm) and r.shortfall_mm > 0.1

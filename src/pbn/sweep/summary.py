@@ -31,6 +31,19 @@ def infeasible(r: dict) -> bool:
     return str(r.get(FEASIBLE, "")).strip().lower() in ("false", "0", "0.0")
 
 
+SHORTFALL = "feasibility.shortfall_mm"  # metrics.json: a follower's deviation at the end from the segments' reach
+
+
+def beyond_reach(r: dict, sp: SweepSpec) -> bool:
+    """A run where even a needle that follows the path exactly ends at least the success bound off
+    for want of the segments' reach, disturbance included (pbn.feasibility.reach): counted apart
+    when the success metric is the final position error with a `below` bound."""
+    if sp.metric != "position_error_mm.final" or sp.below is None:
+        return False
+    v = number(r.get(SHORTFALL))
+    return math.isfinite(v) and v >= sp.below
+
+
 def _stats(rs: list[dict], sp: SweepSpec) -> dict:
     ok = [r for r in rs if r["status"] == "ok"]
     vals = sorted(number(r.get(sp.metric)) for r in ok)
@@ -38,6 +51,8 @@ def _stats(rs: list[dict], sp: SweepSpec) -> dict:
     fin = [v for v in vals if math.isfinite(v)]
     feas = [r for r in ok if not infeasible(r)]
     succ_feas = sum(sp.succeeded(number(r.get(sp.metric))) for r in feas)
+    reach = [r for r in feas if not beyond_reach(r, sp)]
+    succ_reach = sum(sp.succeeded(number(r.get(sp.metric))) for r in reach)
 
     def q(p: float):
         return fin[min(len(fin) - 1, int(round(p * (len(fin) - 1))))] if fin else None
@@ -48,6 +63,8 @@ def _stats(rs: list[dict], sp: SweepSpec) -> dict:
             "success_rate_of_ok": succ / len(ok) if ok else None,
             "infeasible": len(ok) - len(feas), "success_of_feasible": succ_feas,
             "success_rate_of_feasible": succ_feas / len(feas) if feas else None,
+            "beyond_reach": len(feas) - len(reach), "success_within_reach": succ_reach,
+            "success_rate_within_reach": succ_reach / len(reach) if reach else None,
             f"{sp.metric}": {"median": q(0.5), "p90": q(0.9), "max": fin[-1] if fin else None}}
 
 
@@ -92,6 +109,8 @@ def result_lines(r) -> list[str]:
     for mode, m in s["by_llc_mode"].items():
         lines.append(f"[pbn]   llc {mode}: {m['success']}/{m['runs']} successful ({_fmt(m['success_rate'])}), "
                      f"{m['failed'] + m['invalid']} failed; {m['infeasible']} infeasible (the true needle cannot "
-                     f"bend as the path asks), {_fmt(m['success_rate_of_feasible'])} of the feasible successful")
+                     f"bend as the path asks), {_fmt(m['success_rate_of_feasible'])} of the feasible successful; "
+                     f"{m['beyond_reach']} of those beyond the segments' reach (a follower of the path would end "
+                     f"off by the success bound), {_fmt(m['success_rate_within_reach'])} of the rest successful")
     lines.append(f"[pbn] wrote {r.out / 'runs.csv'}, {r.out / 'summary.json'} and {len(r.figures)} figures")
     return lines
