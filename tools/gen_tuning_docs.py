@@ -56,6 +56,7 @@ import json
 import math
 import os
 import re
+import statistics
 import sys
 import threading
 import time
@@ -692,6 +693,50 @@ def _tm_eval(R: Runs, tm, gains_by_case: dict, robustness: bool = True) -> tuple
 
 def _met(ok: bool) -> str:
     return "met" if ok else "**not met**"
+
+
+@table("tuning.reach")
+def tuning_reach(R: Runs) -> list[str]:
+    """§5: the robustness study's samples (the gains as shipped) by the segments' reach, disturbance included
+    (pbn.feasibility.reach), and by initial error: which failures a follower of the path could not avoid."""
+    tm = _tm()
+    _, rob = _tm_runs(tm, tm.load_result()["previous"], True)
+    runs = [r for r in rob if r is not None]
+    ms = R.metrics(runs)
+    base_e = build_config("case1").sim.initial_error[0]
+    rows = []
+    for r, m in zip(runs, ms):
+        if "refused" in m:
+            continue
+        over = json.loads(r.over)
+        f = m["feasibility"]
+        rows.append({"final": pos(m, "final"), "feasible": f["feasible"], "demand": f["reach_demand"],
+                     "short": f["shortfall_mm"], "dist": over["disturbance"]["scale"],
+                     "ie": over["sim"]["initial_error"][0] / base_e})
+    bound = 0.1
+
+    def line(label, sel):
+        xs = [x for x in rows if sel(x)]
+        ok = [x for x in xs if x["final"] < bound]
+        bad = [x for x in xs if x["final"] >= bound]
+        med = (lambda v: f2(statistics.median(v)) if v else "-")
+        return [label, str(len(xs)), f"{len(ok)} ({pct(len(ok) / len(xs)) if xs else '-'})",
+                f4(statistics.median([x["final"] for x in xs])) if xs else "-",
+                med([x["ie"] for x in bad]), med([x["dist"] for x in bad])]
+    within = lambda x: x["feasible"] and x["short"] < bound  # noqa: E731
+    body = md_table(["samples", "n", f"successful (final < {_num(bound)} mm)", "median final [mm]",
+                     "failures: median initial error [x paper's]", "failures: median disturbance scale"], [
+        line("all (valid)", lambda x: True),
+        line("path feasible (the study's \"feasible\")", lambda x: x["feasible"]),
+        line(f"... beyond reach (a follower's shortfall >= {_num(bound)} mm)",
+             lambda x: x["feasible"] and x["short"] >= bound),
+        line("... within reach", within),
+        line("... within reach, initial error <= x1", lambda x: within(x) and x["ie"] <= 1.0),
+        line("... within reach, initial error > x1", lambda x: within(x) and x["ie"] > 1.0),
+        line("every depth within reach (reach demand <= 1)", lambda x: x["feasible"] and x["demand"] <= 1.0),
+    ])
+    return [caption(R, runs, "studies/robustness.yaml's adaptive samples on config/case1.yaml as shipped"), "",
+            *body]
 
 
 @table("tuning.candidate")
