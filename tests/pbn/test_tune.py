@@ -18,17 +18,11 @@ from pbn.config import load_config
 from pbn.tune import Evaluator, tune
 from pbn_interfaces_py.errors import ConfigError
 
+from tune_helpers import CASE1, DISTURBANCE, PLANT_AND_START, tune_spec
+
 REPO = Path(__file__).resolve().parents[2]
-CASE1 = REPO / "config" / "case1.yaml"
-SPEC = {"gains": {"hlc.kb": {"low": 2.0, "high": 10.0, "log": True},
-                  "llc.kp": {"low": 0.5, "high": 2.0, "relative": True}},
-        "fixed": {"sim.dt": 0.01, "sim.duration": 5.0, "sim.metrics_after": 1.0},
-        "scenarios": {"n": 2, "seed": 3, "params": {
-            "disturbance.scale": {"dist": "uniform", "low": 0.5, "high": 1.5},
-            "sim.initial_error": {"dist": "uniform", "low": 0.0, "high": 1.5, "relative": True},
-            "needle.kmin": {"dist": "uniform", "low": 0.95, "high": 1.05, "relative": True}}},
-        "objective": {"metric": "position_error_mm.rms", "constraints": [{"metric": "bound_violations", "below": 1}]},
-        "trials": 3, "validate": 2}
+SPEC = tune_spec(2, {**DISTURBANCE, **PLANT_AND_START}, trials=3, validate=2, objective={
+    "metric": "position_error_mm.rms", "constraints": [{"metric": "bound_violations", "below": 1}]})
 
 
 def _write_spec(path: Path, spec: dict) -> Path:

@@ -19,26 +19,14 @@ from pbn.tune.study import _evaluate
 from pbn.sweep.spec import Success
 from pbn_interfaces_py.errors import ConfigError
 
+from tune_helpers import CASE1, DISTURBANCE, spec_error as _err, tune_spec
+
 REPO = Path(__file__).resolve().parents[2]
-CASE1 = REPO / "config" / "case1.yaml"
 
 
 def _spec(**extra) -> dict:
-    spec = {"gains": {"hlc.kb": {"low": 2, "high": 10, "log": True},
-                      "llc.kp": {"low": 0.5, "high": 2.0, "relative": True}},
-            "fixed": {"sim.dt": 0.01, "sim.duration": 5.0, "sim.metrics_after": 1.0},
-            "scenarios": {"n": 2, "seed": 3, "params": {
-                "disturbance.scale": {"dist": "uniform", "low": 0.5, "high": 1.5}}},
-            "objective": {"constraints": [{"metric": "bound_violations", "below": 1}]},
-            "trials": 2}
-    spec.update(extra)
-    return spec
-
-
-def _err(data) -> ConfigError:
-    with pytest.raises(ConfigError) as ei:
-        parse_spec(data)
-    return ei.value
+    return tune_spec(2, dict(DISTURBANCE), **{"objective": {"constraints": [{"metric": "bound_violations", "below": 1}]},
+                                              **extra})
 
 
 def test_margin_section_defaults_to_the_searched_gains_and_is_part_of_the_study():

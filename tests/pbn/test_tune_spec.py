@@ -16,27 +16,13 @@ from pbn.tune.spec import load_spec
 from pbn.sweep.spec import Success
 from pbn_interfaces_py.errors import ConfigError
 
+from tune_helpers import CASE1, DISTURBANCE, PLANT_AND_START, spec_error as _err, tune_spec
+
 REPO = Path(__file__).resolve().parents[2]
-CASE1 = REPO / "config" / "case1.yaml"
 
 
 def _spec(**extra) -> dict:
-    spec = {"gains": {"hlc.kb": {"low": 2, "high": 10, "log": True},
-                      "llc.kp": {"low": 0.5, "high": 2.0, "relative": True}},
-            "fixed": {"sim.dt": 0.01, "sim.duration": 5.0, "sim.metrics_after": 1.0},
-            "scenarios": {"n": 3, "seed": 3, "params": {
-                "disturbance.scale": {"dist": "uniform", "low": 0.5, "high": 1.5},
-                "sim.initial_error": {"dist": "uniform", "low": 0.0, "high": 1.5, "relative": True},
-                "needle.kmin": {"dist": "uniform", "low": 0.95, "high": 1.05, "relative": True}}},
-            "trials": 3}
-    spec.update(extra)
-    return spec
-
-
-def _err(data) -> ConfigError:
-    with pytest.raises(ConfigError) as ei:
-        parse_spec(data)
-    return ei.value
+    return tune_spec(3, {**DISTURBANCE, **PLANT_AND_START}, **extra)
 
 
 # ------------------------------------------------------------------ the spec
