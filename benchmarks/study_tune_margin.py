@@ -46,6 +46,16 @@ TARGETS = {"case1": {"final": 0.01, "rms": 0.15}, "case2": {"final": 0.015, "rms
            "margin": 1.3, "robustness": 0.9}
 
 
+# Hand-picked gain sets beside the tunes' candidates (factors on `previous`, both cases): probes of the
+# trade-off the tunes found, run through the same checks (tools/gen_tuning_docs.py, tuning.candidate).
+PROBES = {"kb, kc x1.3": {"hlc.kb": 1.3, "hlc.kc": 1.3}}  # a slower angle loop: the large initial errors (§5)
+
+
+def probe_gains(previous: dict, factors: dict) -> dict:
+    """{case: gains} of a probe: `previous` with each gain in `factors` multiplied."""
+    return {c: {k: v * factors.get(k, 1.0) for k, v in g.items()} for c, g in previous.items()}
+
+
 def margin_gains(case: str) -> tuple[str, ...]:
     """The margin check's gains: the tune spec's margin.gains (one list for the tune and the check)."""
     from pbn.tune.spec import load_spec
@@ -137,8 +147,12 @@ def robustness_summary(ms: list[dict | None], success_below: float = 0.1) -> dic
     valid = [m for m in ms if m is not None and "refused" not in m]
     feas = [m for m in valid if (m.get("feasibility") or {}).get("feasible", True)]
     succ = sum(pos(m, "final") < success_below for m in feas)
+    reach = [m for m in feas if not (m.get("feasibility") or {}).get("shortfall_mm", 0.0) >= success_below]
+    succ_reach = sum(pos(m, "final") < success_below for m in reach)
     return {"samples": len(ms), "invalid": len(ms) - len(valid), "feasible": len(feas), "success_of_feasible": succ,
             "rate_of_feasible": succ / len(feas) if feas else float("nan"),
+            "within_reach": len(reach), "success_within_reach": succ_reach,
+            "rate_within_reach": succ_reach / len(reach) if reach else float("nan"),
             "success_all": sum(pos(m, "final") < success_below for m in valid)}
 
 

@@ -749,6 +749,7 @@ def tuning_candidate(R: Runs) -> list[str]:
             ("tune (Aurora-like)", {c: v["gains"] for c, v in res["candidate"].items()}, False)]
     if res.get("local"):
         sets.append(("local", {c: res["local"]["gains"] for c in tm.CASES}, True))
+    sets += [(name, tm.probe_gains(res["previous"], f), True) for name, f in tm.PROBES.items()]
     got, allruns = [], []
     for _, gains, rob in sets:
         r, runs = _tm_eval(R, tm, gains, rob)
@@ -781,9 +782,16 @@ def tuning_candidate(R: Runs) -> list[str]:
             return "not run"
         x = g["robustness"]
         return f"{pct(x['rate_of_feasible'])} ({x['success_of_feasible']} of {x['feasible']})"
+
+    def rob_reach(g):
+        if "robustness" not in g:
+            return "not run"
+        x = g["robustness"]
+        return f"{pct(x['rate_within_reach'])} ({x['success_within_reach']} of {x['within_reach']})"
     body.append(row("robustness (case1): success of the feasible", rob,
                     lambda g: g["robustness"]["rate_of_feasible"] >= T["robustness"] if "robustness" in g else None,
                     f">= {pct(T['robustness'])}"))
+    body.append(row("robustness: success of the feasible within reach (§5)", rob_reach, None, ""))
     prov = []
     for c in tm.CASES:
         cd = res["candidate"][c]
