@@ -118,13 +118,16 @@ def stop_all(procs: list[Proc], grace: float = 1.0) -> None:
         p.thread.join(1.0)
 
 
+SINK_GRACE_S = 6.0  # s per stop stage for the recorder and the live view: more than the recorder's drain
+
+
 def stop_in_order(procs: list[Proc]) -> None:
     """The sim/driver first (no more actuation), then the others in reverse start order; the
     recorder and the live view (SINKS) last, once nothing else publishes."""
     graph = [p for p in procs if p.spec.role not in SINKS]
     sim_first = [p for p in graph if p.spec.plays("sim")] + [p for p in reversed(graph) if not p.spec.plays("sim")]
     stop_all(sim_first)
-    stop_all([p for p in procs if p.spec.role in SINKS], grace=3.0)
+    stop_all([p for p in procs if p.spec.role in SINKS], grace=SINK_GRACE_S)
 
 
 def check_realtime(priority: int) -> None:

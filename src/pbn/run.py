@@ -46,6 +46,9 @@ if TYPE_CHECKING:
 
 ROLE_OF_STATUS = {**{v: k for k, v in NODE_NAMES.items()}, "pbn_recorder": RECORDER}
 ROS_ENV = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_STATIC_PEERS")
+DRAIN_S = 0.5         # after the sim finished, the monitor takes what is in flight at least this long,
+DRAIN_IDLE_S = 2.0    # and on until the last step is in, unless nothing new came for this long,
+DRAIN_MAX_S = 30.0    # or for this long at most (CI: a starved pbn run was 0.8 s of steps behind)
 
 
 def timing_line(clock: str, sim: dict) -> str:
@@ -272,7 +275,7 @@ class GraphRun:
             inject_faults(self.cfg, self.procs, self.last_t, injected)
             self._check_heartbeats(now)
             self._check_stall()
-        self._spin_for(0.5, then=self.mon.collect)  # drain what is still in flight
+        self._drain()
         bar.n = bar.total
         bar.close()
         self._check_not_halted()
@@ -311,6 +314,7 @@ class GraphRun:
             from .analysis import no_steps_reason
 
             raise GraphError(no_steps_reason(self.cfg, self.diagnostics))
+        self._check_whole(metrics)
         metrics["graph"] = self._graph_metrics(result)
         runs = [bag_run] if bag_run is not None else []
         done = write_outputs(self.out, metrics, [result], labels=[r.label for r in runs], figures=self.figures,
@@ -446,6 +450,34 @@ class GraphRun:
             raise GraphError(f"node '{dead.spec.role}' died with exit code {dead.p.returncode} "
                              f"at t = {max(self.last_t, 0):.2f} s (see its log lines above)")
         return sim is None and self.last_t >= self.cfg.sim.duration - self.cfg.sim.dt * 1.5
+
+    def _drain(self) -> None:
+        """Take what is still in flight once the sim finished: DRAIN_S, then until the last step's
+        tip pose is in (a starved monitor can be many steps behind the graph), unless nothing new
+        comes for DRAIN_IDLE_S, at most DRAIN_MAX_S (a log still without its end: `result`)."""
+        self._spin_for(DRAIN_S, then=self.mon.collect)
+        last_step = self.cfg.sim.duration - self.cfg.sim.dt * 1.5
+        start = heard = time.monotonic()
+        seen = self.mon.last_t
+        while self.mon.last_t < last_step:
+            now = time.monotonic()
+            if now - heard > DRAIN_IDLE_S or now - start > DRAIN_MAX_S:
+                break
+            self._spin_for(0.05, then=self.mon.collect)
+            if self.mon.last_t > seen:
+                seen, heard = self.mon.last_t, time.monotonic()
+        self.last_t = max(self.last_t, self.mon.last_t)
+
+    def _check_whole(self, metrics: dict) -> None:
+        """GraphError if a run that finished has a log without its end (the bag's, or the monitor's
+        without --record): metrics of part of a run would be wrong, not just short."""
+        if self.failure or self.interrupted:
+            return
+        got, want = metrics["sim_time_s"], self.cfg.sim.duration
+        if got < want - 1.5 * self.cfg.sim.control_period:
+            where = f"the bag {self.record}" if self.record is not None else "pbn run's monitor"
+            raise GraphError(f"the sim ran {want:g} s but {where} holds the steps up to t = {got:.3f} s only (its "
+                             f"readers fell behind and lost the end: a starved machine?); no metrics written")
 
     def _check_heartbeats(self, now: float) -> None:
         timeout = self.cfg.safety.heartbeat_timeout

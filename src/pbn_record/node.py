@@ -198,11 +198,15 @@ class RecorderNode(rclpy.node.Node):
                                f"topics to {self.cfg.output}")
 
 
+DRAIN_QUIET_S = 0.3  # the drain ends once no sample came for this long,
+DRAIN_MAX_S = 5.0    # or after this long (pbn run's stop waits longer: processes.SINK_GRACE_S)
+
+
 def _drain(node: RecorderNode) -> None:
-    """Take what has already arrived (until 0.2 s pass without a sample, at most 2 s)."""
+    """Take what has already arrived (until DRAIN_QUIET_S pass without a sample, at most DRAIN_MAX_S)."""
     node.stopping = True
-    end, quiet_since = time.monotonic() + 2.0, time.monotonic()
-    while time.monotonic() < end and time.monotonic() - quiet_since < 0.2:
+    end, quiet_since = time.monotonic() + DRAIN_MAX_S, time.monotonic()
+    while time.monotonic() < end and time.monotonic() - quiet_since < DRAIN_QUIET_S:
         if node.take_ready(0.02):
             quiet_since = time.monotonic()
 

@@ -120,7 +120,8 @@ def test_two_graphs_in_one_domain_under_two_namespaces_run_side_by_side_without_
         assert g["forged_statuses"] == {} and "not signed with this run's key" not in pair[name]  # (no other
         # graph's status on its /diagnostics: each has its own key, so the other's would be counted as forged)
         assert json.dumps(_metrics(tmp_path, name), sort_keys=True) == json.dumps(_metrics(tmp_path, solo),
-                                                                                  sort_keys=True), name
+                                                                                  sort_keys=True), (
+            f"{name}'s metrics are not its solo run's; its output:\n{pair[name][-3000:]}")
         got, want = _log(tmp_path, name), _log(tmp_path, solo)
         assert got.keys() == want.keys()
         numeric = [k for k in want if not k.startswith("_")]  # (not the run's own: its wall time, its config's text)
