@@ -153,7 +153,6 @@ def run_nodes(factories, args=None) -> None:
             end = time.monotonic() + 0.5
             while rclpy.ok() and time.monotonic() < end:
                 executor.spin_once(timeout_sec=0.05)
-            _wait_acked(nodes, executor, ACK_TIMEOUT_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
     except ConfigError as exc:
@@ -174,27 +173,6 @@ def run_nodes(factories, args=None) -> None:
             node.destroy_node()
         rclpy.try_shutdown()
     sys.exit(code)
-
-
-ACK_TIMEOUT_S = 5.0  # a node that finished waits at most this long for its readers to have its last messages
-
-
-def _wait_acked(nodes, executor, timeout: float) -> bool:
-    """Spin (heartbeats and timers go on) until every reliable reader acknowledged what the nodes
-    published, at most `timeout` s: a starved reader (the recorder, pbn run's monitor on a loaded
-    machine) can be many steps behind, and what a writer still holds when its process exits is lost
-    to it (CI: a bag 0.8 s short). Acks come with the reliable protocol's heartbeats, so this takes
-    up to about a second even when every reader is up to date. True if all were acknowledged."""
-    from rclpy.duration import Duration
-
-    now = Duration(nanoseconds=0)  # (a zero timeout only checks)
-    end = time.monotonic() + timeout
-    pending = [pub for node in nodes for pub in list(node.publishers)]
-    while True:
-        pending = [pub for pub in pending if not pub.wait_for_all_acked(now)]
-        if not pending or time.monotonic() >= end:
-            return not pending
-        executor.spin_once(timeout_sec=0.02)
 
 
 def _process_name(nodes) -> str:
