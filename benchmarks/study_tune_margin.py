@@ -147,7 +147,9 @@ def robustness_summary(ms: list[dict | None], success_below: float = 0.1) -> dic
     valid = [m for m in ms if m is not None and "refused" not in m]
     feas = [m for m in valid if (m.get("feasibility") or {}).get("feasible", True)]
     succ = sum(pos(m, "final") < success_below for m in feas)
-    reach = [m for m in feas if not (m.get("feasibility") or {}).get("shortfall_mm", 0.0) >= success_below]
+    from pbn.feasibility import beyond_reach
+
+    reach = [m for m in feas if not beyond_reach((m.get("feasibility") or {}).get("shortfall_mm"), success_below)]
     succ_reach = sum(pos(m, "final") < success_below for m in reach)
     return {"samples": len(ms), "invalid": len(ms) - len(valid), "feasible": len(feas), "success_of_feasible": succ,
             "rate_of_feasible": succ / len(feas) if feas else float("nan"),

@@ -723,13 +723,15 @@ def tuning_reach(R: Runs) -> list[str]:
         return [label, str(len(xs)), f"{len(ok)} ({pct(len(ok) / len(xs)) if xs else '-'})",
                 f4(statistics.median([x["final"] for x in xs])) if xs else "-",
                 med([x["ie"] for x in bad]), med([x["dist"] for x in bad])]
-    within = lambda x: x["feasible"] and x["short"] < bound  # noqa: E731
+    from pbn.feasibility import beyond_reach
+
+    within = lambda x: x["feasible"] and not beyond_reach(x["short"], bound)  # noqa: E731
     body = md_table(["samples", "n", f"successful (final < {_num(bound)} mm)", "median final [mm]",
                      "failures: median initial error [x paper's]", "failures: median disturbance scale"], [
         line("all (valid)", lambda x: True),
         line("path feasible (the study's \"feasible\")", lambda x: x["feasible"]),
         line(f"... beyond reach (a follower's shortfall >= {_num(bound)} mm)",
-             lambda x: x["feasible"] and x["short"] >= bound),
+             lambda x: x["feasible"] and beyond_reach(x["short"], bound)),
         line("... within reach", within),
         line("... within reach, initial error <= x1", lambda x: within(x) and x["ie"] <= 1.0),
         line("... within reach, initial error > x1", lambda x: within(x) and x["ie"] > 1.0),

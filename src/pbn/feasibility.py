@@ -80,6 +80,20 @@ class Reach(NamedTuple):
     shortfall_mm: float  # the lateral deviation at the end of a follower that falls short (mm)
 
 
+def beyond_reach(shortfall_mm, bound_mm: float) -> bool:
+    """Whether a follower's shortfall (a number, or None/NaN where unknown: within) is at least
+    `bound_mm`: even a needle that follows the path exactly ends that far off."""
+    return shortfall_mm is not None and math.isfinite(shortfall_mm) and shortfall_mm >= bound_mm
+
+
+def body_curvatures(cfg, k1, k2):
+    """The path's curvatures (k1, k2) in the frame of a needle following it (the parallel-transport
+    frame rolled by the initial roll error phi_e(0)): (k_Y, k_Z), scalars or arrays."""
+    a = cfg.sim.initial_error[3]
+    ca, sa = math.cos(a), math.sin(a)
+    return ca * k1 + sa * k2, -sa * k1 + ca * k2
+
+
 def offsets_needed(cfg, plant, s: float, k_y: float, k_z: float) -> tuple[float, float]:
     """(delta_y, delta_z) that make body curvatures (k_y, k_z) (1/mm) at depth s (mm), eq. (10)."""
     t = s / plant.params.v1
@@ -101,12 +115,11 @@ def reach(cfg, path: ReferencePath, step: float = REACH_STEP) -> Reach:
     end = min(path.length, plant.params.v1 * cfg.sim.duration)
     s = np.arange(0.0, end + 1e-9, step)
     k1, k2 = np.interp(s, path.s, path.k1), np.interp(s, path.s, path.k2)
-    a = cfg.sim.initial_error[3]
-    ca, sa = math.cos(a), math.sin(a)
+    kY, kZ = body_curvatures(cfg, k1, k2)
     span = math.sqrt(2.0) * (cfg.allocator.b_upper - cfg.allocator.b_lower) / plant.params.offset_ref
     demand = np.empty(len(s))
-    for i, (si, a1, a2) in enumerate(zip(s.tolist(), k1.tolist(), k2.tolist())):
-        dy, dz = offsets_needed(cfg, plant, si, ca * a1 + sa * a2, -sa * a1 + ca * a2)
+    for i, (si, ky, kz) in enumerate(zip(s.tolist(), kY.tolist(), kZ.tolist())):
+        dy, dz = offsets_needed(cfg, plant, si, ky, kz)
         demand[i] = (abs(dy) + abs(dz)) / span
     missed = 1.0 - 1.0 / np.maximum(demand, 1.0)
     w = (end - s) * missed * step

@@ -449,14 +449,19 @@ class GraphRun:
         if dead is not None:
             raise GraphError(f"node '{dead.spec.role}' died with exit code {dead.p.returncode} "
                              f"at t = {max(self.last_t, 0):.2f} s (see its log lines above)")
-        return sim is None and self.last_t >= self.cfg.sim.duration - self.cfg.sim.dt * 1.5
+        return sim is None and self.last_t >= self._last_step_t
+
+    @property
+    def _last_step_t(self) -> float:
+        """A tip pose stamped at least this late (s) is the run's last step's."""
+        return self.cfg.sim.duration - self.cfg.sim.dt * 1.5
 
     def _drain(self) -> None:
         """Take what is still in flight once the sim finished: DRAIN_S, then until the last step's
         tip pose is in (a starved monitor can be many steps behind the graph), unless nothing new
         comes for DRAIN_IDLE_S, at most DRAIN_MAX_S (a log still without its end: `result`)."""
         self._spin_for(DRAIN_S, then=self.mon.collect)
-        last_step = self.cfg.sim.duration - self.cfg.sim.dt * 1.5
+        last_step = self._last_step_t
         start = heard = time.monotonic()
         seen = self.mon.last_t
         while self.mon.last_t < last_step:

@@ -62,17 +62,16 @@ def test_the_offsets_a_follower_needs_are_the_nominal_runs_own():
     """Once the approach is over (~55 s), the nominal Case 1 run's realised projected offsets are
     the ones the reach asks at the tip's depth, to 0.02 (of |delta| ~ 0.5-1), up to 110 s (from
     there the segments reach their bounds and the tip lags the path: 0.04 at 115 s)."""
-    from pbn.feasibility import offsets_needed
+    from pbn.feasibility import body_curvatures, offsets_needed
     res = _case1_run()
     log, plant = res.log, CFG.plant.plant(CFG.needle, CFG.disturbance)
     S = np.stack([log[f"S{i}"] for i in range(1, 5)])
     real = B @ S / CFG.needle.offset_ref
-    a = CFG.sim.initial_error[3]
     for t in np.arange(55.0, 110.1, 5.0):
         i = int(np.searchsorted(log["t"], t))
         s = float(log["s"][i])
         k1, k2 = np.interp(s, PATH.s, PATH.k1), np.interp(s, PATH.s, PATH.k2)
-        dy, dz = offsets_needed(CFG, plant, s, math.cos(a) * k1 + math.sin(a) * k2, -math.sin(a) * k1 + math.cos(a) * k2)
+        dy, dz = offsets_needed(CFG, plant, s, *body_curvatures(CFG, k1, k2))
         assert abs(dy - real[0, i]) <= 0.02 and abs(dz - real[1, i]) <= 0.02, (t, (dy, dz), real[:, i])
 
 

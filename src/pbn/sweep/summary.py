@@ -38,10 +38,9 @@ def beyond_reach(r: dict, sp: SweepSpec) -> bool:
     """A run where even a needle that follows the path exactly ends at least the success bound off
     for want of the segments' reach, disturbance included (pbn.feasibility.reach): counted apart
     when the success metric is the final position error with a `below` bound."""
-    if sp.metric != "position_error_mm.final" or sp.below is None:
-        return False
-    v = number(r.get(SHORTFALL))
-    return math.isfinite(v) and v >= sp.below
+    from ..feasibility import beyond_reach as beyond
+
+    return sp.metric == "position_error_mm.final" and sp.below is not None and beyond(number(r.get(SHORTFALL)), sp.below)
 
 
 def _stats(rs: list[dict], sp: SweepSpec) -> dict:
