@@ -182,9 +182,9 @@ class DriverNode(rclpy.node.Node):
         self.S = S
         self.k = k
         self.publish_state(k, S, pose)
-        if k >= self.n:
+        if k >= self.n:  # the end: the driver stops for good, no period after this one
             self.done = True
-            self.worker.set_running(False)
+            self.worker.finish()
             self.publish_diagnostics()
 
     def on_fault(self, exc: Exception) -> None:

@@ -8,7 +8,7 @@ control period there:
 
     each period: [speed change] -> [newest targets] -> update(dt) -> read_positions() -> on_state(...)
 
-The node only posts requests (`post_targets`, `post_goal`, `set_running`) and returns at once.
+The node only posts requests (`post_targets`, `post_goal`, `set_running`, `finish`) and returns at once.
 The newest targets win: a period writes at most one set, and a `stop` is made before any
 targets still waiting. With a `limit` (the driver node's last line, pbn_drivers.limits), the
 node posts a *goal* instead: each period writes `limit(goal, written, measured)`, the goal
@@ -47,6 +47,7 @@ class DriverWorker:
         self._targets: Offsets | None = None
         self._running: bool | None = None   # a pending speed change (True: v_insert, False: stop)
         self._ticking = False
+        self._finished = False  # finish() was called: no period ever again
         self._quit = False
         self._call_started: float | None = None
         self._thread: threading.Thread | None = None
@@ -88,7 +89,7 @@ class DriverWorker:
     def begin_periods(self) -> None:
         """Start the periodic cycle (at /pbn/start)."""
         with self._cv:
-            self._ticking = True
+            self._ticking = not self._finished
             self._cv.notify()
 
     def post_targets(self, S: Offsets) -> None:
@@ -111,6 +112,17 @@ class DriverWorker:
             if not running:
                 self._targets = self._goal = None
                 self.written = None
+            self._cv.notify()
+
+    def finish(self) -> None:
+        """The insertion is over: stop the driver and hold, and run no further period (no more
+        update() or on_state()). For good: only close() follows. Called from on_state, the
+        period that reached the end is the last one."""
+        with self._cv:
+            self._ticking, self._finished = False, True
+            self._running = False
+            self._targets = self._goal = None
+            self.written = None
             self._cv.notify()
 
     def busy_for(self) -> float:

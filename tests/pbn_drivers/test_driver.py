@@ -122,8 +122,12 @@ def test_a_driver_written_outside_the_package_replaces_the_sim_by_config_only(tm
     assert m["position_error_mm"]["final"] < 0.8 * m["position_error_mm"]["initial"]  # the loop closes on it
     assert "TinyRig" in m["graph"]["diagnostics"]["needle_sim"]["message"]
     b = open_bag(tmp_path / "r.mcap")
-    js = [msgs.joint_positions_mm(msg) for _t, msg in decoded(b, tp.JOINT_STATES.name)]
+    states = [msg for _t, msg in decoded(b, tp.JOINT_STATES.name)]
+    js = [msgs.joint_positions_mm(msg) for msg in states]
     assert len(js) > 500 and all(0.0 <= s <= 35.0 for S in js for s in S)
+    # the driver stops for good at the run's end: no period past it, however long the node lingers
+    last = max(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in states)
+    assert last <= cfg.sim.duration + 1e-6, last
 
 
 STUCK_RIG = '''

@@ -186,3 +186,26 @@ def test_a_goal_is_approached_period_by_period_and_a_stop_forgets_it():
     w.set_running(False)
     assert w.written is None
     w.close()
+
+
+def test_finish_in_the_last_period_stops_the_driver_and_no_period_follows():
+    """The driver node calls finish() from the period that reached the insertion's end: the
+    driver is stopped, no update() or state follows (a rig must not move past the run's end,
+    however long the process lingers), a waiting goal is not written, and periods never resume."""
+    d = Recorder()
+    states = []
+    w = DriverWorker(d, 0.01, 0.5, lambda k, S, pose: (states.append(k), k >= 3 and w.finish()), lambda e: None)
+    w.start()
+    w.begin_periods()
+    assert wait_for(lambda: len(states) >= 3)
+    assert wait_for(lambda: "stop" in d.names())
+    w.post_goal((20.0,) * 4)
+    w.post_targets((20.0,) * 4)
+    w.begin_periods()  # (a second /pbn/start must not restart them either)
+    time.sleep(0.15)   # 15 periods
+    assert states == [1, 2, 3]
+    assert d.names().count("update") == 3
+    assert "write_targets" not in d.names()
+    assert d.names()[-1] == "stop"
+    w.close()
+    assert d.names()[-2:] == ["disable", "close"]
