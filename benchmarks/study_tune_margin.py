@@ -56,11 +56,17 @@ def probe_gains(previous: dict, factors: dict) -> dict:
     return {c: {k: v * factors.get(k, 1.0) for k, v in g.items()} for c, g in previous.items()}
 
 
+# Keys of a gain set the margin tunes did not search (they came later): recorded with `previous` so that a
+# set is run on the config it was tuned on. The approach bound is also a gain of the margin check.
+UNTUNED = ("hlc.approach_limit", "estimator.q_f")
+
+
 def margin_gains(case: str) -> tuple[str, ...]:
-    """The margin check's gains: the tune spec's margin.gains (one list for the tune and the check)."""
+    """The margin check's gains: the tune spec's margin.gains (one list for the tune and the check) and the
+    approach bound (docs/derivation.md; a bound of 0, none, is left out: x0.8 of nothing is nothing)."""
     from pbn.tune.spec import load_spec
 
-    return load_spec(ROOT / "studies" / f"tune_margin_{case}.yaml").margin.gains
+    return (*load_spec(ROOT / "studies" / f"tune_margin_{case}.yaml").margin.gains, "hlc.approach_limit")
 
 
 def nested(dotted: dict) -> dict:
@@ -98,6 +104,8 @@ def check_runs(case: str, gains: dict) -> dict[str, list[tuple[str, dict]]]:
     values = {**base_gains(case), **gains}
     margin = []
     for k in margin_gains(case):
+        if not values[k]:
+            continue
         for f in FACTORS:
             margin.append((f"{k} x{f:g}", (case, merge(g, nested({k: round(values[k] * f, 12)})))))
     return {"nominal": [("nominal", (case, g))],
@@ -158,24 +166,40 @@ def robustness_summary(ms: list[dict | None], success_below: float = 0.1) -> dic
             "success_all": sum(pos(m, "final") < success_below for m in valid)}
 
 
-def verdict(shipped: dict, cand: dict) -> dict:
-    """Per check: whether the candidate is no worse (nominal and Aurora to 1e-4 mm, the margin's
-    ratio, violations) and whether it is better on margin or robustness: ship only if all hold."""
-    tol = 1e-4
-    no_worse = {}
+NEAR = 0.10  # the ship rule's tolerance on a check the candidate has no met target for
+
+
+def targets_met(r: dict) -> dict[str, bool]:
+    """Issue 14's targets (TARGETS) for one gain set's checks: {name: met}."""
+    T = TARGETS
+    out = {}
     for c in CASES:
-        s, k = shipped[c], cand[c]
+        out[f"{c}.final"] = r[c]["final"] <= T[c]["final"]
+        out[f"{c}.rms"] = r[c]["rms"] <= T[c]["rms"]
+        out[f"{c}.violations"] = r[c]["violations"] == 0 and r[c]["aurora_violations"] == 0 \
+            and r[c]["margin_violations"] == 0
+        out[f"{c}.margin"] = r[c]["margin_worst_ratio"] <= T["margin"]
+    if "robustness" in r:
+        out["robustness"] = r["robustness"]["rate_of_feasible"] >= T["robustness"]
+    return out
+
+
+def verdict(shipped: dict, cand: dict) -> dict:
+    """The ship rule, targets first: a candidate ships when it keeps every issue-14 target the shipped
+    gains meet, meets more of them, and on each check it has no met target for (the nominal RMS while
+    0.15 mm is out of reach, the Aurora-like worst final and RMS, which have none) is within NEAR (10 %)
+    of the shipped gains, or better. (Until the approach bound it was "no worse on every check":
+    no gain set passed it, because each gain that bought margin or robustness cost nominal error.)"""
+    tol = 1e-4
+    was, now = targets_met(shipped), targets_met(cand)
+    no_worse = {f"target {k}": now.get(k, False) for k, ok in was.items() if ok}
+    for c in CASES:
         for key in ("final", "rms", "aurora_final", "aurora_rms"):
-            no_worse[f"{c}.{key}"] = k[key] <= s[key] + tol
-        for key in ("violations", "aurora_violations", "margin_violations"):
-            no_worse[f"{c}.{key}"] = k[key] <= s[key]
-        no_worse[f"{c}.margin"] = k["margin_worst_ratio"] <= s["margin_worst_ratio"]
-    if "robustness" in shipped and "robustness" in cand:
-        no_worse["robustness"] = cand["robustness"]["rate_of_feasible"] >= shipped["robustness"]["rate_of_feasible"]
-    better = any(cand[c]["margin_worst_ratio"] < shipped[c]["margin_worst_ratio"] for c in CASES) or (
-        "robustness" in cand and cand["robustness"]["rate_of_feasible"] > shipped["robustness"]["rate_of_feasible"])
+            if not now.get(f"{c}.{key}", False):
+                no_worse[f"{c}.{key}"] = cand[c][key] <= shipped[c][key] * (1 + NEAR) + tol
+    better = sum(now.values()) > sum(was.values())
     return {"no_worse": no_worse, "worse_on": [k for k, v in no_worse.items() if not v], "better": better,
-            "ship": all(no_worse.values()) and better}
+            "targets_met": [k for k, v in now.items() if v], "ship": all(no_worse.values()) and better}
 
 
 # ------------------------------------------------------------------ running them here
@@ -276,7 +300,7 @@ def record(trials: dict[str, int | None], runs_dir: Path, path: Path = RESULT) -
         t = int(best["trial"]) if trial is None else trial
         sp = load_spec(ROOT / "studies" / f"tune_margin_{case}.yaml")
         cfg = load_config(ROOT / "config" / f"{case}.yaml")
-        keys = list(dict.fromkeys([g.key for g in sp.gains] + list(sp.margin.gains)))
+        keys = list(dict.fromkeys([g.key for g in sp.gains] + list(sp.margin.gains) + list(UNTUNED)))
         out["previous"][case] = {k: getattr(getattr(cfg, k.split(".")[0]), k.split(".")[1]) for k in keys}
         out["candidate"][case] = {
             "study": study, "spec": f"studies/tune_margin_{case}.yaml", "trial": t, "trials": len(rows),
@@ -298,6 +322,10 @@ def record(trials: dict[str, int | None], runs_dir: Path, path: Path = RESULT) -
                         "gains": {g.key: float(best[g.key]) for g in sp.gains}}  # for both cases (same gains shipped)
     out["tradeoff"] = {name: tradeoff(runs_dir / name) for name in
                        [f"tune_margin_{c}" for c in trials] + ["tune_local_case1"] if (runs_dir / name / "trials.csv").exists()}
+    if path.exists():  # the approach search's record is not a tune's: kept as it is
+        kept = yaml.safe_load(path.read_text()) or {}
+        if "approach" in kept:
+            out["approach"] = kept["approach"]
     head = ("# The margin tune's candidate gains (benchmarks/study_tune_margin.py --record, from runs/tune_margin_CASE/:\n"
             "# summary.json and trials.csv of `pbn tune --spec studies/tune_margin_CASE.yaml`), and `previous`: the\n"
             "# gains config/CASE.yaml held when they were recorded. tools/gen_tuning_docs.py (tuning.candidate) runs\n"

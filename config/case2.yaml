@@ -13,13 +13,16 @@ needle:
   offset_ref: 35.0       # NOT in the paper: projected offset of delta_pr = 1 [mm] (= b_upper)
 hlc:
   c1: 1.1
-  c2: 0.066             # TUNED (paper 1.24): c2/c1 = 0.06; the cross term c2/c1 v1 z_e is a
-                         # position gain; 1.13 1/s asks for curvature rates the 2 mm/s segments lack
+  c2: 0.0039             # TUNED (paper 1.24): c2/c1 = 0.0035 1/mm, the lateral loop's position gain; with
+                         # kb, d1 below the linearised lateral loop is critically damped at ~0.1 rad/s
   ka: 0.8                # [1/s]
-  kb: 5.0                # TUNED (paper 15) [1/s]: angle loop slower than the segment slew
-  kc: 5.0                # TUNED (paper 15) [1/s]
-  d1: 70.0               # TUNED (paper 150) [mm]: steeper approach, done before the path
-  d2: 70.0               # TUNED (paper 150) [mm]   curvature peaks (s = 30 mm, 95 % of Kmax)
+  kb: 0.17               # TUNED (paper 15) [1/s]: the angle loop at the rate the segments can change the
+  kc: 0.19               # TUNED (paper 15) [1/s]  curvature, kb Kmax v1 ~ 2.4e-3 rad/s^2 (docs/derivation.md)
+  d1: 26.5               # TUNED (paper 150) [mm]
+  d2: 39.0               # TUNED (paper 150) [mm]
+  approach_limit: 0.063  # TUNED (NOT in the paper: eq. 5 unbounded) [rad]: each channel's approach heading
+                         # bounded, so a large initial error is not approached faster than the segments can
+                         # unwind (docs/derivation.md, "Approach heading bound"; docs/tuning.md §3.2)
 llc:
   mode: adaptive         # adaptive | pd | ideal
   form: slotine_li       # TUNED (default rate): u drives the offset command's acceleration and s = e' + Lambda e
@@ -37,8 +40,9 @@ estimator:                # the tip-state filter (docs/derivation.md, "Tip-state
   enabled: true           # the LLC use its pose and realised commands instead of raw tracker samples
   sigma_p_mm: 0.05        # [mm] tracker noise the filter assumes (Aurora-like; robust to a perfect tracker)
   sigma_theta_rad: 0.002  # [rad]
-  q_f: 5.0e-5             # TUNED (library default 1e-7) [(1/mm)^2/s]: f follows the Sec. III-B terms;
-                          # chosen over 3e-6..3e-4 on both cases, noise-free and Aurora-like (docs/tuning.md)
+  q_f: 2.0e-6             # TUNED (library default 1e-7) [(1/mm)^2/s]: f follows the Sec. III-B terms; chosen
+                          # with the HLC gains above: 5e-5 let the tracker's angle noise into the realised
+                          # commands (Aurora-like final 0.09 mm; docs/tuning.md §3.2)
 allocator:
   b_lower: 0.0           # [mm]
   b_upper: 35.0          # [mm]

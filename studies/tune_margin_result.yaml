@@ -2,6 +2,8 @@
 # summary.json and trials.csv of `pbn tune --spec studies/tune_margin_CASE.yaml`), and `previous`: the
 # gains config/CASE.yaml held when they were recorded. tools/gen_tuning_docs.py (tuning.candidate) runs
 # both through issue 14's checks. Rerun the tune and --record rather than editing this file.
+# (previous's hlc.approach_limit and estimator.q_f were added by hand when the approach bound shipped: the
+# values config/CASE.yaml held when the tunes ran; --record now records them, study_tune_margin.UNTUNED.)
 previous:
   case1:
     hlc.c1: 1.1
@@ -14,6 +16,8 @@ previous:
     llc.kd: 42.0
     llc.lam: 10.0
     hlc.ka: 0.8
+    hlc.approach_limit: 0.0
+    estimator.q_f: 5.0e-05
   case2:
     hlc.c1: 1.1
     hlc.c2: 0.066
@@ -25,6 +29,8 @@ previous:
     llc.kd: 42.0
     llc.lam: 10.0
     hlc.ka: 0.8
+    hlc.approach_limit: 0.0
+    estimator.q_f: 5.0e-05
 candidate:
   case1:
     study: tune-d60b2920ec7c
@@ -117,3 +123,24 @@ tradeoff:
     best_ratio_as_good_nominal: 2.3760257345312485
     best_ratio_as_good_nominal_trial: 127
     best_ratio_as_good_nominal_change: hlc.c2 x0.8
+# The HLC gains with the approach bound (hlc.approach_limit), shipped in config/case1.yaml and case2.yaml (both):
+# benchmarks/search_approach.py --seed 22 (its docstring: how its start came about), candidate 11, rounded.
+approach:
+  search: benchmarks/search_approach.py --seed 22
+  candidate: 11
+  found:
+    hlc.kb: 0.16747919617274215
+    hlc.kc: 0.18957581240157237
+    hlc.d1: 26.535671863625982
+    hlc.d2: 38.948609489960816
+    hlc.c2: 0.0038760109859338355
+    hlc.approach_limit: 0.06315224719702411
+    estimator.q_f: 2.118827191459856e-06
+  gains:
+    hlc.kb: 0.17
+    hlc.kc: 0.19
+    hlc.d1: 26.5
+    hlc.d2: 39.0
+    hlc.c2: 0.0039
+    hlc.approach_limit: 0.063
+    estimator.q_f: 2.0e-06

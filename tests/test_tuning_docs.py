@@ -116,6 +116,8 @@ def test_the_shipped_configs_hold_the_gains_the_candidate_block_says():
         options = [{c: v["gains"] for c, v in res["candidate"].items()}]
         if res.get("local"):
             options.append({c: res["local"]["gains"] for c in tm.CASES})
+        if res.get("approach"):
+            options.append({c: res["approach"]["gains"] for c in tm.CASES})
 
     def holds(gains) -> bool:
         for case in tm.CASES:
@@ -132,16 +134,20 @@ def _check(final=0.004, rms=0.18, ratio=3.4, arf=0.02, arms=0.2, viol=0):
             "aurora_violations": viol, "margin_worst_ratio": ratio, "margin_violations": viol}
 
 
-def test_the_ship_rule_needs_no_worse_everywhere_and_better_margin_or_robustness():
+def test_the_ship_rule_keeps_the_met_targets_meets_more_and_stays_near_elsewhere():
     v = gen._tm().verdict
     prev = {"case1": _check(), "case2": _check(), "robustness": {"rate_of_feasible": 0.58}}
-    better_margin = {"case1": _check(ratio=2.0), "case2": _check(), "robustness": {"rate_of_feasible": 0.58}}
-    assert v(prev, better_margin)["ship"]
-    assert not v(prev, prev)["ship"] and v(prev, prev)["worse_on"] == []  # no better: not shipped
-    worse_rms = {**better_margin, "case2": _check(rms=0.19)}
-    out = v(prev, worse_rms)
-    assert not out["ship"] and out["worse_on"] == ["case2.rms"]
-    more_robust = {**prev, "robustness": {"rate_of_feasible": 0.9}}
-    assert v(prev, more_robust)["ship"]
-    less_robust = {**better_margin, "robustness": {"rate_of_feasible": 0.5}}
-    assert v(prev, less_robust)["worse_on"] == ["robustness"]
+    assert not v(prev, prev)["ship"] and v(prev, prev)["worse_on"] == []  # no more targets met: not shipped
+    margin = {"case1": _check(ratio=1.2, final=0.009), "case2": _check(ratio=1.2), "robustness": {"rate_of_feasible": 0.58}}
+    out = v(prev, margin)  # two more targets met; the final (met, 0.009 <= 0.01) may grow
+    assert out["ship"] and out["better"], out
+    lost = {**margin, "case1": _check(ratio=1.2, final=0.011)}  # the final target lost
+    assert not v(prev, lost)["ship"] and v(prev, lost)["worse_on"] == ["target case1.final", "case1.final"]
+    far = {**margin, "case2": _check(ratio=1.2, rms=0.2)}  # RMS (no target met) 11 % worse
+    assert v(prev, far)["worse_on"] == ["case2.rms"] and not v(prev, far)["ship"]
+    near = {**margin, "case2": _check(ratio=1.2, rms=0.195, arf=0.0215)}  # within 10 %: still ships
+    assert v(prev, near)["ship"]
+    robust = {**prev, "robustness": {"rate_of_feasible": 0.9}}
+    assert v(prev, robust)["ship"]
+    less_robust = {**robust, "case1": _check(ratio=1.2)}
+    assert v(robust, {**less_robust, "robustness": {"rate_of_feasible": 0.89}})["worse_on"] == ["target robustness"]

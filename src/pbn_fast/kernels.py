@@ -56,7 +56,7 @@ from pbn_sim.plant import PITCH_LIMIT
 from .layout import (
     A_BLO, A_BUP, A_NEUTRAL, A_RATE, A_W0, B0, D_KIND, D_OMEGA, D_PHASE, D_TSTART, D_AMP, D_ISY,
     G_JUMP_MM, G_JUMP_RAD, G_QTOL, G_WS_MAX, G_WS_MIN, H_D1, H_D2, H_G, H_KA, H_KB, H_KC, H_PRINTED,
-    H_SATURATE, H_SY, GUARD_FREEZE, GUARD_PROJECTION, L_AMAX, L_DERIV_TAU, L_EST_TAU, L_GAIN_READING,
+    H_LIMIT, H_SATURATE, H_SY, GUARD_FREEZE, GUARD_PROJECTION, L_AMAX, L_DERIV_TAU, L_EST_TAU, L_GAIN_READING,
     L_FORM, L_GAMMA, L_GRID, L_GUARD, L_K, L_KD, L_KNOM, L_KP, L_LAM, LLC_ST_LEN, L_MODE, MODE_ADAPTIVE,
     MODE_IDEAL, N_DELAY, N_DRIFTS, N_EVERY, N_NOISY, N_PERFECT, N_STEPS, P_DS, P_N, P_S0, P_SMAX, P_SMIN,
     S_DT, S_DTC, S_NCTRL, S_S0, S_X0, T_NOISE_MM, T_NOISE_RAD, T_WALK_MM, T_WALK_RAD, U_ALPHA, U_DELAY,
@@ -466,9 +466,21 @@ def sin_diff_ratio(a, b):
 @njit(cache=True)
 def _approach(e, d, sdot_k_xe, v1_term):
     """rho = asin(e / (|e| + d)) of eq. (3) and its time derivative for e' = -sdot k x_e + v1_term."""
-    g = e / (abs(e) + d)
+    q = abs(e) + d
+    g = e / q
     e_dot = -sdot_k_xe + v1_term
-    return math.asin(g), d / ((abs(e) + d) ** 2 * math.sqrt(1.0 - g * g)) * e_dot
+    return math.asin(g), d / (q * q * math.sqrt(1.0 - g * g)) * e_dot
+
+
+@njit(cache=True)
+def _bounded(u, angle, rho, cross, k, limit):
+    """One channel's command with its approach heading rho + cross / k bounded (pbn_hlc.hlc._bounded)."""
+    if limit <= 0.0:
+        return u
+    target = rho + cross / k
+    if abs(target) <= limit:
+        return u
+    return -k * (angle - math.copysign(limit, target))
 
 
 @njit(cache=True)
@@ -487,9 +499,11 @@ def hlc_step(hp, v1, kmax, pp, P, R, K, s, p, Rn, dt):
     rho_p, rho_p_dot = _approach(ye, hp[H_D2], sdot * k1 * xe, v1 * cth * sps)
     rho_p, rho_p_dot = sy * rho_p, sy * rho_p_dot
     et, ep = the - rho_t, pse - rho_p
-    u_t = -hp[H_KB] * et + g * ze * v1 * sin_diff_ratio(the, rho_t) + rho_t_dot
+    cross_t = g * ze * v1 * sin_diff_ratio(the, rho_t)
+    u_t = _bounded(-hp[H_KB] * et + cross_t + rho_t_dot, the, rho_t, cross_t, hp[H_KB], hp[H_LIMIT])
     cross = 1.0 if hp[H_PRINTED] != 0.0 else cth
-    u_p = -hp[H_KC] * ep + sy * g * ye * v1 * cross * sin_diff_ratio(pse, rho_p) + rho_p_dot
+    cross_p = sy * g * ye * v1 * cross * sin_diff_ratio(pse, rho_p)
+    u_p = _bounded(-hp[H_KC] * ep + cross_p + rho_p_dot, pse, rho_p, cross_p, hp[H_KC], hp[H_LIMIT])
     cf, sf = math.cos(phe), math.sin(phe)                                  # eq. (5), exact form
     wy = cf * u_t + sf * u_p * cth
     wz = -sf * u_t + cf * u_p * cth

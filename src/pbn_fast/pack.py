@@ -152,6 +152,7 @@ def _hlc(cfg: RunConfig) -> np.ndarray:
     hp[L.H_G] = c.c2 / c.c1
     hp[L.H_SY] = 1.0 if c.printed_signs else -1.0
     hp[L.H_PRINTED], hp[L.H_SATURATE] = c.printed_signs, c.saturate
+    hp[L.H_LIMIT] = c.approach_limit
     return hp
 
 

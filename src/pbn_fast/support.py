@@ -70,7 +70,7 @@ FIELDS: dict[str, dict[str, object]] = {
     "disturbance": {"terms": ANY, "scale": ANY},  # each term: TERM_FIELDS
     "hlc": {"c1": ANY, "c2": ANY, "ka": ANY, "kb": ANY, "kc": ANY, "d1": ANY, "d2": ANY,
             "epsilon": ANY,  # eq. (6)'s margin: checked at load, not used by a step
-            "saturate": ANY, "printed_signs": ANY,
+            "saturate": ANY, "printed_signs": ANY, "approach_limit": ANY,
             "printed_rho_psi": In((False,)), "printed_cross_term": In((False,))},  # (only both, printed_signs)
     # the tip-state filter in lockstep (kernels.eskf_*, called by run_one as StepChain calls it)
     "estimator": {"enabled": ANY, "sigma_p_mm": ANY, "sigma_theta_rad": ANY, "q_p": ANY, "q_theta": ANY,

@@ -18,6 +18,9 @@ Virtual target (eq. 4): s' = Ka x_e + v1 cos(th_e) cos(psi_e).  Commands (eq. 5)
     u_psi = -Kc (psi_e - rho_psi) - (c2/c1) y_e v1 cos(th_e) (sin psi_e - sin rho_psi)/(psi_e - rho_psi) + rho_psi'
     [v_z, v_y]_ref = T^-1 ([u_th, u_psi] - D)
 
+With hlc.approach_limit > 0 each channel's approach heading rho + (cross term)/Kb is bounded by it
+(`_bounded`; docs/derivation.md, "Approach heading bound").
+
 T^-1 and D are applied in their exact form for any relative roll phi_e (Kaminer et al. [24]);
 at phi_e = 0 this is the paper's eq. (5) term by term.
 """
@@ -110,12 +113,15 @@ class PathFollowingHLC:
         rho_p = self._sy * math.asin(gy)
         ze_dot = -sdot * k2 * xe - v1 * sth
         ye_dot = -sdot * k1 * xe + v1 * cth * sps
-        rho_t_dot = c.d1 / ((abs(ze) + c.d1) ** 2 * math.sqrt(1.0 - gz * gz)) * ze_dot
-        rho_p_dot = self._sy * c.d2 / ((abs(ye) + c.d2) ** 2 * math.sqrt(1.0 - gy * gy)) * ye_dot
+        qz, qy = abs(ze) + c.d1, abs(ye) + c.d2  # squared as q * q: x ** 2 is libm's pow, not always x * x
+        rho_t_dot = c.d1 / (qz * qz * math.sqrt(1.0 - gz * gz)) * ze_dot
+        rho_p_dot = self._sy * c.d2 / (qy * qy * math.sqrt(1.0 - gy * gy)) * ye_dot
         et, ep = the - rho_t, pse - rho_p
-        u_t = -c.kb * et + self._g * ze * v1 * _sin_diff_ratio(the, rho_t) + rho_t_dot
+        cross_t = self._g * ze * v1 * _sin_diff_ratio(the, rho_t)
+        u_t = _bounded(-c.kb * et + cross_t + rho_t_dot, the, rho_t, cross_t, c.kb, c.approach_limit)
         cross = cth if self._cos else 1.0
-        u_p = -c.kc * ep + self._sx * self._g * ye * v1 * cross * _sin_diff_ratio(pse, rho_p) + rho_p_dot
+        cross_p = self._sx * self._g * ye * v1 * cross * _sin_diff_ratio(pse, rho_p)
+        u_p = _bounded(-c.kc * ep + cross_p + rho_p_dot, pse, rho_p, cross_p, c.kc, c.approach_limit)
         # eq. (5) in exact form: omega_e = Rot(phi_e) [u_t, u_p cos th_e]; v = omega_e + R_N^T omega_P
         cf, sf = math.cos(phe), math.sin(phe)
         wy = cf * u_t + sf * u_p * cth
@@ -144,6 +150,21 @@ class PathFollowingHLC:
     def log(self) -> dict:
         """Internal signals of the last step (mm, rad, rad/s)."""
         return dict(self._log)
+
+
+def _bounded(u: float, angle: float, rho: float, cross: float, k: float, limit: float) -> float:
+    """One channel's command of eq. (5), u = -k (angle - rho) + cross + rho' = -k (angle - a*) + rho',
+    with its approach heading a* = rho + cross / k bounded to |a*| <= limit (0: no bound, u as is).
+
+    Beyond the bound the channel steers to it, u = -k (angle - limit sign(a*)): a large error is
+    approached at a heading the segments can still unwind before the path (docs/derivation.md,
+    "Approach heading bound"), a small one exactly by eq. (5)."""
+    if limit <= 0.0:
+        return u
+    target = rho + cross / k
+    if abs(target) <= limit:
+        return u
+    return -k * (angle - math.copysign(limit, target))
 
 
 def _errors(pose: TipPose, p_p, R_p) -> tuple[float, ...]:

@@ -42,11 +42,14 @@ def _run(chain: StepChain, steps: int, change=None, at: int = -1):
 
 
 def test_an_hlc_gain_changes_the_commands_from_the_next_step_and_keeps_the_virtual_target():
-    base, live = StepChain(CFG, build_path(CFG)), StepChain(CFG, build_path(CFG))
+    # the tracker's poses straight to the HLC: with the tip-state filter on, the poses the HLC sees depend on
+    # the realised commands (the filter's prediction), and so does s; here s must depend on the poses alone
+    cfg = dataclasses.replace(CFG, estimator=dataclasses.replace(CFG.estimator, enabled=False))
+    base, live = StepChain(cfg, build_path(cfg)), StepChain(cfg, build_path(cfg))
     c0, _, _ = _run(base, 60)
     s_before = []
     c1, _, _ = _run(live, 60, lambda ch: (s_before.append(ch.hlc.hlc.s),
-                                          ch.hlc.set_config(dataclasses.replace(CFG.hlc, kb=2.0))), at=30)
+                                          ch.hlc.set_config(dataclasses.replace(cfg.hlc, kb=2.0))), at=30)
     assert np.array_equal(c0[:30], c1[:30])  # nothing before the change
     assert np.all(c0[30:] != c1[30:])  # from the very next step on the new gain acts
     assert live.hlc.hlc.config.kb == 2.0

@@ -31,12 +31,12 @@ def case1(duration: float, **llc):
 
 @pytest.fixture(scope="module")
 def short():
-    return run(case1(22.0))
+    return run(case1(30.0))  # (the HLC saturates from ~22 s on: where the path takes the curvature)
 
 
 @pytest.fixture(scope="module")
 def longer():
-    return run(case1(30.0, mode="pd"))
+    return run(case1(40.0, mode="pd"))
 
 
 @pytest.fixture
@@ -112,7 +112,7 @@ def test_every_error_component_is_plotted_with_shading(short, drawn, tmp_path):
     r = full[0].lines[0].get_ydata()
     comp = np.array([line.get_ydata() for line in full[1].lines if line.get_label().startswith("$")])
     assert comp.shape[0] == 3 and np.allclose(np.linalg.norm(comp, axis=0), r, rtol=1e-12)
-    assert "HLC saturated (|v_ref| = Kmax v1)" in shaded(full[0])  # Case 1 saturates early on
+    assert "HLC saturated (|v_ref| = Kmax v1)" in shaded(full[0])  # Case 1 saturates after ~22 s
     assert short.log["hlc_sat"].any()
 
 
@@ -165,13 +165,13 @@ def test_an_overlay_of_different_durations_says_so_and_uses_a_common_window(shor
     plots.write_overlay_figures([longer, short], ["long", "short"], tmp_path)
     fig = drawn["errors.png"]
     t = texts(fig)
-    assert "runs of different durations" in t and "common window [20, 21.99] s" in t
+    assert "runs of different durations" in t and "common window [20, 29.99] s" in t
     for r, lab in ((short, "short"), (longer, "long")):
         rms = plots.window_rms(r, t0, t1)["position_error_mm"]
         w = (r.log["t"] >= t0) & (r.log["t"] <= t1 + 1e-9)
         pos, _ = plots._errors(r, r.log)
         assert rms == pytest.approx(np.sqrt(np.mean(pos[w] ** 2)), rel=1e-12)
-        assert f"{lab} (RMS |r| {rms:.3g} mm over [20, 21.99] s)" in t
+        assert f"{lab} (RMS |r| {rms:.3g} mm over [20, 29.99] s)" in t
     # the shorter run drawn last (on top), and each run's end marked
     first = fig.axes[0]
     runs = [line for line in first.lines if line.get_label().startswith(("long", "short"))]

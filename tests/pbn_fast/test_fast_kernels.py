@@ -132,9 +132,10 @@ def test_path_lookup(path, s):
 @SETTINGS
 @given(s=floats(-5.0, 125.0), err=st.tuples(floats(-3, 3), floats(-3, 3), floats(-3, 3), floats(-0.1, 0.1),
                                             floats(-0.1, 0.1), floats(-0.1, 0.1)),
-       printed=st.booleans(), saturate=st.booleans(), kb=floats(1.0, 20.0))
-def test_hlc_step(s, err, printed, saturate, kb):
-    hc = replace(CFG.hlc, printed_signs=printed, saturate=saturate, kb=kb)
+       printed=st.booleans(), saturate=st.booleans(), kb=floats(0.05, 20.0),
+       limit=st.sampled_from([0.0, 0.01, 0.05]))
+def test_hlc_step(s, err, printed, saturate, kb, limit):
+    hc = replace(CFG.hlc, printed_signs=printed, saturate=saturate, kb=kb, approach_limit=limit)
     cfg = replace(CFG, hlc=hc)
     fr = PATH.frame(s)
     p = tuple(fr.p + fr.R @ np.array(err[:3]))

@@ -87,10 +87,17 @@ def hand_commands(c: HLCConfig, path: ReferencePath, s: float, err, v1: float = 
 
     u_t = -c.kb * (th - rho_t) + g * ze * v1 * ratio(th, rho_t) + rho_t_dot
     u_p = -c.kc * (ps - rho_p) - g * ye * v1 * math.cos(th) * ratio(ps, rho_p) + rho_p_dot
+    # hlc.approach_limit: each channel's approach heading a* (u = -k (angle - a*) + rho') bounded
+    a_t = rho_t + g * ze * v1 * ratio(th, rho_t) / c.kb
+    a_p = rho_p - g * ye * v1 * math.cos(th) * ratio(ps, rho_p) / c.kc
+    if c.approach_limit > 0 and abs(a_t) > c.approach_limit:
+        u_t = -c.kb * (th - math.copysign(c.approach_limit, a_t))
+    if c.approach_limit > 0 and abs(a_p) > c.approach_limit:
+        u_p = -c.kc * (ps - math.copysign(c.approach_limit, a_p))
     D = (sdot * k2 * math.cos(ps), -sdot * (k1 - k2 * math.tan(th) * math.sin(ps)))
     vz = u_t - D[0]                        # T^-1 = diag(1, cos(theta_e))
     vy = math.cos(th) * (u_p - D[1])
-    return dict(sdot=sdot, rho_t=rho_t, rho_p=rho_p, u_t=u_t, u_p=u_p, vz=vz, vy=vy)
+    return dict(sdot=sdot, rho_t=rho_t, rho_p=rho_p, u_t=u_t, u_p=u_p, vz=vz, vy=vy, a_t=a_t, a_p=a_p)
 
 
 errs = st.tuples(st.floats(-5, 5), st.floats(-5, 5), st.floats(-5, 5),
@@ -160,6 +167,45 @@ def test_commands_equal_eq5_other_gains(gains):
         cmd = hlc.step(pose_from_errors(path, s, err), 0.01)
         ref = hand_commands(c, path, s, err)
         assert (cmd.vz, cmd.vy) == pytest.approx((ref["vz"], ref["vy"]), rel=1e-7, abs=1e-9)
+
+
+@given(err=errs, s=st.floats(1.0, 118.0), limit=st.sampled_from([0.01, 0.03, 0.06]),
+       kb=st.sampled_from([0.1, 1.0, 5.0]))
+@settings(max_examples=150, deadline=None)
+def test_approach_limit_bounds_the_approach_heading_and_is_eq5_within_it(err, s, limit, kb):
+    """hlc.approach_limit: a channel whose approach heading a* = rho + cross / Kb lies beyond the
+    bound steers to the bound (-Kb (angle - limit sign a*)); within it the command is eq. (5)'s,
+    bit for bit the command without a limit."""
+    err = (*err[:3], 0.0, *err[4:])
+    path = _paper()
+    c = HLCConfig(saturate=False, kb=kb, kc=kb, d1=30.0, d2=30.0, c2=0.004, approach_limit=limit)
+    hlc = PathFollowingHLC(c, path, V1, KMAX)
+    hlc.reset(s)
+    cmd = hlc.step(pose_from_errors(path, s, err), 0.01)
+    ref = hand_commands(c, path, s, err)
+    assert (cmd.vz, cmd.vy) == pytest.approx((ref["vz"], ref["vy"]), rel=1e-7, abs=1e-9)
+    free = PathFollowingHLC(HLCConfig(**{**c.__dict__, "approach_limit": 0.0}), path, V1, KMAX)
+    free.reset(s)
+    cmd0 = free.step(pose_from_errors(path, s, err), 0.01)
+    if abs(ref["a_t"]) <= limit and abs(ref["a_p"]) <= limit:
+        assert (cmd.vz, cmd.vy) == (cmd0.vz, cmd0.vy)
+    elif abs(ref["a_t"]) > limit:  # pitch channel bounded: it steers to the bound, not to a*
+        assert ref["u_t"] == pytest.approx(-kb * (err[4] - math.copysign(limit, ref["a_t"])))
+
+
+def test_a_large_error_is_approached_at_the_bounded_heading():
+    """Far from the path (z_e = 3 mm, a* of eq. (5) = 0.13 rad with these gains) the pitch channel
+    settles at the bound: the heading it holds is the limit, not eq. (5)'s target."""
+    path = _paper()
+    c = HLCConfig(saturate=False, kb=0.12, kc=0.12, d1=30.0, d2=30.0, c2=0.004, approach_limit=0.05)
+    for th, u_t in [(0.05, 0.0), (0.02, 0.12 * 0.03)]:  # at the bound: no pitch rate; below: towards it
+        err = (0.0, 0.0, 3.0, 0.0, th, 0.0)
+        ref = hand_commands(c, path, 5.0, err)
+        assert ref["a_t"] > 0.1 and ref["u_t"] == pytest.approx(u_t, abs=1e-15)
+        hlc = PathFollowingHLC(c, path, V1, KMAX)
+        hlc.reset(5.0)
+        cmd = hlc.step(pose_from_errors(path, 5.0, err), 0.01)
+        assert cmd.vz == pytest.approx(ref["vz"], rel=1e-9, abs=1e-12)
 
 
 # --------------------------------------------------------------------------- error model by finite differences

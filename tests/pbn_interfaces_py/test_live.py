@@ -15,7 +15,7 @@ from pbn_llc.config import LLCConfig
 
 
 def test_the_gains_are_live_and_structure_and_limits_are_read_only():
-    assert {"c1", "c2", "ka", "kb", "kc", "d1", "d2"} == set(live.live_fields(HLCConfig))
+    assert {"c1", "c2", "ka", "kb", "kc", "d1", "d2", "approach_limit"} == set(live.live_fields(HLCConfig))
     assert {"kp", "kd", "gamma", "lam", "deriv_tau"} == set(live.live_fields(LLCConfig))
     assert {"weights", "neutral"} == set(live.live_fields(AllocatorConfig))
     for cls, fixed in ((HLCConfig, ("epsilon", "saturate", "printed_signs")),
