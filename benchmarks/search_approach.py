@@ -18,7 +18,9 @@ How the start came about (session 10, by hand): a random search over kb, kc in [
 [15, 300] mm, c2 in [1e-4, 0.03] found a critically damped slow lateral loop (kb ~ 0.1) with margin; its
 large initial errors overshot until the approach bound (hlc.approach_limit) came in, and the tracker's angle
 noise reached the realised commands until estimator.q_f came down (5e-5 -> 3e-6). config/case1.yaml and
-case2.yaml hold seed 22's candidate 11, rounded (studies/tune_margin_result.yaml, `approach`).
+case2.yaml hold seed 22's candidate 11, rounded (studies/tune_margin_result.yaml, `approach`), with the LLC's
+Lambda raised from the search's 10 (FIXED) to 40 afterwards: behind a 50 ms actuator lag the LLC's steady
+error, ~1/kp, was no longer corrected by the slower HLC (docs/tuning.md §4.1).
 """
 
 from __future__ import annotations
@@ -38,6 +40,8 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 START = {"hlc.kb": 0.2, "hlc.kc": 0.2, "hlc.d1": 29.0, "hlc.d2": 33.0, "hlc.c2": 0.0038,
          "hlc.approach_limit": 0.06, "estimator.q_f": 3e-6}
+# the LLC the search ran with (the config's then); the shipped Lambda 40 was chosen after it, by hand (docs)
+FIXED = {"llc.kp": 320.0, "llc.kd": 42.0, "llc.lam": 10.0}
 MARGIN = ("hlc.c1", "hlc.c2", "hlc.ka", "hlc.kb", "hlc.kc", "hlc.d1", "hlc.d2", "hlc.approach_limit",
           "llc.kp", "llc.kd")
 CASES = ("case1", "case2")
@@ -67,7 +71,7 @@ def score(gains: dict) -> dict:
     out = {}
     for case in CASES:
         base = with_values(load_config(ROOT / "config" / f"{case}.yaml"), {"sim.dt": 0.01})
-        cfg = with_values(base, gains)
+        cfg = with_values(base, {**FIXED, **gains})
         rms0, fin0 = rms_final(cfg)
         worst = (0.0, "")
         for key in MARGIN:

@@ -113,8 +113,8 @@ def check_runs(case: str, gains: dict) -> dict[str, list[tuple[str, dict]]]:
             "margin": margin}
 
 
-def robustness_runs(gains: dict) -> list[tuple[str, dict] | None]:
-    """studies/robustness.yaml's adaptive samples on config/case1.yaml with `gains`: (config,
+def robustness_runs(gains: dict, mode: str = "adaptive") -> list[tuple[str, dict] | None]:
+    """studies/robustness.yaml's samples of one LLC mode on config/case1.yaml with `gains`: (config,
     the run's whole config as overrides), None for a sample the config validation refuses."""
     from pbn.config import parse_config, resolve_extends
     from pbn.sweep.plan import iter_plan
@@ -125,7 +125,7 @@ def robustness_runs(gains: dict) -> list[tuple[str, dict] | None]:
     sp = load_spec(ROBUSTNESS)
     out = []
     for pr, err in iter_plan(base, sp):
-        if pr.config["llc"]["mode"] != "adaptive":
+        if pr.config["llc"]["mode"] != mode:
             continue
         out.append(None if err else ("case1", {k: v for k, v in pr.config.items() if k not in ("name", "base_dir")}))
     return out

@@ -27,15 +27,16 @@ llc:
   mode: adaptive         # adaptive | pd | ideal
   form: slotine_li       # TUNED (default rate): u drives the offset command's acceleration and s = e' + Lambda e
                          # the update, the reading of the paper's proof (eqs. 13-15); docs/tuning.md §4.1
-  kp: 320.0              # TUNED (paper 40): kp = Kpd Lambda, kd = Kpd + Lambda with Kpd = 32 ("matched",
-  kd: 42.0               # TUNED (paper 10)   the structure of the proof); holds a 50 ms actuator lag (§4.1);
+  kp: 1280.0             # TUNED (paper 40): kp = Kpd Lambda, kd = Kpd + Lambda with Kpd = 32 ("matched",
+  kd: 72.0               # TUNED (paper 10)   the structure of the proof); Lambda 40 rather than 10: behind a
+                         # 50 ms actuator lag the slower HLC keeps the LLC's steady error, ~1/kp (§4.1);
                          # pbn tune's gains are not used: worse with an Aurora-like tracker (§3.1)
   n_rbf: 25              # m RBFs per channel, equally spaced on [rbf_min, rbf_max]
   rbf_min: -0.03         # [rad/s] (the paper's "[-0.03 0.03] mm^-1" times v1 = 1 mm/s)
   rbf_max: 0.03
   sigma: 0.01            # [rad/s]
   gamma: 15.0            # Gamma = 15 I
-  lam: 10.0              # TUNED (paper 3.5) [1/s]: Lambda of the matched gains
+  lam: 40.0              # TUNED (paper 3.5) [1/s]: Lambda of the matched gains
 estimator:                # the tip-state filter (docs/derivation.md, "Tip-state estimation"): the HLC and
   enabled: true           # the LLC use its pose and realised commands instead of raw tracker samples
   sigma_p_mm: 0.05        # [mm] tracker noise the filter assumes (Aurora-like; robust to a perfect tracker)

@@ -124,10 +124,13 @@ tradeoff:
     best_ratio_as_good_nominal_trial: 127
     best_ratio_as_good_nominal_change: hlc.c2 x0.8
 # The HLC gains with the approach bound (hlc.approach_limit), shipped in config/case1.yaml and case2.yaml (both):
-# benchmarks/search_approach.py --seed 22 (its docstring: how its start came about), candidate 11, rounded.
+# benchmarks/search_approach.py --seed 22 (its docstring: how its start came about), candidate 11, rounded; and
+# the LLC's Lambda 40 (matched: kp = 32 Lambda, kd = 32 + Lambda), chosen by hand over Lambda 10-80 after the search
+# (`llc`): behind a 50 ms actuator lag Lambda 10 left Case 2 0.09 mm off (docs/tuning.md §4.1).
 approach:
   search: benchmarks/search_approach.py --seed 22
   candidate: 11
+  llc: Lambda 40 of the matched gains (10 in the search), by hand
   found:
     hlc.kb: 0.16747919617274215
     hlc.kc: 0.18957581240157237
@@ -144,3 +147,6 @@ approach:
     hlc.c2: 0.0039
     hlc.approach_limit: 0.063
     estimator.q_f: 2.0e-06
+    llc.kp: 1280.0
+    llc.kd: 72.0
+    llc.lam: 40.0

@@ -419,7 +419,8 @@ TUNED_REASONS = {
                           "segments can unwind before the path (tuning.approach)",
     "llc.form": "u drives the offset command's acceleration, s = e' + Lambda e the update: the reading of the paper's "
                 "proof, eqs. (13)-(15) (§4.1)",
-    "llc.kp": "kp = Kpd Lambda with Kpd = 32 (the proof's structure, \"matched\"); holds a 50 ms actuator lag (§4.1)",
+    "llc.kp": "kp = Kpd Lambda with Kpd = 32 (the proof's structure, \"matched\"); holds a 50 ms actuator lag, "
+              "and Lambda 40 keeps the steady error behind it small (§4.1)",
     "llc.kd": "kd = Kpd + Lambda (matched, as kp)",
     "llc.lam": "Lambda of the matched gains (as kp)",
     "allocator.neutral": "minimise \\|S - n\\|^2: the same projected offsets, but both segments of a pair move, so the "
@@ -786,6 +787,55 @@ def tuning_reach(R: Runs) -> list[str]:
             *body]
 
 
+@table("tuning.robustness")
+def tuning_robustness(R: Runs) -> list[str]:
+    """§5: the robustness study (studies/robustness.yaml, 500 samples) with PD and adaptive side by side, the
+    gains as shipped: infeasible and beyond-reach samples apart, and the success by disturbance and initial error."""
+    tm = _tm()
+    from pbn.feasibility import beyond_reach
+
+    bound, base_e = 0.1, build_config("case1").sim.initial_error[0]
+    body, by_mode, allruns = [], {}, []
+    for mode in ("pd", "adaptive"):
+        rob = _tm_runs_mode(tm, mode)
+        runs = [r for r in rob if r is not None]
+        allruns += runs
+        ms = iter(R.metrics(runs))
+        got = [None if r is None else next(ms) for r in rob]
+        valid = [(r, m) for r, m in zip(rob, got) if m is not None and "refused" not in m]
+        feas = [(r, m) for r, m in valid if m["feasibility"]["feasible"]]
+        reach = [(r, m) for r, m in feas if not beyond_reach(m["feasibility"]["shortfall_mm"], bound)]
+        ok = lambda xs: sum(pos(m, "final") < bound for _, m in xs)  # noqa: E731
+        finals = sorted(pos(m, "final") for _, m in valid)
+        body.append([mode, str(len(rob)), str(len(valid) - len(feas)), str(len(rob) - len(valid)),
+                     f"{ok(valid)} ({pct(ok(valid) / len(valid))})", f"{ok(feas)} of {len(feas)} ({pct(ok(feas) / len(feas))})",
+                     f"{ok(reach)} of {len(reach)} ({pct(ok(reach) / len(reach))})",
+                     f"{f4(statistics.median(finals))} / {f4(finals[int(0.9 * (len(finals) - 1))])}"])
+        by_mode[mode] = [(json.loads(r.over), m) for r, m in feas]
+    bins = [("x0.5-1", 0.5, 1.0), ("x1-1.5", 1.0, 1.5), ("x1.5-2", 1.5, 2.01)]
+    grid = []
+    for label, lo, hi in bins:
+        row = [label]
+        for ie_label, sel in (("<= x1", lambda f: f <= 1.0), ("> x1", lambda f: f > 1.0)):
+            xs = [m for o, m in by_mode["adaptive"] if lo <= o["disturbance"]["scale"] < hi
+                  and sel(o["sim"]["initial_error"][0] / base_e)]
+            n_ok = sum(pos(m, "final") < bound for m in xs)
+            row.append(f"{n_ok} of {len(xs)} ({pct(n_ok / len(xs)) if xs else '-'})")
+        grid.append(row)
+    return [caption(R, allruns, "studies/robustness.yaml's 500 samples on config/case1.yaml as shipped, PD and adaptive "
+                    f"(the same samples); success: final < {_num(bound)} mm"), "",
+            *md_table(["LLC", "samples", "infeasible path (true Kmax < 0.951 x 0.015)", "invalid (true Kmin > Kmax)",
+                       "success", "success of the feasible", "of those within reach (§5)",
+                       "final error median / p90 [mm]"], body), "",
+            "The adaptive LLC's feasible samples by disturbance scale and initial error (x the paper's):", "",
+            *md_table(["disturbance scale", "initial error <= x1", "initial error > x1"], grid)]
+
+
+def _tm_runs_mode(tm, mode: str) -> list:
+    """The robustness study's samples of one LLC mode with the shipped gains, as Runs (None: refused)."""
+    return [None if r is None else Run(r[0], json.dumps(r[1], sort_keys=True)) for r in tm.robustness_runs({}, mode)]
+
+
 @table("tuning.candidate")
 def tuning_candidate(R: Runs) -> list[str]:
     """§3.2: the margin tunes' candidates against the gains before them, on issue 14's checks (nominal, Aurora-like
@@ -853,7 +903,8 @@ def tuning_candidate(R: Runs) -> list[str]:
                     f"run on both; objective {lc['objective']:.4g} against the base gains' {lc['baseline_objective']:.4g})")
     if res.get("approach"):
         ap = res["approach"]
-        prov.append(f"approach bound: `{ap['search']}` candidate {ap['candidate']}, rounded")
+        prov.append(f"approach bound: `{ap['search']}` candidate {ap['candidate']}, rounded"
+                    + (f"; {ap['llc']}" if ap.get("llc") else ""))
     gains_lines = []
     for (name, gains, _) in sets[1:]:
         for c in (tm.CASES if name.startswith("tune") else tm.CASES[:1]):
