@@ -12,7 +12,7 @@ from pbn_interfaces_py.errors import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
 CASE1 = REPO / "config" / "case1.yaml"
-GAINS = {"hlc.kb": {"low": 2, "high": 10, "log": True},
+GAINS = {"hlc.kb": {"low": 0.05, "high": 0.6, "log": True},  # around the shipped 0.17
          "llc.kp": {"low": 0.5, "high": 2.0, "relative": True}}
 FIXED = {"sim.dt": 0.01, "sim.duration": 5.0, "sim.metrics_after": 1.0}
 DISTURBANCE = {"disturbance.scale": {"dist": "uniform", "low": 0.5, "high": 1.5}}

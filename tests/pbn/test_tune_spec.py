@@ -176,15 +176,15 @@ def test_cma_sampler_resumes_where_it_stopped():
     dists = distributions(sp.gains)
 
     def f(p):
-        return (math.log(p["hlc.kb"]) - 1.2) ** 2 + (p["llc.kp"] - 1.7) ** 2
+        return (math.log(p["hlc.kb"]) + 1.6) ** 2 + (p["llc.kp"] - 1.7) ** 2  # kb = 0.2, inside the range
 
     def run(study, n):
         for _ in range(n):
             t = study.ask(dists)
-            assert 2 <= t.params["hlc.kb"] <= 10 and 0.5 <= t.params["llc.kp"] <= 2.0
+            assert 0.05 <= t.params["hlc.kb"] <= 0.6 and 0.5 <= t.params["llc.kp"] <= 2.0
             study.tell(t, f(t.params))
 
-    start = {"hlc.kb": 5.0, "llc.kp": 1.0}
+    start = {"hlc.kb": 0.5, "llc.kp": 1.0}
     whole = optuna.create_study(sampler=CmaSampler(sp.gains, start, seed=3))
     run(whole, 14)
     part = optuna.create_study(sampler=CmaSampler(sp.gains, start, seed=3))
@@ -205,7 +205,7 @@ def test_no_baseline_trial_for_a_base_value_outside_its_range():
     sp = parse_spec(_spec(gains={"hlc.kb": {"low": 6, "high": 10}}))
     _enqueue_baseline(study, sp, {"hlc.kb": 5.0}, said.append)
     assert not study.trials and "hlc.kb = 5 is outside [6, 10]" in said[0]
-    _enqueue_baseline(study, parse_spec(_spec()), {"hlc.kb": 5.0, "llc.kp": 1.0}, said.append)
+    _enqueue_baseline(study, parse_spec(_spec()), {"hlc.kb": 0.3, "llc.kp": 1.0}, said.append)
     assert len(study.trials) == 1 and study.trials[0].user_attrs == {"baseline": True}
 
 

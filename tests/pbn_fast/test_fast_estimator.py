@@ -190,15 +190,17 @@ def test_full_length_matched_llc(name):
 @pytest.mark.parametrize("name", ["case1_aurora", "case2_aurora"])
 def test_full_length_paper_llc(name):
     """The paper's rate-form gains amplify round-off (x10 per ~0.6 s at times: the loop against
-    itself, test_the_loop_itself_amplifies_one_ulp): 1e-9 for the first 45 s; by ~56-60 s an HLC
-    saturation flag flips, the tip stays within 1e-3 mm of the loop's, the counters equal."""
+    itself, test_the_loop_itself_amplifies_one_ulp): 1e-9 for the first 40 s (the loop against
+    itself, one ulp of initial error apart, crosses 1e-9 at 42.9 s in case1_aurora with the shipped
+    HLC, as the kernel does; 45 s held with the HLC before the approach bound); later an HLC
+    saturation flag may flip, the tip stays within 1e-3 mm of the loop's, the counters equal."""
     cfg = with_llc(load(name, tracker_five_dof=False), PAPER_LLC)
     assert kernel_status(cfg)[0] == L.ST_OK
     fast, ref = pbn_fast.run(cfg), loop_run(cfg)
-    n = int(45.0 / cfg.sim.control_period)
+    n = int(40.0 / cfg.sim.control_period)
     for c in COLUMNS:
         err = float(np.nanmax(np.abs(fast.log[c][:n] - ref.log[c][:n]), initial=0.0))
-        assert err <= TOL, f"{c} in the first 45 s: {err:.3g}"
+        assert err <= TOL, f"{c} in the first 40 s: {err:.3g}"
     for c in ("x", "y", "z", "est_err"):
         assert float(np.max(np.abs(fast.log[c] - ref.log[c]))) <= 1e-3, c
     assert fast.estimator == ref.estimator

@@ -156,47 +156,12 @@ def test_case2_aurora_full_length():
     assert_same_run(load("case2_aurora"))
 
 
-SEGMENTS = ("S1", "S2", "S3", "S4")
-ONE_ULP = ("q_p", "q_theta", "sigma_p_mm")  # filter parameters moved by one ulp
-
-
-def one_ulp_spread(cfg, ref) -> dict[str, float]:
-    """How far pbn.loop.run moves from itself, per column, when one of the filter's parameters is
-    moved by one ulp (the worst of ONE_ULP): the size of a round-off-level change to the filter."""
-    worst = dict.fromkeys(COLUMNS, 0.0)
-    for name in ONE_ULP:
-        v = getattr(cfg.estimator, name)
-        moved = replace(cfg, estimator=replace(cfg.estimator, **{name: float(np.nextafter(v, 1.0))}))
-        log = loop_run(moved).log
-        for c in COLUMNS:
-            worst[c] = max(worst[c], float(np.nanmax(np.abs(log[c] - ref.log[c]), initial=0.0)))
-    return worst
-
-
 @pytest.mark.slow
 def test_case1_aurora_full_length():
-    """The whole 120 s of case1_aurora.yaml as shipped. The tip, the commands, the filter's
-    output and dy, dz hold 1e-9 throughout (~1e-11 here), the counters are equal. The segment
-    offsets S1..S4 hold 1e-9 for the first 75 s; after that no implementation that is not the
-    loop bit for bit can hold them: the loop itself, with one filter parameter moved by one ulp,
-    leaves S1..S4 4.6e-9 mm from its own run by 90 s (a round-off-level change grows in the
-    allocation's null space, where S1, S3 and S2, S4 move together and nothing pulls them back;
-    the tip stays within 1e-11). The compiled filter agrees with pbn_estimator to round-off only
-    (test_fast_estimator.py's docstring), so there S1..S4 are held to twice the loop's own
-    one-ulp spread, measured here (5.7e-9 against 4.6e-9 mm when written), and that spread is
-    asserted to be over 1e-9, so the exception fails once it is no longer needed."""
-    cfg = load("case1_aurora")
-    assert kernel_status(cfg)[0] == L.ST_OK
-    fast, ref = pbn_fast.run(cfg), loop_run(cfg)
-    spread = one_ulp_spread(cfg, ref)
-    n = int(75.0 / cfg.sim.control_period)
-    for c in COLUMNS:
-        a, b = fast.log[c], ref.log[c]
-        assert np.array_equal(np.isnan(a), np.isnan(b)), c
-        err = float(np.nanmax(np.abs(a - b), initial=0.0))
-        if c in SEGMENTS:
-            assert float(np.max(np.abs(a[:n] - b[:n]))) <= 1e-9, c
-            assert spread[c] > 1e-9 and err <= 2.0 * spread[c], (c, err, spread[c])
-        else:
-            assert err <= 1e-9, f"{c}: |fast - loop| = {err:.3g}"
+    """The whole 120 s of case1_aurora.yaml as shipped: every column to 1e-9 (~1e-12 here). (With
+    the HLC gains before the approach bound the segment offsets S1..S4 left 1e-9 after 75 s: a
+    round-off-level change grew in the allocation's null space, where S1, S3 and S2, S4 move
+    together, and the loop with one filter parameter one ulp off did the same; with the slower
+    angle loop it no longer grows, and the exception this test held them to is gone.)"""
+    assert_same_run(load("case1_aurora"))
     assert fast.estimator == ref.estimator
