@@ -140,7 +140,7 @@ def test_a_gain_set_mid_run_is_accepted_and_changes_the_runs_metrics(live_run):
     g, u = live_run["metrics"], live_run["untouched"]
     assert g["graph"]["control_steps"] == round(DURATION * 100)  # no step lost to the changes
     # the untouched graph equals the in-process loop to 1e-6 mm (tests/pbn/test_graph.py): a change
-    # that did nothing would leave the final error there; kb 5 -> 1 slows the angle loop visibly
+    # that did nothing would leave the final error there; kb 0.17 -> 1 changes the angle loop visibly
     assert abs(g["position_error_mm"]["final"] - u["position_error_mm"]["final"]) > 1e-3, (g, u)
 
 
@@ -165,8 +165,12 @@ def test_the_bag_records_each_change_and_the_step_it_took_effect_at(live_run):
     assert [(r["section"], r["values"]) for r in recs] == [("hlc", {"kb": 1.0}), ("llc", {"kp": 200.0})]
     assert KB_AT * 1e9 <= recs[0]["ns"] <= recs[1]["ns"] and KP_AT * 1e9 <= recs[1]["ns"] <= DURATION * 1e9
     logs = [m.msg for _, m in decoded(bag, tp.ROSOUT.name)]
-    assert any("hlc.kb 5.0 -> 1.0" in line for line in logs)  # the log names old -> new
-    assert any("llc.kp 320.0 -> 200.0" in line for line in logs)
+    from graph_helpers import ROOT
+    from pbn.config import load_config
+
+    shipped = load_config(ROOT / "config/case1.yaml")  # what the graph ran (start_pbn_run's config)
+    assert any(f"hlc.kb {shipped.hlc.kb!r} -> 1.0" in line for line in logs), logs  # the log names old -> new
+    assert any(f"llc.kp {shipped.llc.kp!r} -> 200.0" in line for line in logs), logs
 
 
 def test_replay_applies_the_changes_at_the_same_step_bit_for_bit(live_run):
