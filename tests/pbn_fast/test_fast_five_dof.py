@@ -164,4 +164,3 @@ def test_case1_aurora_full_length():
     together, and the loop with one filter parameter one ulp off did the same; with the slower
     angle loop it no longer grows, and the exception this test held them to is gone.)"""
     assert_same_run(load("case1_aurora"))
-    assert fast.estimator == ref.estimator
