@@ -137,7 +137,7 @@ def triple(pool, seeds, duration) -> list:
     return rows
 
 
-Q_F = (3e-6, 1e-5, 3e-5, 5e-5, 1e-4, 3e-4)
+Q_F = (1e-6, 2e-6, 3e-6, 1e-5, 5e-5, 3e-4)  # the shipped 2e-6 among them (5e-5: before the approach bound)
 
 
 def q_f_grid(pool, duration) -> list:
