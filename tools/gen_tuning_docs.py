@@ -712,10 +712,14 @@ def _tm():
     return _load_benchmark("study_tune_margin")
 
 
+def _as_run(pair) -> Run:
+    """study_tune_margin's (config, overrides) run as a Run of this tool's pool."""
+    return Run(pair[0], json.dumps(pair[1], sort_keys=True))
+
+
 def _tm_runs(tm, gains_by_case: dict, robustness: bool) -> tuple[dict, list]:
     """{case: {check: [Run]}} and the robustness Runs (None: a sample the validation refuses)."""
-    def run(pair):
-        return Run(pair[0], json.dumps(pair[1], sort_keys=True))
+    run = _as_run
     checks = {c: {k: [run(r) for _, r in rs] for k, rs in tm.check_runs(c, gains_by_case.get(c, {})).items()}
               for c in tm.CASES}
     rob = [None if r is None else run(r) for r in tm.robustness_runs(gains_by_case.get("case1", {}))] if robustness else []
@@ -833,7 +837,7 @@ def tuning_robustness(R: Runs) -> list[str]:
 
 def _tm_runs_mode(tm, mode: str) -> list:
     """The robustness study's samples of one LLC mode with the shipped gains, as Runs (None: refused)."""
-    return [None if r is None else Run(r[0], json.dumps(r[1], sort_keys=True)) for r in tm.robustness_runs({}, mode)]
+    return [None if r is None else _as_run(r) for r in tm.robustness_runs({}, mode)]
 
 
 @table("tuning.candidate")
