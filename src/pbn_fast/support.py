@@ -96,7 +96,8 @@ FIELDS: dict[str, dict[str, object]] = {
     "safety": {"pose_timeout": ANY, "max_jump_mm": ANY, "max_jump_rad": ANY, "workspace_min": ANY,
                "workspace_max": ANY, "quaternion_tol": ANY, "stamp_future_tol": ANY, "stamp_max_age": ANY,
                "stamp_drift": ANY, "stamp_max_gap": ANY, "stamp_reanchor": ANY, "heartbeat_timeout": ANY,
-               "targets_timeout": ANY, "max_late_periods": ANY, "orchestrator_timeout": ANY, "resume": ANY},
+               "targets_timeout": ANY, "max_late_periods": ANY, "max_late_fraction": ANY, "orchestrator_timeout": ANY,
+               "resume": ANY},
     # fault injection is the graph's (the sim node); the fast path takes none
     "faults": {f: DEFAULT for f in ("tracker_nan_at", "tracker_bad_quaternion_at", "tracker_jump_at",
                                     "tracker_jump_mm", "tracker_outside_at", "tracker_dropout_at",

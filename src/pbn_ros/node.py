@@ -149,10 +149,8 @@ def run_nodes(factories, args=None) -> None:
                 profiler.disable()
                 profiler.dump_stats(os.path.join(os.environ["PBN_PROFILE_DIR"], f"{_process_name(nodes)}.prof"))
         code = max(getattr(n, "exit_code", 0) for n in nodes)
-        if rclpy.ok():  # finished by itself: stay a moment so reliable writers deliver the last messages
-            end = time.monotonic() + 0.5
-            while rclpy.ok() and time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.05)
+        if rclpy.ok():  # finished by itself: the last messages delivered before the writers go
+            _linger(nodes, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
     except ConfigError as exc:
@@ -173,6 +171,33 @@ def run_nodes(factories, args=None) -> None:
             node.destroy_node()
         rclpy.try_shutdown()
     sys.exit(code)
+
+
+LINGER_MIN_S = 0.5   # a node that finished by itself spins at least this long (late answers, a resend),
+LINGER_MAX_S = 2.0   # and until every reliable reader acknowledged its publishers' samples, at most this
+
+
+def _linger(nodes, executor) -> None:
+    """Stay until every reliable reader (the recorder, pbn run's monitor) has acknowledged what
+    this process published: a writer destroyed with samples unacknowledged takes them with it,
+    and a starved recorder that is a second behind would lose the run's end. A reader that never
+    acknowledges (a frozen viewer) costs at most LINGER_MAX_S, said in the log."""
+    import rclpy
+    from rclpy.duration import Duration
+
+    end = time.monotonic() + LINGER_MIN_S
+    while rclpy.ok() and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
+    deadline = time.monotonic() + LINGER_MAX_S - LINGER_MIN_S
+    for node in nodes:
+        for pub in list(node.publishers):
+            while rclpy.ok() and not pub.wait_for_all_acked(Duration(seconds=0.1)):
+                if time.monotonic() > deadline:
+                    node.get_logger().warning(
+                        f"{pub.topic_name}: not every reader acknowledged the last messages within "
+                        f"{LINGER_MAX_S:g} s of the end (a starved or frozen subscriber); exiting anyway")
+                    return
+                executor.spin_once(timeout_sec=0)
 
 
 def _process_name(nodes) -> str:

@@ -58,6 +58,10 @@ class SafetyConfig:
         "(after the next period began): a loop that cannot keep its period (50: 0.5 s at 100 Hz; a new "
         "participant joining the domain once stalled every process for 14 periods); 0 = no such halt "
         "(late periods are still counted and WARNed)")))
+    max_late_fraction: float = field(default=0.5, metadata=spec(0.0, 1.0, lo_open=True, doc=(
+        "real time: the sim also halts when more than this fraction of the last safety.max_late_periods "
+        "periods came late: a chain still answering, but at under this fraction of its rate (a flood "
+        "of an input, other load); 1 = no such halt (pbn_safety.late_periods)")))
     orchestrator_timeout: float = field(default=0.5, metadata=spec(0.0, 60.0, lo_open=True, unit="s", doc=(
         "real time: the actuator halts when pbn run's signed heartbeat (20 Hz on /pbn/authority) "
         "is silent this long (pbn run killed, or the link to it cut)")))

@@ -8,7 +8,8 @@ In lockstep it reports the wall time per control step (step_wall_p50/p99/mean_ms
 Real time is safe as a rig's driver is (pbn_ros.halt, pbn_safety.config): the halt is sticky
 until the supervisor's signed resume; the sim inserts nothing before the first targets; it halts
 by itself when the newest targets answer a state older than safety.targets_timeout, after
-safety.max_late_periods late periods in a row (WARNed in the log each second before), and when
+safety.max_late_periods late periods in a row or more than safety.max_late_fraction of the last
+that many late (WARNed in the log each second before; pbn_safety.late_periods), and when
 pbn run's signed heartbeat is silent for safety.orchestrator_timeout. Every target passes the
 driver node's last-line limits (pbn_drivers.limits).
 
@@ -42,6 +43,7 @@ from pbn_ros.halt import HaltFollower
 from pbn_ros.node import publisher, run_node, subscription
 from pbn_ros.ros_params import declare_config
 from pbn_safety.config import SafetyConfig
+from pbn_safety.late_periods import LatePeriods
 
 from .disturbance import Disturbance
 from .config import SimConfig
@@ -78,7 +80,6 @@ class NeedleSimNode(rclpy.node.Node):
         self.pending = None          # wall mode: newest targets (stamp, S) not yet applied
         self.sent_at: dict[int, int] = {}   # stamp -> wall ns when the state was published
         self.latencies: list[int] = []      # pose -> targets, ns
-        self.late = 0
         self.step_walls: list[int] = []     # lockstep: wall ns from one step's targets to the next's
         self.last_advance_ns: int | None = None
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
@@ -104,8 +105,9 @@ class NeedleSimNode(rclpy.node.Node):
         self.answered_ns = -1  # the newest stamp any targets answered (-1: none yet)
         self.start_timeout_ns = max(self.targets_timeout_ns, 1_000_000_000)
         self.waiting_steps = 0  # plant steps held at the start, before the first targets
-        self.late_run = self.late_run_max = self.late_reported = 0
+        self.late_reported = 0
         self.max_late = safety.max_late_periods
+        self.late_rule = LatePeriods(safety.max_late_periods, safety.max_late_fraction)
         self.halt = HaltFollower(self, self.on_halt, announce=True,
                                  heartbeat_timeout=safety.orchestrator_timeout if self.mode == "wall" else None)
         self.last_publish = None
@@ -117,7 +119,8 @@ class NeedleSimNode(rclpy.node.Node):
         does not move) and the segments hold their offsets; new targets are ignored until the
         supervisor's signed resume."""
         self.halted = halted
-        self.pending, self.late_run = None, 0
+        self.pending = None
+        self.late_rule.reset()
         self.answered_ns = self.t_ns()  # (after a resume the targets' age counts from now)
         where = f"at step {self.k} (t = {self.k * self.sim.dt:.3f} s)"
         if self.halted:  # (rclpy: one severity per logging call site)
@@ -140,10 +143,11 @@ class NeedleSimNode(rclpy.node.Node):
         if self.trail:
             self.pub_markers.publish(msgs.line_marker_array(self.trail, "needle", (0.0, 0.45, 0.85, 1.0)))
         lat, sw = summary_ms(self.latencies), summary_ms(self.step_walls)
-        late_now, self.late_reported = self.late - self.late_reported, self.late  # since the last report
+        late_now, self.late_reported = self.late_rule.late - self.late_reported, self.late_rule.late  # since the last report
         if late_now and not self.halted:
             self.get_logger().warning(f"{late_now} late control periods in the last second (at most "
-                                      f"{self.late_run_max} in a row; a halt at safety.max_late_periods = {self.max_late})")
+                                      f"{self.late_rule.run_max} in a row; a halt at safety.max_late_periods = {self.max_late} in a row or "
+                                      f"more than {self.late_rule.max_fraction:g} of them late)")
         level = 2 if self.halted else 1 if late_now else 0
         msgs.publish_diagnostics(self.pub_diag, self, tp.NODE_NAMES["sim"], level,
                                (f"HALTED ({self.halt.latch.reason}), " if self.halted else "")
@@ -152,7 +156,7 @@ class NeedleSimNode(rclpy.node.Node):
                                    "step": self.k, "steps": self.n, "clock_mode": self.mode,
                                    **self.halt.latch.log(), "halt_reason": self.halt.latch.reason,
                                    "halted_steps": self.halted_steps, "start_wait_steps": self.waiting_steps,
-                                   "late_periods": self.late, "late_consecutive_max": self.late_run_max,
+                                   "late_periods": self.late_rule.late, "late_consecutive_max": self.late_rule.run_max,
                                    "latency_samples": len(self.latencies),
                                    **self.target_counts,
                                    "latency_p50_ms": lat["p50"], "latency_p99_ms": lat["p99"],
@@ -239,18 +243,13 @@ class NeedleSimNode(rclpy.node.Node):
 
     def deadline_missed(self) -> str | None:
         """Count this period late if its targets did not come in time; the reason to halt if the
-        loop missed safety.max_late_periods periods in a row, or if the newest targets answer a
-        state older than safety.targets_timeout (a hung, starved or too slow controller)."""
-        if self.pending is None or self.pending[0] < self.t_ns():
-            self.late += 1  # the targets answering the last published pose did not arrive in time
-            self.late_run += 1
-            self.late_run_max = max(self.late_run_max, self.late_run)
-        else:
-            self.late_run = 0
-        if self.max_late and self.late_run >= self.max_late:
-            return (f"the loop missed {self.late_run} consecutive control periods: the targets answering a state "
-                    f"came after the next period began (safety.max_late_periods = {self.max_late}); the chain "
-                    "cannot keep its period on this machine (see benchmarks/bench_graph.py)")
+        late periods broke safety.max_late_periods / max_late_fraction (pbn_safety.late_periods),
+        or if the newest targets answer a state older than safety.targets_timeout (a hung,
+        starved or too slow controller)."""
+        # late: the targets answering the last published pose did not arrive in time
+        reason = self.late_rule.step(self.pending is None or self.pending[0] < self.t_ns())
+        if reason:
+            return reason
         age = self.t_ns() - self.answered_ns
         if age > self.targets_timeout_ns:
             return (f"the newest segment targets answer a state {age * 1e-9:.3f} s old (safety.targets_timeout = "

@@ -209,13 +209,32 @@ while time.monotonic() < end:
 """
 
 
+def windows_short_of_answers(b, window: int, fraction: float) -> list[tuple[float, int]]:
+    """(t, answered) of every window of `window` consecutive inserting control steps (the tip moved
+    at each) in which fewer than (1 - fraction) x window of the states got segment targets
+    answering them: by stamps, so the recorder's own lag under a flood cannot enter."""
+    rows = sorted((msgs.stamp_to_ns(m.header.stamp), msgs.read_pose(m)[0]) for _t, m in decoded(b, tp.TIP_POSE_TRUE.name))
+    stamps = np.array([r[0] for r in rows])
+    moved = np.linalg.norm(np.diff(np.array([r[1] for r in rows]), axis=0), axis=1) > 0  # step i -> i+1
+    answered = {msgs.stamp_to_ns(m.header.stamp) for _t, m in decoded(b, tp.SEGMENT_TARGETS.name)}
+    got = np.array([s in answered for s in stamps[:-1]], dtype=int)
+    need = window - int(np.floor(fraction * window))
+    short = []
+    for k in range(window - 1, len(got)):
+        lo = k - window + 1
+        if moved[lo:k + 1].all() and got[lo:k + 1].sum() < need:
+            short.append((stamps[k] * 1e-9, int(got[lo:k + 1].sum())))
+    return short
+
+
 @pytest.mark.graph
 def test_a_flood_of_poses_keeps_the_graph_live_or_halts_it_fast(tmp_path):
     """A second publisher floods /pbn/tip_pose as fast as it can (~10 kHz here) with a pose the
-    gates reject: either the control chain keeps commanding (segment targets at >= half the
-    control rate during the flood, never a gap beyond safety.targets_timeout: the controllers'
-    inputs are keep-last, so the flood costs callbacks, not an unbounded queue) or the insertion
-    halts within 0.5 s of the flood's start with <= 0.5 mm inserted."""
+    gates reject (the controllers' inputs are keep-last, so the flood costs callbacks, not an
+    unbounded queue). While the needle inserts, every window of safety.max_late_periods control
+    steps (0.5 s) has more than half of its states answered by segment targets; a chain that falls
+    under that halts (safety.max_late_fraction; a silent one at safety.targets_timeout), and then
+    the tip moved <= 0.5 mm after the state the last targets answered."""
     import textwrap
 
     cfg = faulty(10.0, {"heartbeat_timeout": 5.0})
@@ -236,8 +255,8 @@ def test_a_flood_of_poses_keeps_the_graph_live_or_halts_it_fast(tmp_path):
     print(f"flood: segment targets at {rate:.1f} Hz for {(t_end - t0) * 1e-9:.2f} s of flood"
           + (", then a halt" if t_halt is not None else ", no halt"))
     record("pose flood", targets_hz=rate, halted=t_halt is not None)
-    if t_halt is None or t_halt - t0 > HALT_WITHIN_S * 1e9:  # live: commanded at a useful rate
-        assert rate >= 0.5 / cfg.sim.control_period, rate
+    short = windows_short_of_answers(b, cfg.safety.max_late_periods, cfg.safety.max_late_fraction)
+    assert not short, f"inserting through {len(short)} windows with too few answered states (t, answered): {short[:5]}"
     if t_halt is not None:  # and when the chain fell behind, the halt came fast after its last targets
         # (by stamps: the recorder is flooded too, so its reception times of the tip lag)
         answered = max(msgs.stamp_to_ns(m.header.stamp) for t, m in decoded(b, tp.SEGMENT_TARGETS.name) if t <= t_halt)
@@ -305,13 +324,13 @@ def test_a_frozen_recorder_is_named_like_any_hung_node(tmp_path, clock):
 @pytest.mark.graph
 def test_a_loop_that_cannot_keep_its_period_halts_and_says_why(tmp_path):
     """The controllers at 1 kHz (a 1 ms period no Python graph keeps on this machine): late periods
-    are WARNed, and after safety.max_late_periods in a row the sim halts, saying why; the tip moved
-    at most those periods' worth."""
+    are WARNed, and after safety.max_late_periods in a row (or more than safety.max_late_fraction
+    of that many) the sim halts, saying why; the tip moved at most those periods' worth."""
     from pbn.run import GraphError
 
     cfg = faulty(4.0, {"max_late_periods": 20})
     cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, tracker_rate=1000.0))
-    with pytest.raises(GraphError, match="ended HALTED.*missed 20 consecutive control periods.*max_late_periods"):
+    with pytest.raises(GraphError, match="ended HALTED.*missed (20 consecutive|\\d+ of the last 20) control periods.*max_late_periods"):
         run(cfg, tmp_path, clock="wall")
     b = open_bag(tmp_path / "f.mcap")
     # the whole run's tip travel, in stamp order (at 1 kHz the recorder receives late, so its
