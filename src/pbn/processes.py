@@ -265,6 +265,34 @@ def domain_in_use(domain: int, namespace: str = "") -> bool:
     return False
 
 
+# Fast DDS's reliable writers announce unacknowledged samples with a heartbeat every 3 s by
+# default: a reader that lost samples (a starved recorder whose shared-memory port overflowed)
+# asks for them again only then, and a writer's last samples are acknowledged only then. 50 ms
+# recovers within a few control periods; the heartbeats run only while samples are unacknowledged.
+FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <data_writer profile_name="pbn_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
+    </times>
+  </data_writer>
+</profiles>
+"""
+PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
+
+
+def fastdds_profile() -> str:
+    """The path of pbn's Fast DDS profile (FASTDDS_PROFILE), written once per content."""
+    import hashlib
+
+    path = Path(tempfile.gettempdir()) / f"pbn_fastdds_{hashlib.sha1(FASTDDS_PROFILE.encode()).hexdigest()[:12]}.xml"
+    if not path.exists():
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(FASTDDS_PROFILE)
+        os.replace(tmp, path)
+    return str(path)
+
+
 def environment(cfg: RunConfig, domain: int | None = None) -> dict:
     """The graph's process environment: discovery range, static peers, domain id (`domain`, e.g.
     from claim_domain, else domain_choice's or 1 + pid % 100), unbuffered output, the run's key."""
@@ -277,6 +305,8 @@ def environment(cfg: RunConfig, domain: int | None = None) -> dict:
         domain = 1 + os.getpid() % 100 if domain is None else domain
     env["ROS_DOMAIN_ID"] = str(domain)
     env["PYTHONUNBUFFERED"] = "1"
+    if not env.get(PROFILE_ENV) and not env.get("FASTDDS_DEFAULT_PROFILES_FILE"):
+        env[PROFILE_ENV] = fastdds_profile()  # (a user's own profile wins)
     if not env.get(KEY_ENV) and not env.get(KEY_FILE_ENV):
         env[KEY_ENV] = new_key()  # this run's (pbn_interfaces_py.authority); never on the wire
     return env

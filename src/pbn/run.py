@@ -37,7 +37,7 @@ from .graph import NodeSpec, namespace_args, node_specs, pbn_statuses, write_par
 from .loop import ESTIMATOR_KEYS, RunResult
 from .metrics import compute_metrics
 from .outputs import show, write_outputs
-from .processes import (RECORDER, GraphError, Proc, check_realtime, claim_domain, environment,  # noqa: F401
+from .processes import (PROFILE_ENV, RECORDER, GraphError, Proc, check_realtime, claim_domain, environment,  # noqa: F401
                         start_processes, stop_all, stop_in_order)
 from .progress import insertion_bar
 
@@ -45,7 +45,7 @@ if TYPE_CHECKING:
     from pbn_foxglove.endpoint import Endpoint
 
 ROLE_OF_STATUS = {**{v: k for k, v in NODE_NAMES.items()}, "pbn_recorder": RECORDER}
-ROS_ENV = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_STATIC_PEERS")
+ROS_ENV = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_STATIC_PEERS", PROFILE_ENV)
 DRAIN_S = 0.5         # after the sim finished, the monitor takes what is in flight at least this long,
 DRAIN_IDLE_S = 2.0    # and on until the last step is in, unless nothing new came for this long,
 DRAIN_MAX_S = 30.0    # or for this long at most (CI: a starved pbn run was 0.8 s of steps behind)

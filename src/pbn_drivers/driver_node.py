@@ -94,6 +94,7 @@ class DriverNode(rclpy.node.Node):
         self.pub_js = publisher(self, tp.JOINT_STATES)
         self.pub_true = publisher(self, tp.TIP_POSE_TRUE)
         self.pub_diag = publisher(self, tp.DIAGNOSTICS)
+        self.linger_for = (self.pub_js, self.pub_true)  # acknowledged before exit (pbn_ros.node._linger)
         self.JS = msgs.msg_class(tp.JOINT_STATES)
         self.Pose = msgs.msg_class(tp.TIP_POSE_TRUE)
         # every driver call happens on the worker's thread (connect and enable too), never here

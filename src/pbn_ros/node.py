@@ -53,6 +53,14 @@ class _Publisher:
         if TRACE is not None:
             TRACE.append(("pub", self._node, self._name, t0, time.perf_counter_ns()))
 
+    @property
+    def topic_name(self) -> str:
+        return self._pub.topic_name
+
+    def wait_for_all_acked(self, timeout) -> bool:
+        """rclpy's: True once every reliable reader acknowledged what was published (`timeout`: a Duration)."""
+        return self._pub.wait_for_all_acked(timeout)
+
     def get_subscription_count(self) -> int:
         """Matched subscribers; 0 once the context is shut down (a timer racing the stop)."""
         try:
@@ -174,14 +182,16 @@ def run_nodes(factories, args=None) -> None:
 
 
 LINGER_MIN_S = 0.5   # a node that finished by itself spins at least this long (late answers, a resend),
-LINGER_MAX_S = 2.0   # and until every reliable reader acknowledged its publishers' samples, at most this
+LINGER_MAX_S = 2.0   # and until the reliable readers acknowledged its per-step topics, at most this
 
 
 def _linger(nodes, executor) -> None:
-    """Stay until every reliable reader (the recorder, pbn run's monitor) has acknowledged what
-    this process published: a writer destroyed with samples unacknowledged takes them with it,
-    and a starved recorder that is a second behind would lose the run's end. A reader that never
-    acknowledges (a frozen viewer) costs at most LINGER_MAX_S, said in the log."""
+    """Stay until every reliable reader (the recorder, pbn run's monitor) has acknowledged the
+    node's per-step messages (its `linger_for` publishers: the sim's and the driver's state): a
+    writer destroyed with samples unacknowledged takes them with it, and a starved recorder that
+    is a second behind would lose the run's end. Only those: a 1 Hz topic's last sample is
+    acknowledged at Fast DDS's next heartbeat, up to 3 s later (ros2/rmw_fastrtps#844). A reader
+    that never acknowledges (a frozen viewer) costs at most LINGER_MAX_S, said in the log."""
     import rclpy
     from rclpy.duration import Duration
 
@@ -190,7 +200,7 @@ def _linger(nodes, executor) -> None:
         executor.spin_once(timeout_sec=0.05)
     deadline = time.monotonic() + LINGER_MAX_S - LINGER_MIN_S
     for node in nodes:
-        for pub in list(node.publishers):
+        for pub in getattr(node, "linger_for", ()):
             while rclpy.ok() and not pub.wait_for_all_acked(Duration(seconds=0.1)):
                 if time.monotonic() > deadline:
                     node.get_logger().warning(

@@ -95,6 +95,7 @@ class NeedleSimNode(rclpy.node.Node):
         self.pub_js = publisher(self, tp.JOINT_STATES)
         self.pub_true = publisher(self, tp.TIP_POSE_TRUE)
         self.pub_real = publisher(self, tp.REALISED_COMMAND)
+        self.linger_for = (self.pub_clock, self.pub_js, self.pub_true, self.pub_real)  # (pbn_ros.node._linger)
         self.sub_cmd = subscription(self, tp.SEGMENT_TARGETS, self.on_targets)
         self.sub_start = subscription(self, tp.START, self.on_start)
         self.halted, self.halted_steps = False, 0

@@ -123,3 +123,25 @@ def test_the_key_file_is_per_domain_and_namespace():
     finally:
         lock.release()
     assert not key_file_for(d, "/rig_k").exists()
+
+
+def test_the_processes_get_pbns_fast_dds_profile_unless_the_user_has_one(monkeypatch):
+    """The profile (a 50 ms heartbeat of the reliable writers) is valid XML Fast DDS reads, and
+    a user's own profile file is never replaced."""
+    import xml.etree.ElementTree as ET
+
+    from pbn.processes import PROFILE_ENV
+
+    for k in (PROFILE_ENV, "FASTDDS_DEFAULT_PROFILES_FILE"):
+        monkeypatch.delenv(k, raising=False)
+    path = environment(_cfg())[PROFILE_ENV]
+    ns = "{http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles}"
+    writer = ET.parse(path).getroot().find(f"{ns}data_writer")
+    assert writer.get("is_default_profile") == "true"
+    period = writer.find(f"{ns}times/{ns}heartbeatPeriod")
+    assert (period.find(f"{ns}sec").text, period.find(f"{ns}nanosec").text) == ("0", "50000000")
+    monkeypatch.setenv(PROFILE_ENV, "/labs/own.xml")
+    assert environment(_cfg())[PROFILE_ENV] == "/labs/own.xml"
+    monkeypatch.delenv(PROFILE_ENV)
+    monkeypatch.setenv("FASTDDS_DEFAULT_PROFILES_FILE", "/labs/own.xml")
+    assert PROFILE_ENV not in environment(_cfg())

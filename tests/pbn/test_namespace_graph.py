@@ -101,6 +101,8 @@ def test_two_graphs_in_one_domain_under_two_namespaces_run_side_by_side_without_
                     _start(tmp_path, "solo_b", "case2", {"domain_id": s2}, "--llc", "pd", env=_env()))
     assert f"ROS_DOMAIN_ID={s1} (from --domain), no namespace" in solos["solo_a"]
     assert f"ROS_DOMAIN_ID={s2} (from graph.domain_id), no namespace" in solos["solo_b"]
+    for name, text in solos.items():  # the sim's last steps acknowledged before it exits (pbn_ros.node._linger)
+        assert "not every reader acknowledged" not in text, (name, text[-2000:])
     solo_a, solo_b = (_step_messages(tmp_path / f"{n}.mcap") for n in ("solo_a", "solo_b"))
     for t in (tp.TIP_POSE_TRUE, tp.TRACKING_ERROR):  # the two graphs' messages tell them apart: crosstalk would show
         assert len(solo_a[t.name] - solo_b[t.name]) >= 100 and len(solo_b[t.name] - solo_a[t.name]) >= 100, t.name
