@@ -26,7 +26,6 @@ error, ~1/kp, was no longer corrected by the slower HLC (docs/tuning.md §4.1).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import glob
 import json
 import math
@@ -47,14 +46,6 @@ MARGIN = ("hlc.c1", "hlc.c2", "hlc.ka", "hlc.kb", "hlc.kc", "hlc.d1", "hlc.d2", 
 CASES = ("case1", "case2")
 
 
-def with_values(cfg, values: dict):
-    """cfg with dotted keys replaced (validated: the dataclasses check their fields)."""
-    for key, v in values.items():
-        sec, name = key.split(".")
-        cfg = dataclasses.replace(cfg, **{sec: dataclasses.replace(getattr(cfg, sec), **{name: v})})
-    return cfg
-
-
 def rms_final(cfg) -> tuple[float, float]:
     import pbn_fast
     from pbn.metrics import compute_metrics
@@ -70,16 +61,16 @@ def score(gains: dict) -> dict:
 
     out = {}
     for case in CASES:
-        base = with_values(load_config(ROOT / "config" / f"{case}.yaml"), {"sim.dt": 0.01})
-        cfg = with_values(base, {**FIXED, **gains})
+        base = load_config(ROOT / "config" / f"{case}.yaml").with_values({"sim.dt": 0.01})
+        cfg = base.with_values({**FIXED, **gains})
         rms0, fin0 = rms_final(cfg)
         worst = (0.0, "")
         for key in MARGIN:
             v0 = getattr(getattr(cfg, key.split(".")[0]), key.split(".")[1])
             for f in (0.8, 1.2):
-                r = rms_final(with_values(cfg, {key: v0 * f}))[0] / rms0
+                r = rms_final(cfg.with_values({key: v0 * f}))[0] / rms0
                 worst = max(worst, (r, f"{key} x{f:g}"))
-        au = [rms_final(with_values(cfg, {**{f"sim.{k}": v for k, v in AURORA.items()}, "sim.seed": s}))
+        au = [rms_final(cfg.with_values({**{f"sim.{k}": v for k, v in AURORA.items()}, "sim.seed": s}))
               for s in SEEDS]
         out[case] = [rms0, fin0, worst[0], worst[1], max(a[1] for a in au), max(a[0] for a in au)]
     return out

@@ -719,10 +719,9 @@ def _as_run(pair) -> Run:
 
 def _tm_runs(tm, gains_by_case: dict, robustness: bool) -> tuple[dict, list]:
     """{case: {check: [Run]}} and the robustness Runs (None: a sample the validation refuses)."""
-    run = _as_run
-    checks = {c: {k: [run(r) for _, r in rs] for k, rs in tm.check_runs(c, gains_by_case.get(c, {})).items()}
+    checks = {c: {k: [_as_run(r) for _, r in rs] for k, rs in tm.check_runs(c, gains_by_case.get(c, {})).items()}
               for c in tm.CASES}
-    rob = [None if r is None else run(r) for r in tm.robustness_runs(gains_by_case.get("case1", {}))] if robustness else []
+    rob = [None if r is None else _as_run(r) for r in tm.robustness_runs(gains_by_case.get("case1", {}))] if robustness else []
     return checks, rob
 
 

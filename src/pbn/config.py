@@ -171,11 +171,19 @@ class RunConfig:
 
     def with_overrides(self, *, llc_mode: str | None = None, dt: float | None = None) -> RunConfig:
         """A copy with the CLI's overrides applied (re-validated)."""
+        return self.with_values({**({"llc.mode": llc_mode} if llc_mode is not None else {}),
+                                 **({"sim.dt": dt} if dt is not None else {})})
+
+    def with_values(self, values: dict[str, Any]) -> RunConfig:
+        """A copy with dotted keys (`hlc.kb`) replaced, each section changed re-validated."""
+        sections: dict[str, dict[str, Any]] = {}
+        for key, v in values.items():
+            sec, _, name = key.partition(".")
+            sections.setdefault(sec, {})[name] = v
         cfg = self
-        if llc_mode is not None:
-            cfg = replace(cfg, llc=build(LLCConfig, {**to_dict(cfg.llc), "mode": llc_mode}, "llc"))
-        if dt is not None:
-            cfg = replace(cfg, sim=build(SimConfig, {**to_dict(cfg.sim), "dt": dt}, "sim"))
+        for sec, vals in sections.items():
+            part = getattr(cfg, sec)
+            cfg = replace(cfg, **{sec: build(type(part), {**to_dict(part), **vals}, sec)})
         return cfg
 
 

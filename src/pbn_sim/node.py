@@ -107,7 +107,6 @@ class NeedleSimNode(rclpy.node.Node):
         self.start_timeout_ns = max(self.targets_timeout_ns, 1_000_000_000)
         self.waiting_steps = 0  # plant steps held at the start, before the first targets
         self.late_reported = 0
-        self.max_late = safety.max_late_periods
         self.late_rule = LatePeriods(safety.max_late_periods, safety.max_late_fraction)
         self.halt = HaltFollower(self, self.on_halt, announce=True,
                                  heartbeat_timeout=safety.orchestrator_timeout if self.mode == "wall" else None)
@@ -147,7 +146,7 @@ class NeedleSimNode(rclpy.node.Node):
         late_now, self.late_reported = self.late_rule.late - self.late_reported, self.late_rule.late  # since the last report
         if late_now and not self.halted:
             self.get_logger().warning(f"{late_now} late control periods in the last second (at most "
-                                      f"{self.late_rule.run_max} in a row; a halt at safety.max_late_periods = {self.max_late} in a row or "
+                                      f"{self.late_rule.run_max} in a row; a halt at safety.max_late_periods = {self.late_rule.max_run} in a row or "
                                       f"more than {self.late_rule.max_fraction:g} of them late)")
         level = 2 if self.halted else 1 if late_now else 0
         msgs.publish_diagnostics(self.pub_diag, self, tp.NODE_NAMES["sim"], level,

@@ -474,3 +474,13 @@ def test_a_heartbeat_timeout_under_two_diagnostics_periods_is_refused(value):
     err, msg = _raises({"safety": {"heartbeat_timeout": value}}, "safety.heartbeat_timeout")
     assert "2 <= value <= 600 s" in msg
     assert parse_config({"safety": {"heartbeat_timeout": 2.0}}).safety.heartbeat_timeout == 2.0
+
+
+def test_with_values_replaces_dotted_keys_and_validates_each_section():
+    cfg = load_config(REPO / "config" / "case1.yaml")
+    new = cfg.with_values({"hlc.kb": 0.3, "sim.dt": 0.01, "hlc.kc": 0.2})
+    assert (new.hlc.kb, new.hlc.kc, new.sim.dt) == (0.3, 0.2, 0.01)
+    assert new.llc == cfg.llc and new.hlc.d1 == cfg.hlc.d1  # the rest untouched
+    assert cfg.with_overrides(llc_mode="pd", dt=0.01) == cfg.with_values({"llc.mode": "pd", "sim.dt": 0.01})
+    with pytest.raises(ConfigError, match="sim.dt"):
+        cfg.with_values({"sim.dt": -1.0})

@@ -4,7 +4,6 @@ the config (pbn_fast: bit for bit or 1e-9 mm of pbn.loop.run, tests/pbn_fast).""
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import pytest
@@ -20,13 +19,9 @@ MARGIN = ("hlc.c1", "hlc.c2", "hlc.ka", "hlc.kb", "hlc.kc", "hlc.d1", "hlc.d2", 
           "llc.kp", "llc.kd")                              # every single gain (the bound is one)
 
 
-def config(case: str, **values):
-    cfg = load_config(CONFIG / f"{case}.yaml")
-    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, dt=0.01))
-    for key, v in values.items():
-        sec, name = key.split("__")
-        cfg = dataclasses.replace(cfg, **{sec: dataclasses.replace(getattr(cfg, sec), **{name: v})})
-    return cfg
+def config(case: str, values: dict | None = None):
+    """The shipped config at dt = 0.01 s with dotted keys replaced."""
+    return load_config(CONFIG / f"{case}.yaml").with_values({"sim.dt": 0.01, **(values or {})})
 
 
 def position(cfgs) -> list[dict]:
@@ -41,8 +36,7 @@ def test_every_single_gain_20_percent_off_keeps_the_rms_within_1_3x(case):
     within 1.3x of the tuned run's (the earlier tuned gains: 3.4x for c1 x0.8, docs/tuning.md §3)."""
     base = config(case)
     keys = [(k, f) for k in MARGIN for f in (0.8, 1.2)]
-    changed = [config(case, **{k.replace(".", "__"): getattr(getattr(base, k.split(".")[0]), k.split(".")[1]) * f})
-               for k, f in keys]
+    changed = [config(case, {k: getattr(getattr(base, k.split(".")[0]), k.split(".")[1]) * f}) for k, f in keys]
     nominal, *others = position([base, *changed])
     assert nominal["final"] <= FINAL[case]
     ratios = {f"{k} x{f}": m["rms"] / nominal["rms"] for (k, f), m in zip(keys, others)}
@@ -58,8 +52,8 @@ def test_the_approach_bound_brings_large_initial_errors_in():
     runs = []
     for f in (1.0, 1.5, 2.0):
         scaled = tuple(x * f for x in ie)
-        runs += [config("case1", sim__initial_error=scaled),
-                 config("case1", sim__initial_error=scaled, hlc__approach_limit=0.0)]
+        runs += [config("case1", {"sim.initial_error": scaled}),
+                 config("case1", {"sim.initial_error": scaled, "hlc.approach_limit": 0.0})]
     (on1, off1), (on15, off15), (on2, off2) = zip(*[iter(position(runs))] * 2)
     assert on15["final"] < 0.01 and on2["final"] < 0.01
     assert off15["final"] >= 0.1 and off2["final"] >= 0.1
